@@ -49,6 +49,17 @@ def test_osqp_matches_exact_solution_and_meets_cbf_row():
     assert {"nominal", "solved", "infeasible"} <= statuses
 
 
+def test_extension_fast_path_equals_public_osqp_api():
+    """CBFQP calls OSQP's pybind11 solver directly when it can; the public API must agree."""
+    fast, public = CBFQP(LO, HI), CBFQP(LO, HI)
+    assert fast._ext is not None  # the installed osqp has the extension methods we use
+    public._ext = None
+    for lg, lf, h, un in _random_problems(400, seed=5):
+        a, b = fast.solve(h, lf, lg, un), public.solve(h, lf, lg, un)
+        assert a.status == b.status and a.fallback == b.fallback
+        np.testing.assert_allclose(a.u, b.u, atol=1e-12)
+
+
 def test_nominal_safe_action_passes_unchanged():
     qp = CBFQP(LO, HI)
     r = qp.solve(h=1.0, lf=0.0, lg=np.array([1.0, 0.0]), u_nom=np.array([0.1, 0.2]))

@@ -44,6 +44,59 @@ def test_lookup_is_multilinear_periodic_and_clamped():
     assert (time.perf_counter() - t0) / n < 2.5e-3
 
 
+def _reference_value_and_grad(b, x):
+    """Independent numpy reference of the lookup: the same nodes and weights, one einsum."""
+    nodes, wi, wd = [], [], []
+    for d in range(4):
+        n, dx, lo = b.grid.shape[d], b.grid.spacings[d], b.grid.lo[d]
+        q = (x[d] - lo) / dx
+        if d in b.grid.periodic_dims:
+            q %= n
+            i = min(int(q), n - 1)
+            idx = [(i - 1) % n, i, (i + 1) % n, (i + 2) % n]
+            sa = sb = 2 * dx
+        else:
+            q = min(max(q, 0.0), n - 1.0)
+            i = min(int(q), n - 2)
+            idx = [max(i - 1, 0), i, i + 1, min(i + 2, n - 1)]
+            sa, sb = (idx[2] - idx[0]) * dx, (idx[3] - idx[1]) * dx
+        w = q - i
+        nodes.append(idx)
+        wi.append(np.array([0, 1 - w, w, 0]))
+        wd.append(np.array([-(1 - w) / sa, -w / sb, (1 - w) / sa, w / sb]))
+    blk = b.values[np.ix_(*nodes)].astype(float)
+    val = np.einsum("abcd,a,b,c,d->", blk, *wi)
+    grad = [np.einsum("abcd,a,b,c,d->", blk, *[wd[k] if k == j else wi[k] for k in range(4)]) for j in range(4)]
+    return val, np.array(grad)
+
+
+def test_lookup_matches_reference_everywhere_and_sees_every_write_back():
+    g2 = Grid2D.from_bounds((0.0, 0.0, 2.0, 3.0), 0.25)
+    b = RefinedBarrier(g2, DYN, RefineConfig(n_theta=16, n_v=6))
+    rng = np.random.default_rng(4)
+    b.set_values(rng.normal(size=b.grid.shape))
+    lo, hi = np.array(b.grid.lo), np.array(b.grid.hi)
+    # inside, on the edges, outside (clamped), θ wrapping; then repeats (the block cache)
+    X = rng.uniform(lo - 0.3 * (hi - lo), hi + 0.3 * (hi - lo), (300, 4))
+    X[:40] = np.clip(X[:40], lo, hi)
+    X[40:60, 2] = rng.choice([-np.pi, np.pi - 1e-12, 3 * np.pi], 20)
+    X = np.concatenate([X, X[:50]])
+    for x in X:
+        val, grad = b.value_and_grad(x)
+        ref_val, ref_grad = _reference_value_and_grad(b, x)
+        assert val == pytest.approx(ref_val, abs=1e-9)
+        np.testing.assert_allclose(grad, ref_grad, atol=1e-9)
+    # a refine write-back must invalidate the cached block: the next lookup sees the new h
+    b.set_constraint(rng.normal(size=g2.shape))
+    x = X[0]
+    before = b.value(x)
+    b.refine(n_steps=3)
+    after, grad = b.value_and_grad(x)
+    ref_val, ref_grad = _reference_value_and_grad(b, x)
+    assert after == pytest.approx(ref_val, abs=1e-9) and after != before
+    np.testing.assert_allclose(grad, ref_grad, atol=1e-9)
+
+
 def _turn_and_brake_distance(v, a=0.5, w=1.5, v_min=0.1):
     """Forward travel toward a wall while braking at a and turning at w until parallel."""
     t = np.linspace(0.0, np.pi / (2 * w), 20001)

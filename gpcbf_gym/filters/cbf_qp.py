@@ -18,10 +18,12 @@ Three facts shape the code:
 """
 from __future__ import annotations
 
+import math
 import os
 import sys
 import time
 from dataclasses import dataclass
+from typing import NamedTuple, Optional
 
 import numpy as np
 import scipy.sparse as sp
@@ -62,13 +64,14 @@ class FilterConfig:
         return cls()
 
 
-@dataclass(frozen=True)
-class QPResult:
+class QPResult(NamedTuple):
     """:param u: the filtered input (physical units), finite and inside the box.
     :param status: ``"nominal"`` (u_nom already safe), ``"solved"``, ``"repaired"``,
         ``"infeasible"`` or ``"solver_failed"``.
     :param fallback: True when u is the fallback u* = argmax L_g h · u.
     :param residual: L_f h + L_g h·u + γh at the returned u (≥ −cbf_tol unless fallback).
+
+    (A named tuple: it is built at 40 Hz, and a frozen dataclass costs several µs more.)
     """
 
     u: np.ndarray
@@ -119,6 +122,18 @@ class CBFQP:
             warm_starting=True,
         )
         self._devnull = os.open(os.devnull, os.O_WRONLY)
+        self._lo_list = [float(v) for v in self.u_lo]
+        self._hi_list = [float(v) for v in self.u_hi]
+        self._q = np.zeros(p)
+        self._q_scale = -2.0 * self.weights
+        # The osqp package's OSQP class wraps a pybind11 solver object; its update()/solve() add
+        # ~15 µs of Python per call (clamping l/u to OSQP_INFTY, a derivative cache, a results
+        # namespace built from every info field). Our l is always finite and u never changes,
+        # so we call the extension's own update_data_vec / update_data_mat / solve when it has
+        # them (same C calls, same results; checked by the tests), else the public API.
+        ext = getattr(self._solver, "_solver", None)
+        needed = ("update_data_vec", "update_data_mat", "solve", "info", "solution")
+        self._ext = ext if ext is not None and all(hasattr(ext, k) for k in needed) else None
 
     def __del__(self) -> None:  # pragma: no cover - best effort
         try:
@@ -126,64 +141,92 @@ class CBFQP:
         except Exception:
             pass
 
-    def best_control(self, lg: np.ndarray) -> np.ndarray:
+    def best_control(self, lg) -> np.ndarray:
         """u* = argmax_u L_g h · u over the box (mid-box where a gain is 0).
 
         Gains below 1e-9 of the largest count as 0, so round-off does not flip an input
         between its bounds.
         """
-        lg = np.asarray(lg, dtype=float)
-        tol = 1e-9 * float(np.max(np.abs(lg), initial=0.0))
-        return np.where(lg > tol, self.u_hi, np.where(lg < -tol, self.u_lo, 0.5 * (self.u_lo + self.u_hi)))
+        return np.array(self._best(self._floats(lg)))
 
-    def solve(self, h: float, lf: float, lg: np.ndarray, u_nom: np.ndarray) -> QPResult:
-        """Filter ``u_nom`` (physical units, assumed finite and inside the box).
+    @staticmethod
+    def _floats(x) -> list:
+        return [float(v) for v in (x.tolist() if isinstance(x, np.ndarray) else x)]
+
+    def _best(self, lg: list) -> list:
+        tol = 1e-9 * max(abs(g) for g in lg)
+        return [hi if g > tol else (lo if g < -tol else 0.5 * (lo + hi))
+                for g, lo, hi in zip(lg, self._lo_list, self._hi_list)]
+
+    def solve(self, h: float, lf: float, lg, u_nom) -> QPResult:
+        """Filter ``u_nom`` (physical units, assumed finite; clipped into the box first).
 
         :param h: barrier value at the state.
         :param lf: L_f h = ∇h · f(x).
         :param lg: L_g h = ∇h · g(x), shape (p,).
         :param u_nom: nominal input.
+
+        Runs at 40 Hz on a p = 2 problem, so the bookkeeping is on Python floats (numpy's
+        per-call overhead on 2-vectors was ~2/3 of the time); OSQP does the solve.
         """
         t0 = time.perf_counter()
-        lg = np.asarray(lg, dtype=float)
-        u_nom = np.clip(np.asarray(u_nom, dtype=float), self.u_lo, self.u_hi)
-        b = -(lf + self.config.gamma * h)  # need lg·u ≥ b
-        row = lambda u: float(lg @ u - b)  # noqa: E731
+        lg = self._floats(lg)
+        lo_l, hi_l = self._lo_list, self._hi_list
+        u_nom = [lo if u < lo else (hi if u > hi else u) for u, lo, hi in zip(self._floats(u_nom), lo_l, hi_l)]
+        b = -(float(lf) + self.config.gamma * float(h))  # need lg·u ≥ b
+
+        def row(u):
+            return sum(g * x for g, x in zip(lg, u)) - b
+
         r_nom = row(u_nom)
         if r_nom >= 0.0:
-            return QPResult(u_nom, "nominal", False, r_nom, time.perf_counter() - t0)
-        u_star = self.best_control(lg)
-        if row(u_star) < -self.config.cbf_tol:
-            return QPResult(u_star, "infeasible", True, row(u_star), time.perf_counter() - t0)
-        q = -2.0 * self.weights * u_nom
+            return QPResult(np.array(u_nom), "nominal", False, r_nom, time.perf_counter() - t0)
+        u_star = self._best(lg)
+        r_star = row(u_star)
+        if r_star < -self.config.cbf_tol:
+            return QPResult(np.array(u_star), "infeasible", True, r_star, time.perf_counter() - t0)
+        self._q[:] = u_nom
+        self._q *= self._q_scale
         self._Ax[0::2] = lg
         self._l[0] = b
-        self._solver.update(q=q, Ax=self._Ax, l=self._l)
-        res = self._quiet_solve()
-        status_val = res.info.status_val
+        status_val, x = self._run_osqp()
         # 1 solved, 2 solved inaccurate, 7 max iterations (thin feasible slivers): the iterate is
         # still a usable start for the exact repair below; anything else falls back.
-        if status_val not in (1, 2, 7) or res.x is None or not np.all(np.isfinite(res.x)):
-            return QPResult(u_star, "solver_failed", True, row(u_star), time.perf_counter() - t0)
-        u = np.clip(np.asarray(res.x, dtype=float), self.u_lo, self.u_hi)
+        if status_val not in (1, 2, 7) or x is None or not all(math.isfinite(v) for v in x):
+            return QPResult(np.array(u_star), "solver_failed", True, r_star, time.perf_counter() - t0)
+        u = [lo if v < lo else (hi if v > hi else v) for v, lo, hi in zip(x, lo_l, hi_l)]
         status = "solved"
-        if row(u) < -self.config.cbf_tol:
+        r = row(u)
+        if r < -self.config.cbf_tol:
             # Move toward u* just far enough: row is affine along the segment, row(u*) ≥ -tol.
-            r0, r1 = row(u), row(u_star)
-            t = min(1.0, (0.0 - r0) / max(r1 - r0, 1e-300))
-            u = np.clip(u + t * (u_star - u), self.u_lo, self.u_hi)
+            t = min(1.0, (0.0 - r) / max(r_star - r, 1e-300))
+            u = [min(max(v + t * (vs - v), lo), hi) for v, vs, lo, hi in zip(u, u_star, lo_l, hi_l)]
             status = "repaired"
+            r = row(u)
         elif status_val == 7:
             status = "repaired"
-        return QPResult(u, status, False, row(u), time.perf_counter() - t0)
+        return QPResult(np.array(u), status, False, r, time.perf_counter() - t0)
 
-    def _quiet_solve(self):
+    def _run_osqp(self) -> tuple[int, Optional[list]]:
+        """Load q, the CBF row and its bound into OSQP, solve; (status_val, x as floats or None)."""
+        ext = self._ext
+        if ext is not None:
+            ext.update_data_vec(q=self._q, l=self._l, u=None)
+            ext.update_data_mat(P_x=None, P_i=None, A_x=self._Ax, A_i=None)
+            self._quiet(ext.solve)
+            x = ext.solution.x
+            return int(ext.info.status_val), (None if x is None else x.tolist())
+        self._solver.update(q=self._q, Ax=self._Ax, l=self._l)
+        res = self._quiet(lambda: self._solver.solve(raise_error=False))
+        return int(res.info.status_val), (None if res.x is None else np.asarray(res.x, float).tolist())
+
+    def _quiet(self, solve):
         # OSQP's polishing printf goes to the C stdout even with verbose=False.
         sys.stdout.flush()
         saved = os.dup(1)
         try:
             os.dup2(self._devnull, 1)
-            return self._solver.solve(raise_error=False)
+            return solve()
         finally:
             os.dup2(saved, 1)
             os.close(saved)

@@ -12,6 +12,7 @@ control loop never reads a half-written value function.
 """
 from __future__ import annotations
 
+import math
 import threading
 import time
 from dataclasses import dataclass
@@ -121,6 +122,8 @@ class SafetyFilter:
         self.schedule = scheduler_config
         self.qp = CBFQP(dynamics.u_lo, dynamics.u_hi, filter_config)
         self._u_lo, self._u_hi = dynamics.u_lo, dynamics.u_hi
+        self._lo_list = [float(v) for v in self._u_lo]
+        self._hi_list = [float(v) for v in self._u_hi]
         # Serializes map and refine updates when they run in background threads (the barrier's
         # own publish lock keeps lookups consistent with a concurrent refine).
         self._model_lock = threading.RLock()
@@ -235,15 +238,16 @@ class SafetyFilter:
         t_start = time.perf_counter()
         state = np.asarray(state, dtype=float)
         u_nom = np.asarray(u_nom, dtype=float).reshape(-1)
-        lo, hi = self._u_lo, self._u_hi
-        if u_nom.shape != lo.shape:
-            raise ValueError(f"u_nom must have shape {lo.shape}, got {u_nom.shape}")
-        if not np.isfinite(state).all():
+        lo, hi = self._lo_list, self._hi_list
+        if u_nom.shape != self._u_lo.shape:
+            raise ValueError(f"u_nom must have shape {self._u_lo.shape}, got {u_nom.shape}")
+        if not math.isfinite(float(state.sum())):  # NaN or ±inf anywhere (inf − inf is NaN too)
             raise ValueError(f"state must be finite, got {state}")
         h, grad = self.barrier.value_and_grad(state)
         h = float(h)
         lf, lg = self.dynamics.lie_derivatives(np.asarray(grad, dtype=float), state)
-        nonfinite = not np.isfinite(u_nom).all()
+        un = u_nom.tolist()
+        nonfinite = not all(math.isfinite(v) for v in un)
         if nonfinite:
             if self.config.nan_action == "raise":
                 raise ValueError(
@@ -253,13 +257,14 @@ class SafetyFilter:
             res_status, fallback, residual, qp_t = "nonfinite_action", True, float(lg @ u + lf + self.config.gamma * h), 0.0
             clipped = False
             u_nom_rep = np.where(np.isfinite(u_nom), u_nom, np.nan)
+            intervened = True
         else:
-            clipped = bool((u_nom < lo).any() or (u_nom > hi).any())
-            r = self.qp.solve(h, lf, lg, u_nom)
+            clipped = any(v < l or v > h_ for v, l, h_ in zip(un, lo, hi))
+            r = self.qp.solve(h, lf, lg, un)
             u, res_status, fallback, residual, qp_t = r.u, r.status, r.fallback, r.residual, r.solve_time_s
             u_nom_rep = u_nom
-        u = np.minimum(np.maximum(u, lo), hi)
-        intervened = nonfinite or float(np.abs(u - np.minimum(np.maximum(u_nom, lo), hi)).max()) > 1e-9
+            # the QP returns u inside the box; compare with the clipped nominal input
+            intervened = max(abs(x - min(max(v, l), h_)) for x, v, l, h_ in zip(u.tolist(), un, lo, hi)) > 1e-9
         info = FilterInfo(
             u_nom=u_nom_rep,
             u_safe=u,

@@ -70,6 +70,8 @@ class RefinedBarrier:
         self._h_np: Optional[np.ndarray] = None
         self._safe_count = 0
         self.dirty: Optional[tuple[float, float, float, float]] = None
+        self._version = 0  # bumped by every change of the host mirror (see value_and_grad)
+        self._block = None  # (node indices, version, the 4^n block of h they address)
         # Plain Python per-axis constants for the 40 Hz lookup (scalar indexing of numpy arrays
         # costs more than the arithmetic there).
         ndim = self.grid.ndim
@@ -94,6 +96,8 @@ class RefinedBarrier:
             self._h_np = None
             self._safe_count = 0
             self.dirty = None
+            self._version += 1
+            self._block = None
 
     # --- the constraint and the value -----------------------------------------------------
     def set_constraint(self, l_sdf_2d: np.ndarray,
@@ -139,10 +143,13 @@ class RefinedBarrier:
         h = np.asarray(h, dtype=np.float32)
         if h.shape != tuple(self.grid.shape):
             raise ValueError(f"h has shape {h.shape}, the grid is {self.grid.shape}")
-        self._h = jnp.array(h)
-        self._h_np = np.array(h)
-        self._h_flat = self._h_np.reshape(-1)  # a view: write-backs show through
-        self._safe_count = int(np.count_nonzero(self._h_np >= 0))
+        with self._publish_lock:
+            self._h = jnp.array(h)
+            self._h_np = np.array(h)
+            self._h_flat = self._h_np.reshape(-1)  # a view: write-backs show through
+            self._safe_count = int(np.count_nonzero(self._h_np >= 0))
+            self._version += 1
+            self._block = None
 
     @property
     def values(self) -> np.ndarray:
@@ -267,6 +274,7 @@ class RefinedBarrier:
             before = int(np.count_nonzero(block >= 0))
             block[...] = new
             self._safe_count += int(np.count_nonzero(block >= 0)) - before
+            self._version += 1
 
     # --- lookup ------------------------------------------------------------------------------
     def safe_fraction(self) -> float:
@@ -281,38 +289,73 @@ class RefinedBarrier:
     def value_and_grad(self, state: Sequence[float]) -> tuple[float, np.ndarray]:
         """h(x) and ∇h(x) at one state (θ periodic; clamped, never NaN, at the box edges).
 
-        Both are separable weightings of the 4^n block of nodes i−1 .. i+2 around x, so the
-        whole lookup is one gather and two small matrix products (≈ 20 µs for n = 4).
+        Both are separable weightings of the 4^n block of nodes i−1 .. i+2 around x: ∇h is the
+        multilinear interpolant of the nodal central differences (one-sided where an index was
+        clamped). The whole lookup is two small matrix products with that block. The 40 Hz
+        filter moves ~1 cm per call, so consecutive calls mostly read the same block: it is
+        kept, with the version of h it was read from, and gathered again only when the cell or
+        h changed (every write-back bumps the version).
         """
-        self._require_values()
-        interp, deriv, offsets = [], [], []
-        for d, x in enumerate(state):
-            n, dx, stride = self._n_list[d], self._dx_list[d], self._stride_list[d]
-            q = (float(x) - self._lo_list[d]) / dx
-            if self._periodic_list[d]:
+        if self._h_np is None:
+            self._require_values()
+        nodes, interp, deriv = [], [], []
+        n_l, dx_l, lo_l, per_l = self._n_list, self._dx_list, self._lo_list, self._periodic_list
+        for d in range(len(n_l)):
+            n, dx = n_l[d], dx_l[d]
+            q = (float(state[d]) - lo_l[d]) / dx
+            if per_l[d]:
                 q %= n
-                i = min(int(q), n - 1)
-                nodes = [(i - 1) % n, i, (i + 1) % n, (i + 2) % n]
+                i = int(q)
+                if i > n - 1:
+                    i = n - 1
+                nodes.append(((i - 1) % n, i, (i + 1) % n, (i + 2) % n))
                 span_a = span_b = 2.0 * dx
             else:
-                q = min(max(q, 0.0), n - 1.0)
-                i = min(int(q), n - 2)
-                nodes = [max(i - 1, 0), i, i + 1, min(i + 2, n - 1)]
-                span_a, span_b = (nodes[2] - nodes[0]) * dx, (nodes[3] - nodes[1]) * dx
+                if not q > 0.0:  # also NaN (the filter rejects non-finite states before this)
+                    q = 0.0
+                elif q > n - 1.0:
+                    q = n - 1.0
+                i = int(q)
+                if i > n - 2:
+                    i = n - 2
+                a0 = i - 1 if i > 0 else 0
+                a3 = i + 2 if i + 2 < n else n - 1
+                nodes.append((a0, i, i + 1, a3))
+                span_a, span_b = (i + 1 - a0) * dx, (a3 - i) * dx
             w = q - i
             interp.append((0.0, 1.0 - w, w, 0.0))
-            # (1−w)·(h[i+1]−h[i−1])/span_a + w·(h[i+2]−h[i])/span_b: nodal central differences,
-            # one-sided where the index was clamped, interpolated like h.
+            # (1−w)·(h[i+1]−h[i−1])/span_a + w·(h[i+2]−h[i])/span_b
             deriv.append((-(1.0 - w) / span_a, -w / span_b, (1.0 - w) / span_a, w / span_b))
-            offsets.append([k * stride for k in nodes])
+        key = tuple(nodes)
         rows, cols = self._halves
-        a, ia = _kron_rows(interp, deriv, offsets, rows)
-        b, ib = _kron_rows(interp, deriv, offsets, cols)
         with self._publish_lock:
-            block = self._h_flat[ia[:, None] + ib[None, :]]
+            cached = self._block
+            if cached is not None and cached[0] == key and cached[1] == self._version:
+                block = cached[2]
+            else:
+                block = self._h_flat.take(self._block_index(nodes))
+                if len(n_l) == 4:
+                    block = block.ravel().tolist()
+                self._block = (key, self._version, block)
+        if len(n_l) == 4:
+            return _value_and_grad_4d(interp, deriv, block)
+        a = _kron_rows(interp, deriv, rows)
+        b = _kron_rows(interp, deriv, cols)
         p = a @ block @ b.T
-        grad = np.concatenate([p[1:, 0], p[0, 1:]])
+        grad = np.concatenate((p[1:, 0], p[0, 1:]))
         return float(p[0, 0]), grad
+
+    def _block_index(self, nodes) -> np.ndarray:
+        """Flat indices of the 4^n block: (4^|rows|, 4^|cols|), state axes in order."""
+        rows, cols = self._halves
+        st = self._stride_list
+        def flat(dims):
+            index = None
+            for d in dims:
+                off = np.array(nodes[d]) * st[d]
+                index = off if index is None else (index[:, None] + off[None, :]).ravel()
+            return index
+        return flat(rows)[:, None] + flat(cols)[None, :]
 
     def optimal_control(self, state: Sequence[float]) -> np.ndarray:
         """u*(x) = argmax_u ∇h(x)·g(x) u over the input box."""
@@ -328,16 +371,59 @@ class RefinedBarrier:
             raise RuntimeError("no value function yet: call set_constraint(l_sdf_2d) or set_values(h) first")
 
 
-def _kron_rows(interp: list, deriv: list, offsets: list, dims: list) -> tuple[np.ndarray, np.ndarray]:
-    """Weights: row 0 is ⊗_d interp[d] over ``dims``, row 1+k has deriv in place of interp for
-    the k-th of ``dims``; and the matching flat node offsets (4^len(dims),)."""
-    weights, index = None, None
+def _value_and_grad_4d(interp: list, deriv: list, B: list) -> tuple[float, np.ndarray]:
+    """The 4-D case of the separable weighting, on Python floats (the 40 Hz path).
+
+    ``B`` is the 4×4×4×4 block, flat (index 64a + 16b + 4c + e). The interpolation weights are
+    zero on the outer nodes, so h needs the 2^4 inner corners and each ∂_d h the 4 nodes of
+    axis d times the 2^3 inner ones of the others: ~140 multiply-adds, which plain Python does
+    in less time than numpy takes to dispatch the equivalent small matrix products (and it stays
+    fast when the control loop's caches are cold).
+    """
+    _, i00, i01, _ = interp[0]
+    _, i10, i11, _ = interp[1]
+    _, i20, i21, _ = interp[2]
+    _, i30, i31, _ = interp[3]
+    d20, d21, d22, d23 = deriv[2]
+    d30, d31, d32, d33 = deriv[3]
+    w11, w12, w21, w22 = i20 * i30, i20 * i31, i21 * i30, i21 * i31
+    # V[a][b]: (θ, v) interpolated, needed where a or b is an inner node; T, U: ∂θ, ∂v weights
+    V = [[0.0] * 4 for _ in range(4)]
+    for a in range(4):
+        inner_a = a == 1 or a == 2
+        for b in range(4):
+            if inner_a or b == 1 or b == 2:
+                o = 64 * a + 16 * b
+                V[a][b] = w11 * B[o + 5] + w12 * B[o + 6] + w21 * B[o + 9] + w22 * B[o + 10]
+    val = g2 = g3 = 0.0
+    for a, ia in ((1, i00), (2, i01)):
+        for b, ib in ((1, i10), (2, i11)):
+            o = 64 * a + 16 * b
+            wab = ia * ib
+            val += wab * V[a][b]
+            g2 += wab * (i30 * (d20 * B[o + 1] + d21 * B[o + 5] + d22 * B[o + 9] + d23 * B[o + 13])
+                         + i31 * (d20 * B[o + 2] + d21 * B[o + 6] + d22 * B[o + 10] + d23 * B[o + 14]))
+            g3 += wab * (i20 * (d30 * B[o + 4] + d31 * B[o + 5] + d32 * B[o + 6] + d33 * B[o + 7])
+                         + i21 * (d30 * B[o + 8] + d31 * B[o + 9] + d32 * B[o + 10] + d33 * B[o + 11]))
+    D0, D1 = deriv[0], deriv[1]
+    g0 = D0[0] * (i10 * V[0][1] + i11 * V[0][2]) + D0[1] * (i10 * V[1][1] + i11 * V[1][2]) \
+        + D0[2] * (i10 * V[2][1] + i11 * V[2][2]) + D0[3] * (i10 * V[3][1] + i11 * V[3][2])
+    g1 = D1[0] * (i00 * V[1][0] + i01 * V[2][0]) + D1[1] * (i00 * V[1][1] + i01 * V[2][1]) \
+        + D1[2] * (i00 * V[1][2] + i01 * V[2][2]) + D1[3] * (i00 * V[1][3] + i01 * V[2][3])
+    return val, np.array((g0, g1, g2, g3))
+
+
+def _kron_rows(interp: list, deriv: list, dims: list) -> np.ndarray:
+    """Weights over the 4^len(dims) nodes of ``dims``: row 0 is ⊗_d interp[d], row 1+k has
+    deriv in place of interp for the k-th of ``dims``."""
+    if len(dims) == 2:
+        d0, d1 = dims
+        i0, i1 = interp[d0], interp[d1]
+        return (np.array((i0, deriv[d0], i0))[:, :, None] * np.array((i1, i1, deriv[d1]))[:, None, :]).reshape(3, 16)
+    if len(dims) == 1:
+        return np.array((interp[dims[0]], deriv[dims[0]]))
+    weights = None
     for k, d in enumerate(dims):
         stack = np.array([deriv[d] if r == k + 1 else interp[d] for r in range(len(dims) + 1)])
-        off = np.array(offsets[d])
-        if weights is None:
-            weights, index = stack, off
-        else:
-            weights = (weights[:, :, None] * stack[:, None, :]).reshape(len(stack), -1)
-            index = (index[:, None] + off[None, :]).ravel()
-    return weights, index
+        weights = stack if weights is None else (weights[:, :, None] * stack[:, None, :]).reshape(len(stack), -1)
+    return weights
