@@ -153,6 +153,8 @@ class SafetyFilter:
             self._converge_initial(state)
         else:
             self.barrier.refine(center=np.asarray(state))
+        if hasattr(self.barrier, "warm_up"):
+            self.barrier.warm_up()  # compile the scheduled refine now, not mid-episode
         self.refine_time_s += time.perf_counter() - t0
         self.refine_updates += 1
         self._safe_fraction = float(self.barrier.safe_fraction())

@@ -189,6 +189,22 @@ class RefinedBarrier:
             self._write_back(kernel, i0, j0, window)
         return delta
 
+    def warm_up(self) -> None:
+        """Compile the windowed refine now (once per process and grid), on scratch data.
+
+        The first scheduled refine would otherwise compile it in the middle of an episode (a
+        2-3 s stall of the refine loop; in simulation time, of the whole episode). h and ℓ are
+        untouched.
+        """
+        self._require_constraint()
+        kernel = self._kernel_window
+        if getattr(kernel, "warmed", False):
+            return
+        scratch = jnp.zeros(self.grid.shape, jnp.float32)
+        out = kernel(scratch, jnp.zeros_like(self._l_dev), 0, 0, self.dt, 1, self._l_state)
+        out[2].block_until_ready()
+        kernel.warmed = True
+
     def converge(self, eps: Optional[float] = None, max_iterations: Optional[int] = None,
                  center: Optional[Sequence[float]] = None, full: bool = True) -> tuple[int, bool]:
         """Refine until max |h^k − h^(k−1)| < eps (Algorithm 1, line 2).

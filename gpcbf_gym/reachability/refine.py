@@ -509,8 +509,8 @@ class RefineKernel:
             bufs = self._spare.pop() if self._spare else None
         if bufs is None:
             bufs = (jnp.zeros(self._buffer_shape, jnp.float32), jnp.zeros(self._buffer_shape, jnp.float32))
-        h, new, delta, A, B = self._run(h, bufs[0], bufs[1], l, l_state, jnp.int32(i0), jnp.int32(j0),
-                                        jnp.float32(dt), jnp.int32(n_steps), l_ready)
+        h, new, delta, A, B = self._run(h, bufs[0], bufs[1], l, l_state, np.int32(i0), np.int32(j0),
+                                        np.float32(dt), np.int32(n_steps), l_ready)
         with self._lock:
             if not self._spare and self._may_keep():
                 self._spare.append((A, B))
