@@ -1,6 +1,10 @@
-"""Closed-loop speed of a full GP-CBF episode at the paper's rates (40 Hz control, 10 Hz map,
-3 Hz refine): simulated seconds per wall-clock second, in SimpleNav and Warehouse, with the
-split between env stepping, mapping, refinement and the per-step filter.
+"""Closed-loop speed of a full GP-CBF episode at the paper's rates: simulated seconds per
+wall-clock second, in SimpleNav and Warehouse, with the split between env stepping, mapping,
+refinement and the per-step filter.
+
+The paper's rates (section V-A): 40 Hz control, refinement at ~3 Hz, the GP-SDF map at 10 Hz in
+SimpleNav and 2 Hz in the Warehouse: the per-env presets of ``gpcbf-gym bench``
+(``ENV_PRESETS``). ``--map-hz`` overrides them for every env.
 
 Targets: ≥ 20× real time in SimpleNav, ≥ 10× in Warehouse (the paper ran at 1× on an i7 + GPU).
 Prints one JSON object as its last line.
@@ -18,35 +22,46 @@ import numpy as np
 
 import gpcbf_gym  # noqa: F401
 from gpcbf_gym.baselines import PDController
+from gpcbf_gym.bench.bench_cli import ENV_PRESETS
 from gpcbf_gym.wrappers import GPCBF
 
 
-def run(env_id: str, seconds: float, resolution: float, seed: int) -> dict:
-    env = GPCBF(gym.make(env_id), map_resolution=resolution)
+def run(env_id: str, seconds: float, resolution: float, seed: int, map_hz: float | None = None) -> dict:
+    base = gym.make(env_id)
+    config = dict(ENV_PRESETS.get(base.unwrapped.world.name, {}))
+    if map_hz is not None:
+        config["map_hz"] = map_hz
+    env = GPCBF(base, map_resolution=resolution, **config)
+    rates = {"map_hz": env.safety_filter.schedule.map_hz, "refine_hz": env.safety_filter.schedule.refine_hz}
     pd = PDController(env)
     t0 = time.perf_counter()
     obs, info = env.reset(seed=seed)
     init_s = time.perf_counter() - t0
+    sf = env.safety_filter
+    # the loop's split: the filter's counters after reset (which maps the first scan, compiles,
+    # and converges) are taken out
+    map0, refine0 = sf.map_time_s, sf.refine_time_s
     filt = 0.0
     t0 = time.perf_counter()
     steps = 0
     min_clear = np.inf
+    collisions = 0
     for _ in range(int(seconds / env.unwrapped.dt)):
         obs, _, term, trunc, info = env.step(pd(obs, info))
         steps += 1
+        collisions += int(info["collision"])
         filt += info["safety_filter"]["filter_time_s"]
         min_clear = min(min_clear, info["clearance"])
         if term or trunc or info["goals_reached"] == info["goals_total"]:
             break
     wall = time.perf_counter() - t0
-    sf = info["safety_filter"]
     sim = steps * env.unwrapped.dt
-    # the init convergence is counted in refine_time_s by the filter; take it out of the loop split
-    map_s = sf["map_time_s"]
-    refine_s = sf["refine_time_s"] - init_s if sf["refine_time_s"] > init_s else sf["refine_time_s"]
+    map_s = sf.map_time_s - map0
+    refine_s = sf.refine_time_s - refine0
     env.close()
     return {
         "env": env_id,
+        **rates,
         "sim_s": sim,
         "wall_s": wall,
         "realtime_factor": sim / wall,
@@ -55,12 +70,12 @@ def run(env_id: str, seconds: float, resolution: float, seed: int) -> dict:
         "refine_s": refine_s,
         "filter_s": filt,
         "env_and_rest_s": wall - map_s - refine_s - filt,
-        "map_updates": sf["map_updates"],
-        "refine_updates": sf["refine_updates"],
+        "map_updates": sf.map_updates,
+        "refine_updates": sf.refine_updates,
         "goals_reached": int(info["goals_reached"]),
         "goals_total": int(info["goals_total"]),
         "min_clearance_m": float(min_clear),
-        "collisions": int(info["collision"]),
+        "collisions": collisions,
     }
 
 
@@ -70,10 +85,11 @@ def main() -> None:
     ap.add_argument("--resolution", type=float, default=0.1)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--envs", nargs="+", default=["gpcbf_gym/SimpleNav-v0", "gpcbf_gym/Warehouse-v0"])
+    ap.add_argument("--map-hz", type=float, default=None, help="map rate for every env (default: the paper's)")
     args = ap.parse_args()
-    results = [run(e, args.seconds, args.resolution, args.seed) for e in args.envs]
+    results = [run(e, args.seconds, args.resolution, args.seed, args.map_hz) for e in args.envs]
     for r in results:
-        print(f"{r['env']}: {r['realtime_factor']:.1f}x real time "
+        print(f"{r['env']} (map {r['map_hz']:g} Hz, refine {r['refine_hz']:g} Hz): {r['realtime_factor']:.1f}x real time "
               f"(map {r['map_s']:.1f}s, refine {r['refine_s']:.1f}s, filter {r['filter_s']:.2f}s, "
               f"env+rest {r['env_and_rest_s']:.1f}s of {r['wall_s']:.1f}s wall)")
     targets = {"gpcbf_gym/SimpleNav-v0": 20.0, "gpcbf_gym/Warehouse-v0": 10.0}
