@@ -4,7 +4,7 @@ import time
 import numpy as np
 import pytest
 
-from gpcbf_gym.dynamics import Jackal4D
+from gpcbf_gym.dynamics import Jackal4D, Unicycle3D
 from gpcbf_gym.grid2d import Grid2D
 from gpcbf_gym.reachability import RefineConfig, RefinedBarrier
 from gpcbf_gym.worlds.world import Box, Circle, World
@@ -47,7 +47,8 @@ def test_lookup_is_multilinear_periodic_and_clamped():
 def _reference_value_and_grad(b, x):
     """Independent numpy reference of the lookup: the same nodes and weights, one einsum."""
     nodes, wi, wd = [], [], []
-    for d in range(4):
+    nd = b.grid.ndim
+    for d in range(nd):
         n, dx, lo = b.grid.shape[d], b.grid.spacings[d], b.grid.lo[d]
         q = (x[d] - lo) / dx
         if d in b.grid.periodic_dims:
@@ -65,19 +66,25 @@ def _reference_value_and_grad(b, x):
         wi.append(np.array([0, 1 - w, w, 0]))
         wd.append(np.array([-(1 - w) / sa, -w / sb, (1 - w) / sa, w / sb]))
     blk = b.values[np.ix_(*nodes)].astype(float)
-    val = np.einsum("abcd,a,b,c,d->", blk, *wi)
-    grad = [np.einsum("abcd,a,b,c,d->", blk, *[wd[k] if k == j else wi[k] for k in range(4)]) for j in range(4)]
-    return val, np.array(grad)
+
+    def contract(ws):
+        out = blk
+        for w in reversed(ws):
+            out = out @ w
+        return float(out)
+
+    return contract(wi), np.array([contract([wd[k] if k == j else wi[k] for k in range(nd)]) for j in range(nd)])
 
 
-def test_lookup_matches_reference_everywhere_and_sees_every_write_back():
+@pytest.mark.parametrize("dyn", [DYN, Unicycle3D()], ids=["jackal4d", "unicycle3d"])
+def test_lookup_matches_reference_everywhere_and_sees_every_write_back(dyn):
     g2 = Grid2D.from_bounds((0.0, 0.0, 2.0, 3.0), 0.25)
-    b = RefinedBarrier(g2, DYN, RefineConfig(n_theta=16, n_v=6))
+    b = RefinedBarrier(g2, dyn, RefineConfig(n_theta=16, n_v=6), speed_axis=3 if dyn is DYN else None)
     rng = np.random.default_rng(4)
     b.set_values(rng.normal(size=b.grid.shape))
     lo, hi = np.array(b.grid.lo), np.array(b.grid.hi)
     # inside, on the edges, outside (clamped), θ wrapping; then repeats (the block cache)
-    X = rng.uniform(lo - 0.3 * (hi - lo), hi + 0.3 * (hi - lo), (300, 4))
+    X = rng.uniform(lo - 0.3 * (hi - lo), hi + 0.3 * (hi - lo), (300, b.grid.ndim))
     X[:40] = np.clip(X[:40], lo, hi)
     X[40:60, 2] = rng.choice([-np.pi, np.pi - 1e-12, 3 * np.pi], 20)
     X = np.concatenate([X, X[:50]])

@@ -243,7 +243,7 @@ class SafetyFilter:
         lo, hi = self._lo_list, self._hi_list
         if u_nom.shape != self._u_lo.shape:
             raise ValueError(f"u_nom must have shape {self._u_lo.shape}, got {u_nom.shape}")
-        if not math.isfinite(float(state.sum())):  # NaN or ±inf anywhere (inf − inf is NaN too)
+        if not all(map(math.isfinite, state.tolist())):
             raise ValueError(f"state must be finite, got {state}")
         h, grad = self.barrier.value_and_grad(state)
         h = float(h)

@@ -307,16 +307,16 @@ class RefinedBarrier:
 
         Both are separable weightings of the 4^n block of nodes i−1 .. i+2 around x: ∇h is the
         multilinear interpolant of the nodal central differences (one-sided where an index was
-        clamped). The whole lookup is two small matrix products with that block. The 40 Hz
-        filter moves ~1 cm per call, so consecutive calls mostly read the same block: it is
-        kept, with the version of h it was read from, and gathered again only when the cell or
-        h changed (every write-back bumps the version).
+        clamped). The 40 Hz filter moves ~1 cm per call, so consecutive calls mostly read the
+        same block: it is kept, with the version of h it was read from, and gathered again only
+        when the cell or h changed (every write-back bumps the version).
         """
         if self._h_np is None:
             self._require_values()
-        nodes, interp, deriv = [], [], []
         n_l, dx_l, lo_l, per_l = self._n_list, self._dx_list, self._lo_list, self._periodic_list
-        for d in range(len(n_l)):
+        nd = len(n_l)
+        base, ws, spans = [], [], []
+        for d in range(nd):
             n, dx = n_l[d], dx_l[d]
             q = (float(state[d]) - lo_l[d]) / dx
             if per_l[d]:
@@ -324,8 +324,7 @@ class RefinedBarrier:
                 i = int(q)
                 if i > n - 1:
                     i = n - 1
-                nodes.append(((i - 1) % n, i, (i + 1) % n, (i + 2) % n))
-                span_a = span_b = 2.0 * dx
+                spans.append((2.0 * dx, 2.0 * dx))
             else:
                 if not q > 0.0:  # also NaN (the filter rejects non-finite states before this)
                     q = 0.0
@@ -334,32 +333,41 @@ class RefinedBarrier:
                 i = int(q)
                 if i > n - 2:
                     i = n - 2
-                a0 = i - 1 if i > 0 else 0
-                a3 = i + 2 if i + 2 < n else n - 1
-                nodes.append((a0, i, i + 1, a3))
-                span_a, span_b = (i + 1 - a0) * dx, (a3 - i) * dx
-            w = q - i
-            interp.append((0.0, 1.0 - w, w, 0.0))
-            # (1−w)·(h[i+1]−h[i−1])/span_a + w·(h[i+2]−h[i])/span_b
-            deriv.append((-(1.0 - w) / span_a, -w / span_b, (1.0 - w) / span_a, w / span_b))
-        key = tuple(nodes)
-        rows, cols = self._halves
+                # one-sided differences where node i−1 or i+2 is clamped to the edge
+                spans.append((2.0 * dx if i > 0 else dx, 2.0 * dx if i + 2 < n else dx))
+            base.append(i)
+            ws.append(q - i)
+        key = tuple(base)
         with self._publish_lock:
             cached = self._block
             if cached is not None and cached[0] == key and cached[1] == self._version:
                 block = cached[2]
             else:
-                block = self._h_flat.take(self._block_index(nodes))
-                if len(n_l) == 4:
+                block = self._h_flat.take(self._block_index(self._block_nodes(base)))
+                if nd == 4:
                     block = block.ravel().tolist()
                 self._block = (key, self._version, block)
-        if len(n_l) == 4:
-            return _value_and_grad_4d(interp, deriv, block)
+        if nd == 4:
+            return _value_and_grad_4d(ws, spans, block)
+        interp = [(0.0, 1.0 - w, w, 0.0) for w in ws]
+        # (1−w)·(h[i+1]−h[i−1])/span_a + w·(h[i+2]−h[i])/span_b
+        deriv = [(-(1.0 - w) / sa, -w / sb, (1.0 - w) / sa, w / sb) for w, (sa, sb) in zip(ws, spans)]
+        rows, cols = self._halves
         a = _kron_rows(interp, deriv, rows)
         b = _kron_rows(interp, deriv, cols)
         p = a @ block @ b.T
         grad = np.concatenate((p[1:, 0], p[0, 1:]))
         return float(p[0, 0]), grad
+
+    def _block_nodes(self, base) -> list:
+        """The 4 node indices i−1 .. i+2 per axis (wrapped on periodic axes, else clamped)."""
+        out = []
+        for i, n, periodic in zip(base, self._n_list, self._periodic_list):
+            if periodic:
+                out.append(((i - 1) % n, i, (i + 1) % n, (i + 2) % n))
+            else:
+                out.append((max(i - 1, 0), i, i + 1, min(i + 2, n - 1)))
+        return out
 
     def _block_index(self, nodes) -> np.ndarray:
         """Flat indices of the 4^n block: (4^|rows|, 4^|cols|), state axes in order."""
@@ -387,45 +395,54 @@ class RefinedBarrier:
             raise RuntimeError("no value function yet: call set_constraint(l_sdf_2d) or set_values(h) first")
 
 
-def _value_and_grad_4d(interp: list, deriv: list, B: list) -> tuple[float, np.ndarray]:
-    """The 4-D case of the separable weighting, on Python floats (the 40 Hz path).
+def _value_and_grad_4d(ws: list, spans: list, B: list) -> tuple[float, np.ndarray]:
+    """The 4-D case of the separable weighting, as straight-line code on Python floats.
 
-    ``B`` is the 4×4×4×4 block, flat (index 64a + 16b + 4c + e). The interpolation weights are
-    zero on the outer nodes, so h needs the 2^4 inner corners and each ∂_d h the 4 nodes of
-    axis d times the 2^3 inner ones of the others: ~140 multiply-adds, which plain Python does
-    in less time than numpy takes to dispatch the equivalent small matrix products (and it stays
-    fast when the control loop's caches are cold).
+    ``ws``: the fractional position in the cell per axis; ``spans``: the two central-difference
+    spans per axis; ``B``: the 4×4×4×4 block, flat (index 64a + 16b + 4c + e). The interpolation
+    weights vanish on the outer nodes, so h needs the 2^4 inner corners and each ∂_d h the 4
+    nodes of axis d times the 2^3 inner ones of the others: ~140 multiply-adds, which plain
+    Python does faster than numpy dispatches the equivalent small matrix products (and it stays
+    fast when the control loop's caches are cold). Generated by unrolling the generic path;
+    the tests check it against an einsum over the same block.
     """
-    _, i00, i01, _ = interp[0]
-    _, i10, i11, _ = interp[1]
-    _, i20, i21, _ = interp[2]
-    _, i30, i31, _ = interp[3]
-    d20, d21, d22, d23 = deriv[2]
-    d30, d31, d32, d33 = deriv[3]
+    w0, w1, w2, w3 = ws
+    i00, i01, i10, i11, i20, i21, i30, i31 = 1.0 - w0, w0, 1.0 - w1, w1, 1.0 - w2, w2, 1.0 - w3, w3
+    (a0, b0), (a1, b1), (a2, b2), (a3, b3) = spans
+    d00, d01, d02, d03 = -i00 / a0, -w0 / b0, i00 / a0, w0 / b0
+    d10, d11, d12, d13 = -i10 / a1, -w1 / b1, i10 / a1, w1 / b1
+    d20, d21, d22, d23 = -i20 / a2, -w2 / b2, i20 / a2, w2 / b2
+    d30, d31, d32, d33 = -i30 / a3, -w3 / b3, i30 / a3, w3 / b3
     w11, w12, w21, w22 = i20 * i30, i20 * i31, i21 * i30, i21 * i31
-    # V[a][b]: (θ, v) interpolated, needed where a or b is an inner node; T, U: ∂θ, ∂v weights
-    V = [[0.0] * 4 for _ in range(4)]
-    for a in range(4):
-        inner_a = a == 1 or a == 2
-        for b in range(4):
-            if inner_a or b == 1 or b == 2:
-                o = 64 * a + 16 * b
-                V[a][b] = w11 * B[o + 5] + w12 * B[o + 6] + w21 * B[o + 9] + w22 * B[o + 10]
-    val = g2 = g3 = 0.0
-    for a, ia in ((1, i00), (2, i01)):
-        for b, ib in ((1, i10), (2, i11)):
-            o = 64 * a + 16 * b
-            wab = ia * ib
-            val += wab * V[a][b]
-            g2 += wab * (i30 * (d20 * B[o + 1] + d21 * B[o + 5] + d22 * B[o + 9] + d23 * B[o + 13])
-                         + i31 * (d20 * B[o + 2] + d21 * B[o + 6] + d22 * B[o + 10] + d23 * B[o + 14]))
-            g3 += wab * (i20 * (d30 * B[o + 4] + d31 * B[o + 5] + d32 * B[o + 6] + d33 * B[o + 7])
-                         + i21 * (d30 * B[o + 8] + d31 * B[o + 9] + d32 * B[o + 10] + d33 * B[o + 11]))
-    D0, D1 = deriv[0], deriv[1]
-    g0 = D0[0] * (i10 * V[0][1] + i11 * V[0][2]) + D0[1] * (i10 * V[1][1] + i11 * V[1][2]) \
-        + D0[2] * (i10 * V[2][1] + i11 * V[2][2]) + D0[3] * (i10 * V[3][1] + i11 * V[3][2])
-    g1 = D1[0] * (i00 * V[1][0] + i01 * V[2][0]) + D1[1] * (i00 * V[1][1] + i01 * V[2][1]) \
-        + D1[2] * (i00 * V[1][2] + i01 * V[2][2]) + D1[3] * (i00 * V[1][3] + i01 * V[2][3])
+    v01 = w11 * B[21] + w12 * B[22] + w21 * B[25] + w22 * B[26]
+    v02 = w11 * B[37] + w12 * B[38] + w21 * B[41] + w22 * B[42]
+    v10 = w11 * B[69] + w12 * B[70] + w21 * B[73] + w22 * B[74]
+    v11 = w11 * B[85] + w12 * B[86] + w21 * B[89] + w22 * B[90]
+    v12 = w11 * B[101] + w12 * B[102] + w21 * B[105] + w22 * B[106]
+    v13 = w11 * B[117] + w12 * B[118] + w21 * B[121] + w22 * B[122]
+    v20 = w11 * B[133] + w12 * B[134] + w21 * B[137] + w22 * B[138]
+    v21 = w11 * B[149] + w12 * B[150] + w21 * B[153] + w22 * B[154]
+    v22 = w11 * B[165] + w12 * B[166] + w21 * B[169] + w22 * B[170]
+    v23 = w11 * B[181] + w12 * B[182] + w21 * B[185] + w22 * B[186]
+    v31 = w11 * B[213] + w12 * B[214] + w21 * B[217] + w22 * B[218]
+    v32 = w11 * B[229] + w12 * B[230] + w21 * B[233] + w22 * B[234]
+    t11 = i30 * (d20 * B[81] + d21 * B[85] + d22 * B[89] + d23 * B[93]) + i31 * (d20 * B[82] + d21 * B[86] + d22 * B[90] + d23 * B[94])
+    u11 = i20 * (d30 * B[84] + d31 * B[85] + d32 * B[86] + d33 * B[87]) + i21 * (d30 * B[88] + d31 * B[89] + d32 * B[90] + d33 * B[91])
+    t12 = i30 * (d20 * B[97] + d21 * B[101] + d22 * B[105] + d23 * B[109]) + i31 * (d20 * B[98] + d21 * B[102] + d22 * B[106] + d23 * B[110])
+    u12 = i20 * (d30 * B[100] + d31 * B[101] + d32 * B[102] + d33 * B[103]) + i21 * (d30 * B[104] + d31 * B[105] + d32 * B[106] + d33 * B[107])
+    t21 = i30 * (d20 * B[145] + d21 * B[149] + d22 * B[153] + d23 * B[157]) + i31 * (d20 * B[146] + d21 * B[150] + d22 * B[154] + d23 * B[158])
+    u21 = i20 * (d30 * B[148] + d31 * B[149] + d32 * B[150] + d33 * B[151]) + i21 * (d30 * B[152] + d31 * B[153] + d32 * B[154] + d33 * B[155])
+    t22 = i30 * (d20 * B[161] + d21 * B[165] + d22 * B[169] + d23 * B[173]) + i31 * (d20 * B[162] + d21 * B[166] + d22 * B[170] + d23 * B[174])
+    u22 = i20 * (d30 * B[164] + d31 * B[165] + d32 * B[166] + d33 * B[167]) + i21 * (d30 * B[168] + d31 * B[169] + d32 * B[170] + d33 * B[171])
+    w0011, w0012, w0021, w0022 = i00 * i10, i00 * i11, i01 * i10, i01 * i11
+    val = w0011 * v11 + w0012 * v12 + w0021 * v21 + w0022 * v22
+    g2 = w0011 * t11 + w0012 * t12 + w0021 * t21 + w0022 * t22
+    g3 = w0011 * u11 + w0012 * u12 + w0021 * u21 + w0022 * u22
+    g0 = (d00 * (i10 * v01 + i11 * v02) + d01 * (i10 * v11 + i11 * v12)
+        + d02 * (i10 * v21 + i11 * v22) + d03 * (i10 * v31 + i11 * v32))
+    g1 = (d10 * (i00 * v10 + i01 * v20) + d11 * (i00 * v11 + i01 * v21)
+        + d12 * (i00 * v12 + i01 * v22) + d13 * (i00 * v13 + i01 * v23))
+
     return val, np.array((g0, g1, g2, g3))
 
 
