@@ -120,6 +120,33 @@ def test_same_seed_same_trajectory(env):
     np.testing.assert_array_equal(runs[0], runs[1])
 
 
+def test_refine_update_is_used_from_the_next_refine_tick():
+    """async_refine (the default): the filter runs on the last *finished* update, as on the
+    robot, so what it uses after refine tick k is the update made at tick k − 1; with
+    async_refine=False it is the update of tick k."""
+    for lag in (True, False):
+        env = make(async_refine=lag)
+        sf = env.safety_filter
+        obs, info = env.reset(seed=3)
+        pd = PDController(env)
+        n_refine, used, made = sf.refine_updates, [], []
+        for _ in range(80):
+            obs, _, _, _, info = env.step(pd(obs, info))
+            if sf.refine_updates != n_refine:
+                n_refine = sf.refine_updates
+                assert sf.barrier.pending == lag
+                used.append(sf.barrier.values.copy())  # what lookups answer from
+                made.append(np.array(sf.barrier._h, copy=True))  # the newest update (device)
+        assert len(used) >= 3
+        for k in range(1, len(used)):
+            if lag:
+                np.testing.assert_array_equal(used[k], made[k - 1])
+                assert not np.array_equal(used[k], made[k])
+            else:
+                np.testing.assert_array_equal(used[k], made[k])
+        env.close()
+
+
 def test_info_schema_and_reset(env):
     obs, info = env.reset(seed=0)
     sf = info["safety_filter"]

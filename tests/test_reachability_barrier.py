@@ -214,3 +214,39 @@ def test_lemma3_growing_constraint_keeps_certified_states(room_barrier):
     # (measured 2.85 m). Everything beyond 3 m keeps its certificate — and a 3 m reach is why
     # the refine window is ±4 m.
     assert np.max(np.linalg.norm(where - 1.5, axis=-1)) <= 3.0
+
+
+def test_async_refine_publishes_exactly_the_synchronous_update(room_barrier):
+    """refine_async + publish == refine; lookups answer from the published h until then."""
+    g2, b = room_barrier
+    converged = b.values.copy()
+    rng = np.random.default_rng(8)
+    grown = ROOM.clearance(g2.points()) + rng.uniform(0.0, 0.05, g2.shape)  # a growing map
+    x = np.array([3.0, 3.0, 0.3, 0.6])
+    sync = RefinedBarrier(g2, DYN, RefineConfig(n_theta=24, n_v=11))
+    sync.set_constraint(ROOM.clearance(g2.points()))
+    sync.set_values(converged)
+    sync.set_constraint(grown)
+    sync.refine(center=x[:2])
+    b.set_values(converged)
+    b.set_constraint(grown)
+    before = b.value(x)
+    b.refine_async(center=x[:2])
+    assert b.pending and b.value(x) == before  # not visible yet
+    np.testing.assert_array_equal(b.values, converged)
+    assert b.publish() and not b.pending and not b.publish()
+    np.testing.assert_array_equal(b.values, sync.values)
+    assert b.safe_fraction() == sync.safe_fraction()
+    # a second dispatch publishes the first; a synchronous refine publishes a pending one first
+    b.refine_async(center=x[:2])
+    sync.refine(center=x[:2])
+    b.refine_async(center=x[:2])
+    sync.refine(center=x[:2])
+    b.refine(n_steps=2, center=x[:2])
+    sync.refine(n_steps=2, center=x[:2])
+    np.testing.assert_array_equal(b.values, sync.values)
+    # set_values / reset drop a pending update (it refined a value function that is gone)
+    b.refine_async(center=x[:2])
+    b.set_values(converged)
+    assert not b.pending
+    np.testing.assert_array_equal(b.values, converged)

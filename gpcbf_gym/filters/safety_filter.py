@@ -4,7 +4,10 @@
 barrier, forms L_f h and L_g h from the dynamics, and solves the QP of eq. (20). The scheduler
 calls the mapper every 1/map_hz and refines the value function every 1/refine_hz, in *simulation
 time* by default so an episode is a deterministic function of its seed (Algorithm 1, lines 4–13).
-At reset it maps the first scan and refines to convergence before the first action (line 2).
+At reset it maps the first scan and refines to convergence before the first action (line 2). As
+on the robot, where a refine update takes its whole period, an update started at one refine tick
+is used from the next (``SchedulerConfig.async_refine``); meanwhile its kernel runs in the
+background.
 
 ``ThreadedScheduler`` runs the same map and refine loops on the wall clock in background threads
 for the real robot; the barrier publishes each new h atomically (double buffering), so the 40 Hz
@@ -49,12 +52,21 @@ class SchedulerConfig:
     :param converge_at_reset: refine to convergence on the first scan before the first action.
     :param converge_margin_m: that convergence covers the certified region's bounding box grown
         by this margin (the rest of the grid has h = ℓ < 0, already a fixed point).
+    :param async_refine: simulation-time mode: a refine update started at tick t is used by the
+        filter from the next refine tick, t + 1/refine_hz, as on the robot, where an update
+        takes its whole period and the 40 Hz loop runs on the last finished CBVF (paper,
+        section V-A). Deterministic (publication is tied to sim time, not to when the kernel
+        finishes), and it lets the kernel run in the background (JAX async dispatch) while the
+        env steps and the mapper work. Both the old and the new h are valid CBVFs (Lemma 3), so
+        the lag costs conservatism, not safety. False: each update is used from the step it is
+        made in. The threaded (wall-clock) mode always waits for its updates.
     """
 
     map_hz: float = 10.0
     refine_hz: float = 3.0
     converge_at_reset: bool = True
     converge_margin_m: float = 1.0
+    async_refine: bool = True
 
     def __post_init__(self) -> None:
         if not (self.map_hz > 0 and self.refine_hz > 0):
@@ -210,11 +222,20 @@ class SafetyFilter:
         dx, dy = g.spacing
         return (g.lo[0] + i0 * dx, g.lo[1] + j0 * dy, g.lo[0] + (i1 - 1) * dx, g.lo[1] + (j1 - 1) * dy)
 
-    def refine(self, state: np.ndarray) -> None:
-        """One scheduled refine update of eq. (18), in a window around the robot."""
+    def refine(self, state: np.ndarray, pipelined: Optional[bool] = None) -> None:
+        """One scheduled refine update of eq. (18), in a window around the robot.
+
+        :param pipelined: dispatch it and publish it at the next call (``async_refine``, the
+            default in simulation time; needs a barrier with ``refine_async``), or refine and
+            publish now. ``refine_time_s`` then counts the dispatch and the wait at publication.
+        """
+        use_async = self.schedule.async_refine if pipelined is None else pipelined
         with self._model_lock:
             t0 = time.perf_counter()
-            self.barrier.refine(center=np.asarray(state))
+            if use_async and hasattr(self.barrier, "refine_async"):
+                self.barrier.refine_async(center=np.asarray(state))
+            else:
+                self.barrier.refine(center=np.asarray(state))
             self.refine_time_s += time.perf_counter() - t0
             self.refine_updates += 1
             self._safe_fraction = float(self.barrier.safe_fraction())
@@ -334,7 +355,7 @@ class ThreadedScheduler:
             f.update_map(state, scan)
 
         def do_refine(state, scan):
-            f.refine(state)
+            f.refine(state, pipelined=False)  # wall clock: the loop itself is the asynchrony
 
         self._threads = [
             threading.Thread(target=self._loop, args=(1.0 / f.schedule.map_hz, do_map), daemon=True, name="gpcbf-map"),

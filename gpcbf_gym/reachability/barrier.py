@@ -72,6 +72,7 @@ class RefinedBarrier:
         self.dirty: Optional[tuple[float, float, float, float]] = None
         self._version = 0  # bumped by every change of the host mirror (see value_and_grad)
         self._block = None  # (node indices, version, the 4^n block of h they address)
+        self._pending = None  # a dispatched, unpublished refine update (see refine_async)
         # Plain Python per-axis constants for the 40 Hz lookup (scalar indexing of numpy arrays
         # costs more than the arithmetic there).
         ndim = self.grid.ndim
@@ -98,6 +99,7 @@ class RefinedBarrier:
             self.dirty = None
             self._version += 1
             self._block = None
+            self._pending = None
 
     # --- the constraint and the value -----------------------------------------------------
     def set_constraint(self, l_sdf_2d: np.ndarray,
@@ -150,6 +152,7 @@ class RefinedBarrier:
             self._safe_count = int(np.count_nonzero(self._h_np >= 0))
             self._version += 1
             self._block = None
+            self._pending = None
 
     @property
     def values(self) -> np.ndarray:
@@ -173,6 +176,7 @@ class RefinedBarrier:
         :returns: max |h^k − h^(k−1)| of the last substep over the refined region.
         """
         self._require_constraint()
+        self.publish()
         if horizon is not None:
             schedule = self._kernel_full.schedule(horizon, self.config.cfl)
         else:
@@ -188,6 +192,37 @@ class RefinedBarrier:
                 delta = max(delta, float(d))
             self._write_back(kernel, i0, j0, window)
         return delta
+
+    def refine_async(self, center: Sequence[float], n_steps: Optional[int] = None) -> None:
+        """Dispatch one scheduled refine update (the window around ``center``) without waiting.
+
+        JAX runs the kernel in the background. The device h moves on at once (a later refine
+        or convergence starts from it), but lookups keep answering from the published h until
+        :meth:`publish`, which waits for the kernel and writes the window back. At most one
+        update is pending: the next ``refine_async`` (or any synchronous refine) publishes the
+        previous one first.
+        """
+        self._require_constraint()
+        self.publish()
+        kernel = self._kernel_window
+        (i0, j0), = self._origins(center, False)
+        n = int(n_steps or self.config.substeps_per_update)
+        self._h, window, _ = kernel(self._h, self._l_dev, i0, j0, self.dt, n, self._l_state)
+        self._pending = (kernel, i0, j0, window)
+
+    def publish(self) -> bool:
+        """Make the pending :meth:`refine_async` update visible to lookups (blocks until it is
+        computed). Returns whether there was one."""
+        pending, self._pending = self._pending, None
+        if pending is None:
+            return False
+        self._write_back(*pending)
+        return True
+
+    @property
+    def pending(self) -> bool:
+        """Whether a dispatched refine update is not published yet."""
+        return self._pending is not None
 
     def warm_up(self) -> None:
         """Compile the windowed refine now (once per process and grid), on scratch data.
@@ -239,6 +274,7 @@ class RefinedBarrier:
         :returns: (substeps taken, whether it converged).
         """
         self._require_constraint()
+        self.publish()
         eps = self.config.convergence_eps if eps is None else eps
         cap = self.config.max_iterations if max_iterations is None else max_iterations
         nx, ny = self.grid.shape[:2]
