@@ -136,36 +136,50 @@ class RayCaster:
         """
         ox, oy = float(origin[0]), float(origin[1])
         dx, dy = np.cos(angles), np.sin(angles)  # (N,)
-        best = np.full(angles.shape, np.inf)
 
         # Ray–segment: o + t d = a + s e  ⇒  t = (w × e)/(d × e), s = (w × d)/(d × e), w = a − o.
+        # Few, in-place (N, M) operations: at ~36 front faces × 360 beams numpy's per-call cost,
+        # not arithmetic, is the price (this was 2/3 of an env step).
         idx = self._faces(ox, oy)
         wx = self._a[idx, 0] - ox
         wy = self._a[idx, 1] - oy
         ex, ey = self._e[idx, 0], self._e[idx, 1]
-        denom = dx[:, None] * ey[None, :] - dy[:, None] * ex[None, :]  # (N, M)
         with np.errstate(divide="ignore", invalid="ignore"):
-            inv = 1.0 / denom
-            t = (wx * ey - wy * ex)[None, :] * inv
-            s = (wx[None, :] * dy[:, None] - wy[None, :] * dx[:, None]) * inv
-        ok = (t >= 0.0) & (s >= 0.0) & (s <= 1.0) & np.isfinite(t)
-        if ok.any():
-            best = np.minimum(best, np.where(ok, t, np.inf).min(axis=1))
+            t = np.multiply.outer(dx, ey)
+            t -= np.multiply.outer(dy, ex)
+            np.reciprocal(t, out=t)  # 1 / (d × e)
+            s = np.multiply.outer(dy, wx)
+            s -= np.multiply.outer(dx, wy)
+            s *= t
+            t *= wx * ey - wy * ex
+            # d × e = 0 (parallel) gives s = ±inf or NaN, which the s tests reject
+            miss = s < 0.0
+            miss |= s > 1.0
+            miss |= t < 0.0
+        t[miss] = np.inf
+        best = t.min(axis=1) if t.shape[1] else np.full(angles.shape, np.inf)
 
         # Ray–circle: |o + t d − c|² = r²  ⇒  t = −b − √(b² − k), b = d·(o − c), k = |o − c|² − r².
         if self._r2.size:
             qx = ox - self._c[:, 0]
             qy = oy - self._c[:, 1]
             k = qx * qx + qy * qy - self._r2  # (C,)
-            b = dx[:, None] * qx[None, :] + dy[:, None] * qy[None, :]  # (N, C)
-            disc = b * b - k[None, :]
+            b = np.multiply.outer(dx, qx)
+            b += np.multiply.outer(dy, qy)  # (N, C)
+            disc = b * b
+            disc -= k
             with np.errstate(invalid="ignore"):
-                tc = -b - np.sqrt(disc)
+                tc = np.sqrt(disc)
+            tc += b
+            np.negative(tc, out=tc)
             # An origin inside a circle sees its surface at distance 0 (it is in collision).
-            tc = np.where(k[None, :] <= 0.0, 0.0, tc)
-            okc = (disc >= 0.0) & (tc >= 0.0)
-            if okc.any():
-                best = np.minimum(best, np.where(okc, tc, np.inf).min(axis=1))
+            inside = k <= 0.0
+            if inside.any():
+                tc[:, inside] = 0.0
+            missc = ~(disc >= 0.0)
+            missc |= tc < 0.0
+            tc[missc] = np.inf
+            np.minimum(best, tc.min(axis=1), out=best)
 
         hit = best <= range_max
         return np.where(hit, best, range_max), hit
