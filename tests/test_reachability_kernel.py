@@ -206,6 +206,10 @@ def test_windowed_kernel_matches_numpy_reference(dyn, rest, v_axis):
                     ref[win] = _numpy_substep(ref, l_np, dyn, grid, dt, fields)[win]
                 h, w, delta = k(jnp.asarray(h0), ell[0], i0, j0, dt, n, ell[1])
                 assert np.max(np.abs(np.asarray(h) - ref)) < 2e-5, (window, i0, j0, n)
+                # the lean variant (no window copy, no Δ) updates h identically
+                h_lean, none, none2 = k(jnp.asarray(h0), ell[0], i0, j0, dt, n, ell[1], lean=True)
+                assert none is None and none2 is None
+                np.testing.assert_array_equal(np.asarray(h_lean), np.asarray(h))
                 assert np.max(np.abs(np.asarray(w) - ref[win])) < 2e-5
                 assert abs(float(delta) - np.max(np.abs(ref[win] - prev[win]))) < 2e-5
 

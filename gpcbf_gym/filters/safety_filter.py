@@ -165,8 +165,8 @@ class SafetyFilter:
             self._converge_initial(state)
         else:
             self.barrier.refine(center=np.asarray(state))
-        if hasattr(self.barrier, "warm_up"):
-            self.barrier.warm_up()  # compile the scheduled refine now, not mid-episode
+        if hasattr(self.barrier, "warm_up"):  # compile the scheduled refine now, not mid-episode
+            self.barrier.warm_up(lean=self.schedule.async_refine)
         self.refine_time_s += time.perf_counter() - t0
         self.refine_updates += 1
         self._safe_fraction = float(self.barrier.safe_fraction())
@@ -350,6 +350,9 @@ class ThreadedScheduler:
             return
         self._stop.clear()
         f = self.filter
+        warm_up = getattr(f.barrier, "warm_up", None)
+        if warm_up is not None and getattr(f.barrier, "_l_dev", None) is not None:
+            warm_up(lean=False)  # the refine loop waits for its updates: that variant
 
         def do_map(state, scan):
             f.update_map(state, scan)

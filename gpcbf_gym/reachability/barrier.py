@@ -207,8 +207,8 @@ class RefinedBarrier:
         kernel = self._kernel_window
         (i0, j0), = self._origins(center, False)
         n = int(n_steps or self.config.substeps_per_update)
-        self._h, window, _ = kernel(self._h, self._l_dev, i0, j0, self.dt, n, self._l_state)
-        self._pending = (kernel, i0, j0, window)
+        self._h, _, _ = kernel(self._h, self._l_dev, i0, j0, self.dt, n, self._l_state, lean=True)
+        self._pending = (kernel, i0, j0)
 
     def publish(self) -> bool:
         """Make the pending :meth:`refine_async` update visible to lookups (blocks until it is
@@ -216,7 +216,12 @@ class RefinedBarrier:
         pending, self._pending = self._pending, None
         if pending is None:
             return False
-        self._write_back(*pending)
+        kernel, i0, j0 = pending
+        i0, j0 = kernel.origin(i0, j0)
+        # Nothing has touched the device h since the dispatch (every other writer publishes
+        # first), so its window is the update's. np.asarray of a CPU array is a view, not a
+        # copy; it is dropped before the next kernel call donates h.
+        self._write_back(kernel, i0, j0, np.asarray(self._h)[i0:i0 + kernel.window[0], j0:j0 + kernel.window[1]])
         return True
 
     @property
@@ -224,21 +229,22 @@ class RefinedBarrier:
         """Whether a dispatched refine update is not published yet."""
         return self._pending is not None
 
-    def warm_up(self) -> None:
-        """Compile the windowed refine now (once per process and grid), on scratch data.
+    def warm_up(self, lean: bool = True) -> None:
+        """Compile the windowed refine now (once per process, grid and variant), on scratch data.
 
         The first scheduled refine would otherwise compile it in the middle of an episode (a
         2-3 s stall of the refine loop; in simulation time, of the whole episode). h and ℓ are
-        untouched.
+        untouched. ``lean``: the variant :meth:`refine_async` uses; else the one of :meth:`refine`.
         """
         self._require_constraint()
         kernel = self._kernel_window
-        if getattr(kernel, "warmed", False):
+        warmed = kernel.__dict__.setdefault("warmed", set())
+        if lean in warmed:
             return
         scratch = jnp.zeros(self.grid.shape, jnp.float32)
-        out = kernel(scratch, jnp.zeros_like(self._l_dev), 0, 0, self.dt, 1, self._l_state)
-        out[2].block_until_ready()
-        kernel.warmed = True
+        out = kernel(scratch, jnp.zeros_like(self._l_dev), 0, 0, self.dt, 1, self._l_state, lean=lean)
+        out[0].block_until_ready()
+        warmed.add(lean)
 
     def converge(self, eps: Optional[float] = None, max_iterations: Optional[int] = None,
                  center: Optional[Sequence[float]] = None, full: bool = True) -> tuple[int, bool]:
@@ -318,6 +324,7 @@ class RefinedBarrier:
         return [self._kernel_window.origin(i0 + a * wx, j0 + b * wy) for a in range(ni) for b in range(nj)]
 
     def _write_back(self, kernel, i0, j0, window) -> None:
+        """Copy a refined window into the host mirror (under the publish lock)."""
         i0, j0 = kernel.origin(i0, j0)
         wx, wy = kernel.window
         new = np.asarray(window)

@@ -419,7 +419,7 @@ class RefineKernel:
         def l_internal(l):
             return to_int(l, 0, 0)
 
-        def run(h, A, B, l, l_state, i0, j0, dt, n_steps, l_ready):
+        def run(h, A, B, l, l_state, i0, j0, dt, n_steps, l_ready, lean):
             i0 = jnp.clip(i0, 0, nx - wx)
             j0 = jnp.clip(j0, 0, ny - wy)
             start = (i0, j0) + (0,) * m
@@ -477,12 +477,15 @@ class RefineKernel:
             # The last substep's change, either parity. Over the whole buffers: their padding is
             # equal (zeros as allocated, the same halo, pad columns copied through), so it adds
             # nothing — and reducing the buffers as they are avoids materialising two interiors.
-            delta = jnp.max(jnp.abs(A - B))
+            delta = None if lean else jnp.max(jnp.abs(A - B))
             new = jnp.transpose(jnp.where(odd, interior(B), interior(A)), inv)
             h = jax.lax.dynamic_update_slice(h, new, start)
-            return h, (None if full else new), delta, A.reshape(padded), B.reshape(padded)
+            # lean: h only. The separate window output is a transposed copy of ~40 % of an update's
+            # fixed cost; a caller can read the window from h before its next call instead.
+            window = None if (full or lean) else new
+            return h, window, delta, A.reshape(padded), B.reshape(padded)
 
-        self._run = jax.jit(run, donate_argnums=(0, 1, 2), static_argnums=(9,))
+        self._run = jax.jit(run, donate_argnums=(0, 1, 2), static_argnums=(9, 10))
         self._l_internal = jax.jit(l_internal)
 
     def origin(self, i0: int, j0: int) -> tuple[int, int]:
@@ -490,7 +493,9 @@ class RefineKernel:
         nx, ny = self.grid.shape[:2]
         return int(np.clip(i0, 0, nx - self.window[0])), int(np.clip(j0, 0, ny - self.window[1]))
 
-    def __call__(self, h, l, i0: int, j0: int, dt: float, n_steps: int, l_state=None):
+    def __call__(self, h, l, i0: int, j0: int, dt: float, n_steps: int, l_state=None, lean: bool = False):
+        """See the class docstring. ``lean=True`` returns ``(h, None, None)``: no window copy and
+        no max |Δh| (a separately compiled variant, for callers that read the window from h)."""
         if n_steps < 1:
             raise ValueError("n_steps must be >= 1")
         i0, j0 = self.origin(i0, j0)
@@ -510,10 +515,12 @@ class RefineKernel:
         if bufs is None:
             bufs = (jnp.zeros(self._buffer_shape, jnp.float32), jnp.zeros(self._buffer_shape, jnp.float32))
         h, new, delta, A, B = self._run(h, bufs[0], bufs[1], l, l_state, np.int32(i0), np.int32(j0),
-                                        np.float32(dt), np.int32(n_steps), l_ready)
+                                        np.float32(dt), np.int32(n_steps), l_ready, bool(lean))
         with self._lock:
             if not self._spare and self._may_keep():
                 self._spare.append((A, B))
+        if lean:
+            return h, None, None
         return h, (h if new is None else new), delta
 
     def _may_keep(self) -> bool:
