@@ -350,9 +350,8 @@ class ThreadedScheduler:
             return
         self._stop.clear()
         f = self.filter
-        warm_up = getattr(f.barrier, "warm_up", None)
-        if warm_up is not None and getattr(f.barrier, "_l_dev", None) is not None:
-            warm_up(lean=False)  # the refine loop waits for its updates: that variant
+        if hasattr(f.barrier, "warm_up"):
+            f.barrier.warm_up(lean=False)  # the refine loop waits for its updates: that variant
 
         def do_map(state, scan):
             f.update_map(state, scan)

@@ -235,8 +235,10 @@ class RefinedBarrier:
         The first scheduled refine would otherwise compile it in the middle of an episode (a
         2-3 s stall of the refine loop; in simulation time, of the whole episode). h and ℓ are
         untouched. ``lean``: the variant :meth:`refine_async` uses; else the one of :meth:`refine`.
+        A no-op before the first ``set_constraint`` (the kernel's shapes need ℓ).
         """
-        self._require_constraint()
+        if self._l_dev is None:
+            return
         kernel = self._kernel_window
         warmed = kernel.__dict__.setdefault("warmed", set())
         if lean in warmed:
