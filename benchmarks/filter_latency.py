@@ -7,15 +7,15 @@ Runs a GP-CBF-filtered PD episode on SimpleNav (paper preset) and reports the wa
   (its final value function): what one filter call costs. The target (median ≤ 50 µs) is
   judged on this.
 - ``in_loop``: the same calls as timed inside the episode, each right after an env step (and,
-  every 4th / 13th step, a map / refine update). The same code then runs ~2× slower: the env
-  step evicts its code and data from the caches (measured: ~70 µs median with mapping and
-  refinement switched off, ~200-300 µs on the step right after a map or refine update).
-  Reported so nobody mistakes one for the other.
+  every 4th / 13th step, a map / refine update). The same code then runs 2–3× slower: the env
+  step evicts its code and data from the caches (``--no-updates`` shows that alone), and the
+  call right after a map or refine update is slower again (split out in the JSON). Reported so
+  nobody mistakes one for the other.
 
 Each is split into the steps where the nominal input was already safe and those where the QP
 was solved. Prints one JSON object as its last line.
 
-    python benchmarks/filter_latency.py [--seconds 30] [--resolution 0.1]
+    python benchmarks/filter_latency.py [--seconds 30] [--resolution 0.1] [--no-updates]
 """
 from __future__ import annotations
 
@@ -52,22 +52,33 @@ def main() -> None:
     ap.add_argument("--resolution", type=float, default=0.1)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--repeats", type=int, default=3, help="passes of the isolated replay")
+    ap.add_argument("--no-updates", action="store_true",
+                    help="map and refine only at reset (the in-loop number then shows the env step's effect alone)")
     args = ap.parse_args()
-    env = GPCBF(gym.make("gpcbf_gym/SimpleNav-v0"), map_resolution=args.resolution)
+    rates = dict(map_hz=1e-6, refine_hz=1e-6) if args.no_updates else {}
+    env = GPCBF(gym.make("gpcbf_gym/SimpleNav-v0"), map_resolution=args.resolution, **rates)
     sf = env.safety_filter
     pd = PDController(env)
     obs, info = env.reset(seed=args.seed)
-    base = env.unwrapped
-    times, statuses, calls = [], [], []
-    for _ in range(int(args.seconds / base.dt)):
-        action = pd(obs, info)
-        calls.append((np.array(info["state"]), np.asarray(base.action_to_control(np.clip(action, -1, 1)), float)))
-        obs, _, term, trunc, info = env.step(action)
-        times.append(info["safety_filter"]["filter_time_s"])
-        statuses.append(info["safety_filter"]["status"])
+    times, statuses, calls, after_update = [], [], [], []
+    counts = None  # the filter's update counters as its previous call saw them
+    for _ in range(int(args.seconds / env.unwrapped.dt)):
+        state = np.array(info["state"])  # what the wrapper filters the next action with
+        obs, _, term, trunc, info = env.step(pd(obs, info))
+        rec = info["safety_filter"]
+        calls.append((state, np.asarray(rec["u_nom"], float)))
+        times.append(rec["filter_time_s"])
+        statuses.append(rec["status"])
+        # the counters moved since the previous call: a map/refine update ran just before this one
+        seen = (rec["map_updates"], rec["refine_updates"])
+        after_update.append(counts is not None and seen != counts)
+        counts = seen
         if term or trunc:
             break
     in_loop = _summary(times, statuses)
+    t_us, after = np.asarray(times) * 1e6, np.asarray(after_update)
+    in_loop["median_us_right_after_an_update"] = float(np.median(t_us[after])) if after.any() else None
+    in_loop["median_us_other_steps"] = float(np.median(t_us[~after]))
     iso_t, iso_s = [], []
     for _ in range(args.repeats):
         for state, u_nom in calls:

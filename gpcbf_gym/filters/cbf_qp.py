@@ -122,8 +122,9 @@ class CBFQP:
             warm_starting=True,
         )
         self._devnull = os.open(os.devnull, os.O_WRONLY)
-        self._lo_list = [float(v) for v in self.u_lo]
-        self._hi_list = [float(v) for v in self.u_hi]
+        #: the input box as Python floats (the 40 Hz code works on floats, not 2-vectors)
+        self.lo_list = [float(v) for v in self.u_lo]
+        self.hi_list = [float(v) for v in self.u_hi]
         self._q = np.zeros(p)
         self._q_scale = -2.0 * self.weights
         # The osqp package's OSQP class wraps a pybind11 solver object; its update()/solve() add
@@ -156,7 +157,7 @@ class CBFQP:
     def _best(self, lg: list) -> list:
         tol = 1e-9 * max(abs(g) for g in lg)
         return [hi if g > tol else (lo if g < -tol else 0.5 * (lo + hi))
-                for g, lo, hi in zip(lg, self._lo_list, self._hi_list)]
+                for g, lo, hi in zip(lg, self.lo_list, self.hi_list)]
 
     def solve(self, h: float, lf: float, lg, u_nom) -> QPResult:
         """Filter ``u_nom`` (physical units, assumed finite; clipped into the box first).
@@ -171,7 +172,7 @@ class CBFQP:
         """
         t0 = time.perf_counter()
         lg = self._floats(lg)
-        lo_l, hi_l = self._lo_list, self._hi_list
+        lo_l, hi_l = self.lo_list, self.hi_list
         u_nom = [lo if u < lo else (hi if u > hi else u) for u, lo, hi in zip(self._floats(u_nom), lo_l, hi_l)]
         b = -(float(lf) + self.config.gamma * float(h))  # need lg·u ≥ b
 

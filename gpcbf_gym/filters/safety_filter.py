@@ -133,9 +133,6 @@ class SafetyFilter:
         self.config = filter_config
         self.schedule = scheduler_config
         self.qp = CBFQP(dynamics.u_lo, dynamics.u_hi, filter_config)
-        self._u_lo, self._u_hi = dynamics.u_lo, dynamics.u_hi
-        self._lo_list = [float(v) for v in self._u_lo]
-        self._hi_list = [float(v) for v in self._u_hi]
         # Serializes map and refine updates when they run in background threads (the barrier's
         # own publish lock keeps lookups consistent with a concurrent refine).
         self._model_lock = threading.RLock()
@@ -261,9 +258,9 @@ class SafetyFilter:
         t_start = time.perf_counter()
         state = np.asarray(state, dtype=float)
         u_nom = np.asarray(u_nom, dtype=float).reshape(-1)
-        lo, hi = self._lo_list, self._hi_list
-        if u_nom.shape != self._u_lo.shape:
-            raise ValueError(f"u_nom must have shape {self._u_lo.shape}, got {u_nom.shape}")
+        lo, hi = self.qp.lo_list, self.qp.hi_list
+        if u_nom.shape != (len(lo),):
+            raise ValueError(f"u_nom must have shape {(len(lo),)}, got {u_nom.shape}")
         if not all(map(math.isfinite, state.tolist())):
             raise ValueError(f"state must be finite, got {state}")
         h, grad = self.barrier.value_and_grad(state)

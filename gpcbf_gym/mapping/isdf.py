@@ -25,7 +25,7 @@ All shapes are fixed (the buffer is padded with a validity mask, rays are drawn 
 ``jax.random.categorical`` over it), so the training step compiles once per mapper geometry.
 
 Map: ℓ_sdf = min(f, distance_cap) − robot_radius on the grid nodes any beam has passed through
-(:func:`~gpcbf_gym.mapping.occupancy.observed_nodes`), and −distance_cap − robot_radius on
+(:func:`~gpcbf_gym.mapping.occupancy.observe_beams`), and −distance_cap − robot_radius on
 unobserved nodes, like the other mappers. There is no confidence bound: early in learning the
 field is wrong in places, which is the failure the paper reports for this baseline.
 """
@@ -42,7 +42,7 @@ import numpy as np
 from ..grid2d import Grid2D
 from ..worlds.world import JACKAL_RADIUS
 from .base import MapUpdate, bilinear, changed_box
-from .occupancy import observed_nodes, trace_beams
+from .occupancy import observe_beams, trace_beams
 
 __all__ = ["ISDFConfig", "ISDFMapper"]
 
@@ -201,11 +201,10 @@ class ISDFMapper:
         n_drop = n - len(r)
         if len(r) == 0:
             return MapUpdate(None, n, n_drop, int(self._buf["hit"].sum()), time.perf_counter() - t0)
-        cap_r = np.inf if c.max_range_used is None else c.max_range_used
-        hit = hit & (r <= cap_r)
-        r = np.where(hit, r, np.minimum(r, cap_r))
-        obs = observed_nodes(self.grid, origin, dirs, np.where(hit, np.maximum(r - 0.5 * max(self.grid.spacing), 0.0), r))
+        hit, obs = observe_beams(self.grid, origin, dirs, r, hit, c.max_range_used)
         self.observed.flat[obs] = True
+        if c.max_range_used is not None:  # beams beyond it are free space up to it (used hits are nearer)
+            r = np.minimum(r, c.max_range_used)
         if len(r) > c.max_beams:
             keep = np.linspace(0, len(r) - 1, c.max_beams).round().astype(int)
             dirs, r, hit = dirs[keep], r[keep], hit[keep]

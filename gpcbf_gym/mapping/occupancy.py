@@ -15,7 +15,7 @@ than the obstacles' outline — which is exactly the failure the paper reports f
 Like the GP-SDF mapper, unobserved space is unsafe.
 
 ``trace_beams`` (scan → world-frame origin, unit directions, ranges, hit mask) and
-``observed_nodes`` (the nodes a set of beams passes through) are shared with the iSDF mapper.
+``observe_beams`` (which hits count, and the nodes the beams pass through) are shared with the iSDF mapper.
 """
 from __future__ import annotations
 
@@ -29,7 +29,7 @@ from ..grid2d import Grid2D
 from ..worlds.world import JACKAL_RADIUS
 from .base import MapUpdate, ScanError, bilinear, changed_box, parse_scan
 
-__all__ = ["OccupancyConfig", "OccupancyMapper", "trace_beams", "observed_nodes", "bilinear"]
+__all__ = ["OccupancyConfig", "OccupancyMapper", "trace_beams", "observed_nodes", "observe_beams", "bilinear"]
 
 
 def trace_beams(scan: dict, state: np.ndarray | None = None) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -72,6 +72,22 @@ def observed_nodes(grid: Grid2D, origin: np.ndarray, dirs: np.ndarray, free_end:
     inside = np.all((pts >= lo - 1e-9) & (pts <= hi + 1e-9), axis=1)
     ij = grid.index_of(pts[inside])
     return np.unique(ij[:, 0] * grid.shape[1] + ij[:, 1])
+
+
+def observe_beams(grid: Grid2D, origin: np.ndarray, dirs: np.ndarray, r: np.ndarray, hit: np.ndarray,
+                  max_range_used: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """The free evidence of a scan: which hits are used, and the grid nodes the beams observe.
+
+    A hit farther than ``max_range_used`` is not used; its beam (like one without a return) is
+    free space up to ``max_range_used``. A used hit's beam is free up to half a cell short of it,
+    so the node holding the hit is not marked free by its own beam.
+
+    :returns: ``(used_hit (k,), flat indices of the observed nodes)``.
+    """
+    cap_r = np.inf if max_range_used is None else max_range_used
+    used = hit & (r <= cap_r)
+    free_end = np.where(used, np.maximum(r - 0.5 * max(grid.spacing), 0.0), np.minimum(r, cap_r))
+    return used, observed_nodes(grid, origin, dirs, free_end)
 
 
 @dataclass(frozen=True)
@@ -133,12 +149,7 @@ class OccupancyMapper:
         n_drop = n - len(r)
         if len(r) == 0:
             return MapUpdate(None, n, n_drop, int(self.occupied.sum()), time.perf_counter() - t0)
-        cap_r = np.inf if c.max_range_used is None else c.max_range_used
-        use_hit = hit & (r <= cap_r)
-        # the node holding the hit must not be marked free by its own beam: stop half a cell short
-        half = 0.5 * max(self.grid.spacing)
-        free_end = np.where(use_hit, np.maximum(r - half, 0.0), np.minimum(r, cap_r))
-        obs = observed_nodes(self.grid, origin, dirs, free_end)
+        use_hit, obs = observe_beams(self.grid, origin, dirs, r, hit, c.max_range_used)
         self.observed.flat[obs] = True
         pts = origin + r[use_hit, None] * dirs[use_hit]
         lo, hi = np.asarray(self.grid.lo), np.asarray(self.grid.hi)

@@ -237,16 +237,8 @@ class RefinedBarrier:
         untouched. ``lean``: the variant :meth:`refine_async` uses; else the one of :meth:`refine`.
         A no-op before the first ``set_constraint`` (the kernel's shapes need ℓ).
         """
-        if self._l_dev is None:
-            return
-        kernel = self._kernel_window
-        warmed = kernel.__dict__.setdefault("warmed", set())
-        if lean in warmed:
-            return
-        scratch = jnp.zeros(self.grid.shape, jnp.float32)
-        out = kernel(scratch, jnp.zeros_like(self._l_dev), 0, 0, self.dt, 1, self._l_state, lean=lean)
-        out[0].block_until_ready()
-        warmed.add(lean)
+        if self._l_dev is not None:
+            self._kernel_window.warm_up(self._l_dev, self._l_state, lean=lean)
 
     def converge(self, eps: Optional[float] = None, max_iterations: Optional[int] = None,
                  center: Optional[Sequence[float]] = None, full: bool = True) -> tuple[int, bool]:

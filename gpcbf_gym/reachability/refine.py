@@ -414,6 +414,7 @@ class RefineKernel:
         self._spare: list = []  # persistent ping-pong buffers, donated through each call
         self._lock = threading.Lock()
         self._kept = False
+        self._warmed: set = set()  # (lean, ℓ shape, l_state shape) variants compiled by warm_up
         self._l_cache = None  # (ℓ as given, ℓ in the internal layout) for a full-size ℓ
 
         def l_internal(l):
@@ -487,6 +488,17 @@ class RefineKernel:
 
         self._run = jax.jit(run, donate_argnums=(0, 1, 2), static_argnums=(9, 10))
         self._l_internal = jax.jit(l_internal)
+
+    def warm_up(self, l, l_state=None, lean: bool = False) -> None:
+        """Compile the variant for ℓ / l_state of these shapes now, on scratch data (once each):
+        a first call in the middle of an episode would otherwise stall 2-3 s compiling it."""
+        key = (bool(lean), tuple(np.shape(l)), None if l_state is None else tuple(np.shape(l_state)))
+        if key in self._warmed:
+            return
+        scratch = jnp.zeros(self.grid.shape, jnp.float32)
+        zeros = lambda x: None if x is None else jnp.zeros(np.shape(x), jnp.float32)  # noqa: E731
+        self(scratch, zeros(l), 0, 0, self.dt_max, 1, zeros(l_state), lean=lean)[0].block_until_ready()
+        self._warmed.add(key)
 
     def origin(self, i0: int, j0: int) -> tuple[int, int]:
         """The window origin actually used (clamped into the grid)."""
