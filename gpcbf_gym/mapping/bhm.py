@@ -139,20 +139,19 @@ def bhm_update(
     y = np.asarray(occupied, dtype=float)
     S, F = idx.shape
     N = state.mean.size
-    kept = phi > 1e-6  # the truncation: a hinge is touched iff some φ > 1e-6 (φ ≥ 0)
-    # Φ as a sparse (S, N) matrix over the WHOLE lattice: untouched hinges have zero rows in Φᵀ,
-    # so CG leaves them at the prior exactly, and no re-indexing (np.unique) is needed.
-    # Built directly in CSR form: rows come in order, and a sample's kept hinges are distinct
-    # (features clipped at the lattice edge have φ = 0 and are dropped), so there are no
-    # duplicates to sum (this skips scipy's COO → CSR sort). Φᵀ is the CSC view of the same
-    # arrays (no transposed copy); Φ∘Φ shares the index arrays.
-    keep = kept.ravel()
-    cols = idx.ravel()[keep]
+    # Φ as a sparse (S, N) CSR matrix over the WHOLE lattice, F = support² entries per row:
+    # untouched hinges have zero rows in Φᵀ, so CG leaves them at the prior exactly, and no
+    # re-indexing is needed. The truncation (φ ≤ 1e-6 dropped) is done by zeroing, not by
+    # compressing: an explicit zero adds nothing to a mat-vec's sums, and the fixed row length
+    # skips the boolean compress of the index and value arrays (features clipped at the
+    # lattice edge share the edge index with value 0: duplicates that the mat-vecs just add).
+    # Φᵀ is the CSC view of the same arrays (no transposed copy); Φ∘Φ shares the index arrays.
+    cols = idx.reshape(-1)
     if cols.dtype != np.int32:
         cols = cols.astype(np.int32)
-    vals = np.asarray(phi, dtype=float).ravel()[keep]
-    indptr = np.zeros(S + 1, dtype=np.int32)
-    np.cumsum(np.count_nonzero(kept, axis=1), out=indptr[1:])
+    vals = np.asarray(phi, dtype=float).reshape(-1)
+    vals = np.where(vals > 1e-6, vals, 0.0)
+    indptr = np.arange(0, S * F + 1, F, dtype=np.int32)
     Phi = sp.csr_matrix((vals, cols, indptr), shape=(S, N))
     Phi2 = sp.csr_matrix((vals * vals, cols, indptr), shape=(S, N))
     PhiT = Phi.T
