@@ -5,7 +5,8 @@ refinement and the per-step filter.
 The paper's rates (section V-A): 40 Hz control, refinement at ~3 Hz, the GP-SDF map at 10 Hz in
 SimpleNav and 2 Hz in the Warehouse: the per-env presets of ``gpcbf-gym bench``
 (``ENV_PRESETS``). ``--map-hz`` overrides them for every env; ``--sync-refine`` uses each refine
-update at once instead of from the next refine tick (``async_refine=False``).
+update at once instead of from the next refine tick (``async_refine=False``); ``--sync-map``
+hands each scan's map to the barrier at once instead of at the next map tick (``async_map=False``).
 
 Targets: ≥ 20× real time in SimpleNav, ≥ 10× in Warehouse (the paper ran at 1× on an i7 + GPU).
 Prints one JSON object as its last line.
@@ -28,14 +29,15 @@ from gpcbf_gym.wrappers import GPCBF
 
 
 def run(env_id: str, seconds: float, resolution: float, seed: int, map_hz: float | None = None,
-        async_refine: bool = True) -> dict:
+        async_refine: bool = True, async_map: bool = True) -> dict:
     base = gym.make(env_id)
-    config = dict(ENV_PRESETS.get(base.unwrapped.world.name, {}), async_refine=async_refine)
+    config = dict(ENV_PRESETS.get(base.unwrapped.world.name, {}), async_refine=async_refine, async_map=async_map)
     if map_hz is not None:
         config["map_hz"] = map_hz
     env = GPCBF(base, map_resolution=resolution, **config)
     sched = env.safety_filter.schedule
-    rates = {"map_hz": sched.map_hz, "refine_hz": sched.refine_hz, "async_refine": sched.async_refine}
+    rates = {"map_hz": sched.map_hz, "refine_hz": sched.refine_hz, "async_refine": sched.async_refine,
+             "async_map": sched.async_map}
     pd = PDController(env)
     t0 = time.perf_counter()
     obs, info = env.reset(seed=seed)
@@ -91,8 +93,11 @@ def main() -> None:
     ap.add_argument("--map-hz", type=float, default=None, help="map rate for every env (default: the paper's)")
     ap.add_argument("--sync-refine", action="store_true",
                     help="use each refine update at once (async_refine=False) instead of from the next refine tick")
+    ap.add_argument("--sync-map", action="store_true",
+                    help="hand each scan's map to the barrier at once (async_map=False) instead of at the next map tick")
     args = ap.parse_args()
-    results = [run(e, args.seconds, args.resolution, args.seed, args.map_hz, not args.sync_refine) for e in args.envs]
+    results = [run(e, args.seconds, args.resolution, args.seed, args.map_hz, not args.sync_refine, not args.sync_map)
+               for e in args.envs]
     for r in results:
         print(f"{r['env']} (map {r['map_hz']:g} Hz, refine {r['refine_hz']:g} Hz): {r['realtime_factor']:.1f}x real time "
               f"(map {r['map_s']:.1f}s, refine {r['refine_s']:.1f}s, filter {r['filter_s']:.2f}s, "

@@ -12,6 +12,7 @@ import gymnasium as gym
 
 import gpcbf_gym  # noqa: F401  (registers the envs)
 from gpcbf_gym.baselines import PDController
+from gpcbf_gym.mapping import GPSDFMapper
 from gpcbf_gym.wrappers import GPCBF
 
 FAST = dict(map_resolution=0.2, n_theta=16)
@@ -144,6 +145,32 @@ def test_refine_update_is_used_from_the_next_refine_tick():
                 assert not np.array_equal(used[k], made[k])
             else:
                 np.testing.assert_array_equal(used[k], made[k])
+        env.close()
+
+
+def test_map_update_reaches_the_barrier_at_the_next_map_tick():
+    """async_map (the default): the ℓ the barrier holds after map tick k is the map of the scan
+    of tick k − 1, as built by an independent mapper fed the same scans one by one; with
+    async_map=False it is the map of tick k's scan."""
+    for lag in (True, False):
+        env = make(async_map=lag)
+        sf = env.safety_filter
+        obs, info = env.reset(seed=3)
+        m = sf.mapper
+        ref = GPSDFMapper(m.grid, m.config, robot_radius=m.robot_radius)
+        ref.update(info["scan"], info["state"])
+        maps = [ref.sdf.astype(np.float32)]
+        pd = PDController(env)
+        n_map = sf.map_updates
+        for _ in range(60):
+            obs, _, _, _, info = env.step(pd(obs, info))
+            if sf.map_updates != n_map:
+                n_map = sf.map_updates
+                ref.update(info["scan"], info["state"])
+                maps.append(ref.sdf.astype(np.float32))
+                assert m.pending == lag
+                np.testing.assert_array_equal(sf.barrier._l_sdf, maps[-2] if lag else maps[-1])
+        assert len(maps) >= 10 and not np.array_equal(maps[-1], maps[-2])
         env.close()
 
 

@@ -198,3 +198,28 @@ def test_max_range_used_limits_evidence():
     assert np.sum(full.sdf >= 0) > np.sum(m.sdf >= 0)
     with pytest.raises(ValueError, match="max_range_used"):
         GPSDFConfig.paper(max_range_used=0.0)
+
+
+def test_begin_update_then_flush_is_update():
+    """The two halves of an update (the pipelined map of the scheduler) give bit for bit what
+    ``update`` gives, ``sdf`` completes a pending update, and ``reset`` drops one."""
+    poses = path_poses(WORLD, TOUR[:3], 1.0)[:8]
+    scans = [make_scan(WORLD, p, noise_std=0.05, rng=np.random.default_rng(k)) for k, p in enumerate(poses)]
+    ref, split = GPSDFMapper(GRID), GPSDFMapper(GRID)
+    for p, scan in zip(poses, scans):
+        before = split._sdf.copy()
+        u_ref = ref.update(scan, np.r_[p, 0.0])
+        split.begin_update(scan, np.r_[p, 0.0])
+        assert split.pending
+        np.testing.assert_array_equal(split._sdf, before)  # nothing combined yet
+        u = split.flush()
+        assert not split.pending and split.flush() is None
+        np.testing.assert_array_equal(split.sdf, ref.sdf)
+        assert (u.dirty, u.n_surface_points, u.n_refit) == (u_ref.dirty, u_ref.n_surface_points, u_ref.n_refit)
+    split.begin_update(scans[0], np.r_[poses[0], 0.0])
+    ref.update(scans[0], np.r_[poses[0], 0.0])
+    np.testing.assert_array_equal(split.sdf, ref.sdf)  # the property flushes
+    split.begin_update(scans[1], np.r_[poses[1], 0.0])
+    split.reset()
+    assert not split.pending and split.flush() is None
+    assert np.all(split.sdf < 0)

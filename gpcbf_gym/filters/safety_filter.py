@@ -60,6 +60,12 @@ class SchedulerConfig:
         env steps and the mapper work. Both the old and the new h are valid CBVFs (Lemma 3), so
         the lag costs conservatism, not safety. False: each update is used from the step it is
         made in. The threaded (wall-clock) mode always waits for its updates.
+    :param async_map: the same for the map, with a mapper that has ``begin_update``/``flush``
+        (GP-SDF): a scan mapped at map tick t reaches the barrier at the next map tick,
+        t + 1/map_hz, so the mapper's GP kernels run in the background while the env steps.
+        Deterministic for the same reason; the older ℓ is a valid lower bound too (it is built
+        from less data), so this also costs conservatism, not safety. The reset's first scan
+        and the threaded mode are always mapped at once.
     """
 
     map_hz: float = 10.0
@@ -67,6 +73,7 @@ class SchedulerConfig:
     converge_at_reset: bool = True
     converge_margin_m: float = 1.0
     async_refine: bool = True
+    async_map: bool = True
 
     def __post_init__(self) -> None:
         if not (self.map_hz > 0 and self.refine_hz > 0):
@@ -156,7 +163,7 @@ class SafetyFilter:
             self.mapper.reset()
         if hasattr(self.barrier, "reset"):
             self.barrier.reset()
-        self.update_map(state, scan)
+        self.update_map(state, scan, pipelined=False)
         t0 = time.perf_counter()
         if self.schedule.converge_at_reset:
             self._converge_initial(state)
@@ -195,20 +202,38 @@ class SafetyFilter:
         box = (g.lo[0] + i0 * dx - margin, g.lo[1] + j0 * dy - margin, g.lo[0] + i1 * dx + margin, g.lo[1] + j1 * dy + margin)
         converge_region(box)
 
-    def update_map(self, state: np.ndarray, scan: Optional[dict]) -> None:
-        """One mapper update, then hand the new ℓ_sdf to the barrier (not yet refined)."""
+    def update_map(self, state: np.ndarray, scan: Optional[dict], pipelined: Optional[bool] = None) -> None:
+        """One mapper update, then hand the new ℓ_sdf to the barrier (not yet refined).
+
+        :param pipelined: begin mapping the scan and hand the barrier the PREVIOUS scan's
+            completed map (``async_map``, the default in simulation time; needs a mapper with
+            ``begin_update``/``flush``), or map the scan and hand over its map now.
+        """
         if self.mapper is None or scan is None:
             return
+        use_async = ((self.schedule.async_map if pipelined is None else pipelined)
+                     and hasattr(self.mapper, "begin_update") and self.map_updates > 0)
         with self._model_lock:
             t0 = time.perf_counter()
-            upd = self.mapper.update(scan, np.asarray(state))
-            self.last_map_update = upd
-            dirty = getattr(upd, "dirty", None)
-            if dirty is not None or self.map_updates == 0:
-                sdf = self.mapper.sdf() if callable(self.mapper.sdf) else self.mapper.sdf
-                self.barrier.set_constraint(sdf, self._dirty_metres(dirty))
+            if use_async:
+                # the hand-over reads sdf, so it comes before the next scan is begun
+                self._hand_over(self.mapper.flush(), first=False)
+                self.mapper.begin_update(scan, np.asarray(state))
+            else:
+                self._hand_over(self.mapper.update(scan, np.asarray(state)), first=self.map_updates == 0)
             self.map_time_s += time.perf_counter() - t0
             self.map_updates += 1
+
+    def _hand_over(self, upd, first: bool) -> None:
+        """Give the barrier the mapper's ℓ_sdf after the update ``upd`` (None: none completed)
+        if it changed, or if it is the first (the barrier needs one, changed or not)."""
+        if upd is None:
+            return
+        self.last_map_update = upd
+        dirty = getattr(upd, "dirty", None)
+        if dirty is not None or first:
+            sdf = self.mapper.sdf() if callable(self.mapper.sdf) else self.mapper.sdf
+            self.barrier.set_constraint(sdf, self._dirty_metres(dirty))
 
     def _dirty_metres(self, dirty):
         """Mapper node box (i0, i1, j0, j1), half-open → barrier box (xmin, ymin, xmax, ymax) in m."""
@@ -351,7 +376,7 @@ class ThreadedScheduler:
             f.barrier.warm_up(lean=False)  # the refine loop waits for its updates: that variant
 
         def do_map(state, scan):
-            f.update_map(state, scan)
+            f.update_map(state, scan, pipelined=False)
 
         def do_refine(state, scan):
             f.refine(state, pipelined=False)  # wall clock: the loop itself is the asynchrony

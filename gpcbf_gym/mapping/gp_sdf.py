@@ -243,12 +243,21 @@ class GPSDFMapper:
         self._alpha: dict = {}  # cell → GP weights (K + σ²I)⁻¹ 1
         self._sdf = np.full(self.grid.shape, -c.distance_cap - self.robot_radius)
         self._rng = np.random.default_rng(c.seed)
+        self._pending = None  # a begun update's (cells, refit, n_beams, n_dropped, seconds so far)
         self.n_updates = 0
 
     @property
     def sdf(self) -> np.ndarray:
-        """ℓ_sdf on ``grid`` (shape ``grid.shape``, float64): clearance lower bound of the robot disk."""
+        """ℓ_sdf on ``grid`` (shape ``grid.shape``, float64): clearance lower bound of the robot disk.
+
+        Completes a pending :meth:`begin_update` first (see :meth:`flush`)."""
+        self.flush()
         return self._sdf
+
+    @property
+    def pending(self) -> bool:
+        """Whether a :meth:`begin_update` has not been completed by :meth:`flush` yet."""
+        return self._pending is not None
 
     @property
     def surface_points(self) -> np.ndarray:
@@ -259,10 +268,30 @@ class GPSDFMapper:
     # ---------------------------------------------------------------- update
     def update(self, scan: dict, state: np.ndarray | None = None) -> MapUpdate:
         """Fold one scan into the map; see the module docstring for the steps."""
-        with _lg.single_thread_blas():
-            return self._update(scan, state)
+        self.flush()
+        self.begin_update(scan, state)
+        return self.flush()
 
-    def _update(self, scan: dict, state: np.ndarray | None) -> MapUpdate:
+    def begin_update(self, scan: dict, state: np.ndarray | None = None) -> None:
+        """The first half of :meth:`update`, steps 1–3: the BHM update and the refits, whose GP
+        kernels JAX runs in the background. :attr:`sdf` does not change until :meth:`flush`
+        (steps 4–5) combines them, so a caller can do other work, e.g. step an env, while the
+        kernels run. ``begin_update`` then ``flush`` gives exactly what ``update`` gives. A
+        pending update is completed first."""
+        self.flush()
+        with _lg.single_thread_blas():
+            self._pending = self._begin(scan, state)
+
+    def flush(self) -> MapUpdate | None:
+        """Complete a pending :meth:`begin_update` (waits for its GP kernels) and return what it
+        did; ``None`` if nothing is pending."""
+        pending, self._pending = self._pending, None
+        if pending is None:
+            return None
+        with _lg.single_thread_blas():
+            return self._finish(*pending)
+
+    def _begin(self, scan: dict, state: np.ndarray | None):
         t0 = time.perf_counter()
         c = self.config
         n, origin, world_ang, r, hit = parse_scan(scan, state)
@@ -270,7 +299,7 @@ class GPSDFMapper:
         dirs = np.stack([np.cos(world_ang), np.sin(world_ang)], -1)
         n_drop = n - len(r)
         if len(r) == 0:
-            return MapUpdate(None, n, n_drop, len(self.surface_points), time.perf_counter() - t0)
+            return [], [], n, n_drop, time.perf_counter() - t0
         o = origin[:2]
         noise = float(scan.get("noise_std", 0.0) or 0.0)
         noise = noise if np.isfinite(noise) and noise > 0 else 0.0
@@ -329,20 +358,27 @@ class GPSDFMapper:
         # CPU work overlaps the kernels instead of blocking on the first pending one. Each cell
         # writes only its own nodes, so the order does not change the result.
         order = {cell: k for k, cell in enumerate(refit)
-                 if self._field.get(cell) is not None and self._field[cell][1] is not None}
+                 if self._field.get(cell) is not None and self._field[cell][1]}
 
         def wait_key(cell):
             a, b = cell
             return max((order.get((a + da, b + db), -1) for da in (-1, 0, 1) for db in (-1, 0, 1)), default=-1)
 
+        # which own nodes q certifies, and the kernels for the ones a neighbouring field has not
+        # been evaluated on yet: dispatched now too, so flush finds them done more often
+        recompute = [(cell, self._prepare_nodes(cell)) for cell in sorted(recompute, key=lambda cl: (wait_key(cl), cl))]
+        return recompute, refit, n, n_drop, time.perf_counter() - t0
+
+    def _finish(self, recompute, refit, n, n_drop, seconds) -> MapUpdate:
+        t0 = time.perf_counter()
         box = None
-        for cell in sorted(recompute, key=lambda cl: (wait_key(cl), cl)):
-            changed = self._recompute_nodes(cell)
+        for cell, free in recompute:
+            changed = self._recompute_nodes(cell, free)
             if changed:
                 i0, i1, j0, j1 = self._own[cell]
                 box = (i0, i1, j0, j1) if box is None else (
                     min(box[0], i0), max(box[1], i1), min(box[2], j0), max(box[3], j1))
-        return MapUpdate(box, n, n_drop, len(self.surface_points), time.perf_counter() - t0, len(refit))
+        return MapUpdate(box, n, n_drop, len(self.surface_points), seconds + time.perf_counter() - t0, len(refit))
 
     def _cell_fine_axes(self, cell):
         C = self.config.cell_size
@@ -449,8 +485,12 @@ class GPSDFMapper:
         m, v = _bhm.predict_logit_grid(self._lattice, self._state, self._box_axes("infl", cell))
         need = np.flatnonzero(_bhm.free_probability(m, v) >= self.config.tau)
         self._alpha.pop(cell, None)  # computed on demand by query_model
-        field = np.full((k1 - k0) * (l1 - l0), np.nan)
-        return [field, (need, self._dispatch(cell, P, pv, need)) if need.size else None]
+        size = (k1 - k0) * (l1 - l0)
+        entry = [np.full(size, np.nan), [], np.zeros(size, bool)]
+        if need.size:
+            entry[1].append((need, self._dispatch(cell, P, pv, need)))
+            entry[2][need] = True
+        return entry
 
     def _dispatch(self, cell, P, pv, sel):
         """Dispatch the kernel for the cell's GP on its influence-box nodes ``sel`` (flat, at most
@@ -469,12 +509,14 @@ class GPSDFMapper:
         return self._kernel(pts, y > 0, var, nodes, np.int32(len(sel)), *self._kconst)
 
     def _fill(self, cell, sel) -> None:
-        """Evaluate the cell's field on the (not yet evaluated) influence-box nodes ``sel``."""
+        """Dispatch the cell's field on the (not yet evaluated) influence-box nodes ``sel``;
+        :meth:`_field_of` collects it."""
         P, pv = self._gp[cell]
-        f = self._field[cell][0]
+        entry = self._field[cell]
+        entry[2][sel] = True
         for s0 in range(0, len(sel), self._m_pad):
             part = sel[s0 : s0 + self._m_pad]
-            f[part] = np.asarray(self._dispatch(cell, P, pv, part), dtype=float)[: len(part)]
+            entry[1].append((part, self._dispatch(cell, P, pv, part)))
 
     _compiled: set = set()
 
@@ -495,10 +537,9 @@ class GPSDFMapper:
         entry = self._field.get(cell)
         if entry is None:
             return None
-        if entry[1] is not None:
-            sel, out = entry[1]
+        for sel, out in entry[1]:
             entry[0][sel] = np.asarray(out, dtype=float)[: len(sel)]
-            entry[1] = None
+        entry[1].clear()
         k0, k1, l0, l1 = self._infl[cell]
         return entry[0].reshape(k1 - k0, l1 - l0)
 
@@ -510,33 +551,51 @@ class GPSDFMapper:
             self._alpha[cell] = a
         return a
 
-    def _recompute_nodes(self, cell) -> bool:
-        """ℓ on the cell's own nodes from q and the ≤ 9 local fields that reach them."""
-        c = self.config
+    def _prepare_nodes(self, cell):
+        """The first half of :meth:`_recompute_nodes`: which of the cell's own nodes q certifies
+        (None for an empty box), and the field kernels for those that a neighbouring field has
+        not been evaluated on (eq. (15) needs the distance there now), dispatched."""
         i0, i1, j0, j1 = self._own[cell]
         if i1 <= i0 or j1 <= j0:
-            return False
+            return None
         m, v = _bhm.predict_logit_grid(self._lattice, self._state, self._box_axes("own", cell))
-        free = _bhm.free_probability(m, v) >= c.tau
-        dist = np.full((i1 - i0, j1 - j0), c.distance_cap)
+        free = _bhm.free_probability(m, v) >= self.config.tau
+        for nb, (x0, x1, y0, y1) in self._neighbour_overlaps(cell):
+            k0, k1, l0, l1 = self._infl[nb]
+            done = self._field[nb][2].reshape(k1 - k0, l1 - l0)[x0 - k0 : x1 - k0, y0 - l0 : y1 - l0]
+            miss = free[x0 - i0 : x1 - i0, y0 - j0 : y1 - j0] & ~done
+            if miss.any():
+                mi, mj = np.nonzero(miss)
+                self._fill(nb, (mi + (x0 - k0)) * (l1 - l0) + (mj + (y0 - l0)))
+        return free
+
+    def _neighbour_overlaps(self, cell):
+        """(neighbour with a field, overlap of its influence box with the cell's own box)."""
+        i0, i1, j0, j1 = self._own[cell]
         a, b = cell
         for da in (-1, 0, 1):
             for db in (-1, 0, 1):
                 nb = (a + da, b + db)
-                f = self._field_of(nb)
-                if f is None:
+                if self._field.get(nb) is None:
                     continue
                 k0, k1, l0, l1 = self._infl[nb]
                 x0, x1, y0, y1 = max(i0, k0), min(i1, k1), max(j0, l0), min(j1, l1)
-                if x1 <= x0 or y1 <= y0:
-                    continue
-                fs = f[x0 - k0 : x1 - k0, y0 - l0 : y1 - l0]
-                miss = np.isnan(fs) & free[x0 - i0 : x1 - i0, y0 - j0 : y1 - j0]
-                if miss.any():  # q certifies nodes the field was not evaluated on: evaluate them
-                    mi, mj = np.nonzero(miss)
-                    self._fill(nb, (mi + (x0 - k0)) * (l1 - l0) + (mj + (y0 - l0)))
-                sub = dist[x0 - i0 : x1 - i0, y0 - j0 : y1 - j0]
-                np.fmin(sub, fs, out=sub)  # NaN (not evaluated) only where q < τ: ignored
+                if x1 > x0 and y1 > y0:
+                    yield nb, (x0, x1, y0, y1)
+
+    def _recompute_nodes(self, cell, free) -> bool:
+        """ℓ on the cell's own nodes from q (``free``, from :meth:`_prepare_nodes`) and the ≤ 9
+        local fields that reach them."""
+        c = self.config
+        if free is None:
+            return False
+        i0, i1, j0, j1 = self._own[cell]
+        dist = np.full((i1 - i0, j1 - j0), c.distance_cap)
+        for nb, (x0, x1, y0, y1) in self._neighbour_overlaps(cell):
+            k0, k1, l0, l1 = self._infl[nb]
+            fs = self._field_of(nb)[x0 - k0 : x1 - k0, y0 - l0 : y1 - l0]
+            sub = dist[x0 - i0 : x1 - i0, y0 - j0 : y1 - j0]
+            np.fmin(sub, fs, out=sub)  # NaN (not evaluated) only where q < τ: ignored
         new = np.where(free, dist, -c.distance_cap) - self.robot_radius
         old = self._sdf[i0:i1, j0:j1]
         if c.monotone:
@@ -551,7 +610,7 @@ class GPSDFMapper:
         """ℓ_sdf at arbitrary points: bilinear interpolation of :attr:`sdf` (what refinement sees).
 
         Points outside the grid get −cap − radius (unsafe)."""
-        return bilinear(self.grid, self._sdf, points, -self.config.distance_cap - self.robot_radius)
+        return bilinear(self.grid, self.sdf, points, -self.config.distance_cap - self.robot_radius)
 
     def query_model(self, points: np.ndarray) -> np.ndarray:
         """Eq. (15) of the CURRENT model evaluated directly at points (float64 numpy; no monotone
