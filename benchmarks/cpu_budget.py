@@ -1,0 +1,123 @@
+"""CPU work of one simulated second of a GP-CBF episode at the paper's rates, part by part, and
+the real-time factor it allows on this machine's cores at best.
+
+The episode of ``closed_loop.py`` (same presets, PD controller, 60 simulated seconds), with the
+map synchronous (``async_map=False``) and every GP kernel and refine update waited for as it is
+dispatched (the same lean refine variant the default loop runs), so each part's time is its own
+and nothing overlaps:
+
+- ``mapper_host_ms``: the mapper's Python/numpy work (BHM update, contours, combination);
+- ``gp_kernels_ms``: its JAX GP fit + field kernels (XLA);
+- ``refine_ms``: the scheduled refine updates (the XLA kernel, mostly one thread, plus the copy
+  into the lookup's host mirror);
+- ``filter_ms`` and ``env_ms``: the 40 Hz filter calls, and the env steps with the rest of the loop.
+
+Per simulated second. With the pipelined default the parts overlap, but the work stays: the
+loop's wall time per simulated second is at least ``total / cores`` and at least the host
+thread's share (mapper host work + filter + env: one Python thread), so
+``max_realtime_factor = 1000 / max(total / cores, host)``. Measured on an otherwise idle machine
+(a kernel waited for alone gets both cores), so the bound is optimistic.
+
+    python benchmarks/cpu_budget.py [--seconds 60] [--resolution 0.1]
+
+Prints one JSON object as its last line.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import gymnasium as gym
+
+import gpcbf_gym  # noqa: F401
+from gpcbf_gym.baselines import PDController
+from gpcbf_gym.bench.bench_cli import ENV_PRESETS
+from gpcbf_gym.wrappers import GPCBF
+
+
+def run(env_id: str, seconds: float, resolution: float, seed: int) -> dict:
+    base = gym.make(env_id)
+    config = dict(ENV_PRESETS.get(base.unwrapped.world.name, {}), async_map=False)
+    env = GPCBF(base, map_resolution=resolution, **config)
+    sf = env.safety_filter
+    mapper = sf.mapper
+    dispatch = mapper._dispatch
+    gp = [0.0, 0]
+
+    def waited(*args):  # the kernel, waited for at once: its own time
+        t0 = time.perf_counter()
+        out = dispatch(*args)
+        out.block_until_ready()
+        gp[0] += time.perf_counter() - t0
+        gp[1] += 1
+        return out
+
+    barrier = sf.barrier
+    refine_async = barrier.refine_async
+
+    def refine_waited(*args, **kwargs):  # refine_time_s then holds the kernel's own time too
+        refine_async(*args, **kwargs)
+        barrier._h.block_until_ready()
+
+    pd = PDController(env)
+    obs, info = env.reset(seed=seed)
+    mapper._dispatch = waited  # after the reset (compiles, initial convergence)
+    barrier.refine_async = refine_waited
+    map0, refine0 = sf.map_time_s, sf.refine_time_s
+    filt, steps = 0.0, 0
+    t0 = time.perf_counter()
+    for _ in range(int(seconds / env.unwrapped.dt)):
+        obs, _, term, trunc, info = env.step(pd(obs, info))
+        steps += 1
+        filt += info["safety_filter"]["filter_time_s"]
+        if term or trunc or info["goals_reached"] == info["goals_total"]:
+            break
+    wall = time.perf_counter() - t0
+    env.close()
+    sim = steps * env.unwrapped.dt
+    per = lambda s: 1e3 * s / sim  # noqa: E731  (ms per simulated second)
+    map_s, refine_s = sf.map_time_s - map0, sf.refine_time_s - refine0
+    parts = {
+        "mapper_host_ms": per(map_s - gp[0]),
+        "gp_kernels_ms": per(gp[0]),
+        "refine_ms": per(refine_s),
+        "filter_ms": per(filt),
+        "env_ms": per(wall - map_s - refine_s - filt),
+    }
+    total = sum(parts.values())
+    host = parts["mapper_host_ms"] + parts["filter_ms"] + parts["env_ms"]
+    cores = os.cpu_count() or 1
+    return {
+        "env": env_id,
+        "map_hz": sf.schedule.map_hz,
+        "refine_hz": sf.schedule.refine_hz,
+        "sim_s": sim,
+        **parts,
+        "total_ms": total,
+        "host_thread_ms": host,
+        "cores": cores,
+        "gp_kernel_calls": gp[1],
+        "max_realtime_factor": 1e3 / max(total / cores, host),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--resolution", type=float, default=0.1)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--envs", nargs="+", default=["gpcbf_gym/SimpleNav-v0", "gpcbf_gym/Warehouse-v0"])
+    args = ap.parse_args()
+    results = [run(e, args.seconds, args.resolution, args.seed) for e in args.envs]
+    for r in results:
+        print(f"{r['env']}: per simulated second, mapper host {r['mapper_host_ms']:.0f} ms + GP kernels "
+              f"{r['gp_kernels_ms']:.0f} + refine {r['refine_ms']:.0f} + filter {r['filter_ms']:.0f} + env "
+              f"{r['env_ms']:.0f} = {r['total_ms']:.0f} ms of CPU ({r['host_thread_ms']:.0f} on the host thread): "
+              f"at most {r['max_realtime_factor']:.1f}x real time on {r['cores']} cores")
+    print(json.dumps({"benchmark": "cpu_budget", "resolution_m": args.resolution, "runs": results}))
+
+
+if __name__ == "__main__":
+    main()
