@@ -98,8 +98,9 @@ class DStarLiteController(SafetyFilter):
         super().update_map(state, scan, pipelined=False)
         self.replan(np.asarray(state, dtype=float))
 
-    def refine(self, state: np.ndarray) -> None:
-        """Nothing to refine; the safe share is that of the latest map."""
+    def refine(self, state: np.ndarray, pipelined: Optional[bool] = None) -> None:
+        """Nothing to refine; the safe share is that of the latest map. (``pipelined``: the
+        scheduler's argument, meaningless here.)"""
         self._safe_fraction = float(self.barrier.safe_fraction())
 
     # --- planning ----------------------------------------------------------------------------
