@@ -100,6 +100,11 @@ def test_polygon_and_inside_circle():
     # origin inside a polygon: back faces are kept, the ray reports where it leaves the solid
     dist, hit = caster.cast(np.array([3.5, 3.5]), np.array([0.0, -np.pi / 2]), 30.0)
     np.testing.assert_allclose(dist, [1.5, 0.5])
+    # ... also along the line of one of its faces (d × e = 0 and w × d = 0 there: NaN in the
+    # intersection formulas, which must not blank the beam)
+    ell = Polygon(((1.0, 1.0), (5.0, 1.0), (5.0, 2.0), (3.0, 2.0), (3.0, 4.0), (1.0, 4.0)))
+    dist, hit = RayCaster(_room([ell])).cast(np.array([2.0, 2.0]), np.array([0.0]), 30.0)
+    assert hit[0] and dist[0] == pytest.approx(1.0)  # leaves the solid at the vertex (3, 2)
 
 
 def test_no_return_beams_are_flagged_not_faked():

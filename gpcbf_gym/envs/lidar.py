@@ -152,10 +152,12 @@ class RayCaster:
             s -= np.multiply.outer(dx, wy)
             s *= t
             t *= wx * ey - wy * ex
-            # d × e = 0 (parallel) gives s = ±inf or NaN, which the s tests reject
-            miss = s < 0.0
-            miss |= s > 1.0
-            miss |= t < 0.0
+            # d × e = 0 (parallel) gives s = ±inf, or NaN when the ray runs along the face's
+            # line: the tests are written so that both fail them (NaN compares false)
+            miss = s >= 0.0
+            miss &= s <= 1.0
+            miss &= t >= 0.0
+            np.logical_not(miss, out=miss)
         t[miss] = np.inf
         best = t.min(axis=1) if t.shape[1] else np.full(angles.shape, np.inf)
 
