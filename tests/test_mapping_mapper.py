@@ -223,3 +223,16 @@ def test_begin_update_then_flush_is_update():
     split.reset()
     assert not split.pending and split.flush() is None
     assert np.all(split.sdf < 0)
+
+    # nothing is lost when calls mix: a begun update completed by the next call is reported
+    ref, split = GPSDFMapper(GRID), GPSDFMapper(GRID)
+    u0 = ref.update(scans[0], np.r_[poses[0], 0.0])
+    u1 = ref.update(scans[1], np.r_[poses[1], 0.0])
+    u2 = ref.update(scans[2], np.r_[poses[2], 0.0])
+    assert split.begin_update(scans[0], np.r_[poses[0], 0.0]) is None
+    assert split.begin_update(scans[1], np.r_[poses[1], 0.0]).dirty == u0.dirty
+    both = split.update(scans[2], np.r_[poses[2], 0.0])  # completes scan 1, then maps scan 2
+    (a0, a1, b0, b1), (c0, c1, d0, d1) = u1.dirty, u2.dirty
+    assert both.dirty == (min(a0, c0), max(a1, c1), min(b0, d0), max(b1, d1))
+    assert both.n_beams == u1.n_beams + u2.n_beams and both.n_refit == u1.n_refit + u2.n_refit
+    np.testing.assert_array_equal(split.sdf, ref.sdf)

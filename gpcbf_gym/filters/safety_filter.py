@@ -7,7 +7,8 @@ time* by default so an episode is a deterministic function of its seed (Algorith
 At reset it maps the first scan and refines to convergence before the first action (line 2). As
 on the robot, where a refine update takes its whole period, an update started at one refine tick
 is used from the next (``SchedulerConfig.async_refine``); meanwhile its kernel runs in the
-background.
+background. The map likewise reaches the barrier one map tick after its scan (``async_map``), so
+the mapper's GP kernels run while the env steps.
 
 ``ThreadedScheduler`` runs the same map and refine loops on the wall clock in background threads
 for the real robot; the barrier publishes each new h atomically (double buffering), so the 40 Hz

@@ -171,6 +171,37 @@ def _grad_at(f: np.ndarray, i: np.ndarray, j: np.ndarray, axis: int, h: float) -
     return np.where(inner, (fa - fb) / (2.0 * h), (fa - fb) / h)
 
 
+def _union_box(a, b):
+    """The smallest node box (i0, i1, j0, j1) holding both; None stands for the empty box."""
+    if a is None or b is None:
+        return b if a is None else a
+    return min(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), max(a[3], b[3])
+
+
+def _merged(a: MapUpdate | None, b: MapUpdate) -> MapUpdate:
+    """Two consecutive updates as one: the union of their dirty boxes, summed counts, and the
+    later surface-point count."""
+    if a is None:
+        return b
+    return MapUpdate(_union_box(a.dirty, b.dirty), a.n_beams + b.n_beams, a.n_dropped + b.n_dropped,
+                     b.n_surface_points, a.wall_time_s + b.wall_time_s, a.n_refit + b.n_refit)
+
+
+class _CellField:
+    """One local GP's lower distance bound on its influence box (flat node order).
+
+    ``values``: NaN where not evaluated yet; ``pending``: dispatched kernels ``(node indices,
+    device array)`` not collected into ``values`` yet; ``evaluated``: nodes that have a value or
+    a pending kernel (so what is missing is known without waiting for the kernels)."""
+
+    __slots__ = ("values", "pending", "evaluated")
+
+    def __init__(self, size: int) -> None:
+        self.values = np.full(size, np.nan)
+        self.pending: list = []
+        self.evaluated = np.zeros(size, bool)
+
+
 class GPSDFMapper:
     """GP-SDF mapper (BHM + local Log-GPIS + eq. (15)) on ``grid``.
 
@@ -237,13 +268,13 @@ class GPSDFMapper:
         self._state = _bhm.BHMState.prior(self._lattice, c.prior_var)
         self._mask: dict = {}
         self._gp: dict = {}  # cell → (points (n,2), point_var (n,))
-        # cell → [lower-distance array on its influence box (flat; NaN where not evaluated),
-        #         pending (node indices, dispatched device array) or None]
-        self._field: dict = {}
+        self._field: dict = {}  # cell → _CellField
         self._alpha: dict = {}  # cell → GP weights (K + σ²I)⁻¹ 1
         self._sdf = np.full(self.grid.shape, -c.distance_cap - self.robot_radius)
         self._rng = np.random.default_rng(c.seed)
-        self._pending = None  # a begun update's (cells, refit, n_beams, n_dropped, seconds so far)
+        # a begun update: (cells to recompute with their certified masks, refitted cells,
+        # n_beams, n_dropped, seconds so far); see begin_update / flush
+        self._pending = None
         self.n_updates = 0
 
     @property
@@ -267,20 +298,23 @@ class GPSDFMapper:
 
     # ---------------------------------------------------------------- update
     def update(self, scan: dict, state: np.ndarray | None = None) -> MapUpdate:
-        """Fold one scan into the map; see the module docstring for the steps."""
-        self.flush()
-        self.begin_update(scan, state)
-        return self.flush()
+        """Fold one scan into the map; see the module docstring for the steps. A pending
+        :meth:`begin_update` is completed first, and what it changed is reported too."""
+        earlier = self.begin_update(scan, state)
+        return _merged(earlier, self.flush())
 
-    def begin_update(self, scan: dict, state: np.ndarray | None = None) -> None:
+    def begin_update(self, scan: dict, state: np.ndarray | None = None) -> MapUpdate | None:
         """The first half of :meth:`update`, steps 1–3: the BHM update and the refits, whose GP
         kernels JAX runs in the background. :attr:`sdf` does not change until :meth:`flush`
         (steps 4–5) combines them, so a caller can do other work, e.g. step an env, while the
-        kernels run. ``begin_update`` then ``flush`` gives exactly what ``update`` gives. A
-        pending update is completed first."""
-        self.flush()
+        kernels run. ``begin_update`` then ``flush`` gives exactly what ``update`` gives.
+
+        :returns: what a pending update, completed first, did (see :meth:`flush`); else None.
+        """
+        earlier = self.flush()
         with _lg.single_thread_blas():
             self._pending = self._begin(scan, state)
+        return earlier
 
     def flush(self) -> MapUpdate | None:
         """Complete a pending :meth:`begin_update` (waits for its GP kernels) and return what it
@@ -358,7 +392,7 @@ class GPSDFMapper:
         # CPU work overlaps the kernels instead of blocking on the first pending one. Each cell
         # writes only its own nodes, so the order does not change the result.
         order = {cell: k for k, cell in enumerate(refit)
-                 if self._field.get(cell) is not None and self._field[cell][1]}
+                 if self._field.get(cell) is not None and self._field[cell].pending}
 
         def wait_key(cell):
             a, b = cell
@@ -373,11 +407,8 @@ class GPSDFMapper:
         t0 = time.perf_counter()
         box = None
         for cell, free in recompute:
-            changed = self._recompute_nodes(cell, free)
-            if changed:
-                i0, i1, j0, j1 = self._own[cell]
-                box = (i0, i1, j0, j1) if box is None else (
-                    min(box[0], i0), max(box[1], i1), min(box[2], j0), max(box[3], j1))
+            if self._recompute_nodes(cell, free):
+                box = _union_box(box, self._own[cell])
         return MapUpdate(box, n, n_drop, len(self.surface_points), seconds + time.perf_counter() - t0, len(refit))
 
     def _cell_fine_axes(self, cell):
@@ -485,12 +516,11 @@ class GPSDFMapper:
         m, v = _bhm.predict_logit_grid(self._lattice, self._state, self._box_axes("infl", cell))
         need = np.flatnonzero(_bhm.free_probability(m, v) >= self.config.tau)
         self._alpha.pop(cell, None)  # computed on demand by query_model
-        size = (k1 - k0) * (l1 - l0)
-        entry = [np.full(size, np.nan), [], np.zeros(size, bool)]
+        field = _CellField((k1 - k0) * (l1 - l0))
         if need.size:
-            entry[1].append((need, self._dispatch(cell, P, pv, need)))
-            entry[2][need] = True
-        return entry
+            field.pending.append((need, self._dispatch(cell, P, pv, need)))
+            field.evaluated[need] = True
+        return field
 
     def _dispatch(self, cell, P, pv, sel):
         """Dispatch the kernel for the cell's GP on its influence-box nodes ``sel`` (flat, at most
@@ -512,11 +542,11 @@ class GPSDFMapper:
         """Dispatch the cell's field on the (not yet evaluated) influence-box nodes ``sel``;
         :meth:`_field_of` collects it."""
         P, pv = self._gp[cell]
-        entry = self._field[cell]
-        entry[2][sel] = True
+        field = self._field[cell]
+        field.evaluated[sel] = True
         for s0 in range(0, len(sel), self._m_pad):
             part = sel[s0 : s0 + self._m_pad]
-            entry[1].append((part, self._dispatch(cell, P, pv, part)))
+            field.pending.append((part, self._dispatch(cell, P, pv, part)))
 
     _compiled: set = set()
 
@@ -534,14 +564,14 @@ class GPSDFMapper:
 
     def _field_of(self, cell):
         """The cell's field on its influence box, 2-D (NaN where not evaluated yet), or None."""
-        entry = self._field.get(cell)
-        if entry is None:
+        field = self._field.get(cell)
+        if field is None:
             return None
-        for sel, out in entry[1]:
-            entry[0][sel] = np.asarray(out, dtype=float)[: len(sel)]
-        entry[1].clear()
+        for sel, out in field.pending:
+            field.values[sel] = np.asarray(out, dtype=float)[: len(sel)]
+        field.pending.clear()
         k0, k1, l0, l1 = self._infl[cell]
-        return entry[0].reshape(k1 - k0, l1 - l0)
+        return field.values.reshape(k1 - k0, l1 - l0)
 
     def _alpha_of(self, cell) -> np.ndarray:
         a = self._alpha.get(cell)
@@ -562,7 +592,7 @@ class GPSDFMapper:
         free = _bhm.free_probability(m, v) >= self.config.tau
         for nb, (x0, x1, y0, y1) in self._neighbour_overlaps(cell):
             k0, k1, l0, l1 = self._infl[nb]
-            done = self._field[nb][2].reshape(k1 - k0, l1 - l0)[x0 - k0 : x1 - k0, y0 - l0 : y1 - l0]
+            done = self._field[nb].evaluated.reshape(k1 - k0, l1 - l0)[x0 - k0 : x1 - k0, y0 - l0 : y1 - l0]
             miss = free[x0 - i0 : x1 - i0, y0 - j0 : y1 - j0] & ~done
             if miss.any():
                 mi, mj = np.nonzero(miss)

@@ -216,8 +216,7 @@ class RefinedBarrier:
         pending, self._pending = self._pending, None
         if pending is None:
             return False
-        kernel, i0, j0 = pending
-        i0, j0 = kernel.origin(i0, j0)
+        kernel, i0, j0 = pending  # the clamped origin (from _origins)
         # Nothing has touched the device h since the dispatch (every other writer publishes
         # first), so its window is the update's. np.asarray of a CPU array is a view, not a
         # copy; it is dropped before the next kernel call donates h.
