@@ -6,7 +6,8 @@ map synchronous (``async_map=False``) and every GP kernel and refine update wait
 dispatched (the same lean refine variant the default loop runs), so each part's time is its own
 and nothing overlaps:
 
-- ``mapper_host_ms``: the mapper's Python/numpy work (BHM update, contours, combination);
+- ``mapper_host_ms``: the mapper's Python/numpy work (BHM update, contours, combination), with
+  the BHM's share split out (``bhm_update_ms``, ``bhm_features_ms``);
 - ``gp_kernels_ms``: its JAX GP fit + field kernels (XLA);
 - ``refine_ms``: the scheduled refine updates (the XLA kernel, mostly one thread, plus the copy
   into the lookup's host mirror);
@@ -33,8 +34,18 @@ import gymnasium as gym
 
 import gpcbf_gym  # noqa: F401
 from gpcbf_gym.baselines import PDController
+from gpcbf_gym.mapping import bhm
 from gpcbf_gym.bench.bench_cli import ENV_PRESETS
 from gpcbf_gym.wrappers import GPCBF
+
+
+def _timed(fn, acc: list):
+    def wrapped(*args, **kwargs):
+        t0 = time.perf_counter()
+        out = fn(*args, **kwargs)
+        acc[0] += time.perf_counter() - t0
+        return out
+    return wrapped
 
 
 def run(env_id: str, seconds: float, resolution: float, seed: int) -> dict:
@@ -65,6 +76,9 @@ def run(env_id: str, seconds: float, resolution: float, seed: int) -> dict:
     obs, info = env.reset(seed=seed)
     mapper._dispatch = waited  # after the reset (compiles, initial convergence)
     barrier.refine_async = refine_waited
+    bhm_s, feat_s = [0.0], [0.0]  # the mapper calls these through the module
+    saved = bhm.bhm_update, bhm.sparse_features
+    bhm.bhm_update, bhm.sparse_features = _timed(saved[0], bhm_s), _timed(saved[1], feat_s)
     map0, refine0 = sf.map_time_s, sf.refine_time_s
     filt, steps = 0.0, 0
     t0 = time.perf_counter()
@@ -75,6 +89,7 @@ def run(env_id: str, seconds: float, resolution: float, seed: int) -> dict:
         if term or trunc or info["goals_reached"] == info["goals_total"]:
             break
     wall = time.perf_counter() - t0
+    bhm.bhm_update, bhm.sparse_features = saved
     env.close()
     sim = steps * env.unwrapped.dt
     per = lambda s: 1e3 * s / sim  # noqa: E731  (ms per simulated second)
@@ -87,6 +102,7 @@ def run(env_id: str, seconds: float, resolution: float, seed: int) -> dict:
         "env_ms": per(wall - map_s - refine_s - filt),
     }
     total = sum(parts.values())
+    n_map = sf.map_updates - 1  # the reset's update is not in the loop
     host = parts["mapper_host_ms"] + parts["filter_ms"] + parts["env_ms"]
     cores = os.cpu_count() or 1
     return {
@@ -99,6 +115,11 @@ def run(env_id: str, seconds: float, resolution: float, seed: int) -> dict:
         "host_thread_ms": host,
         "cores": cores,
         "gp_kernel_calls": gp[1],
+        "bhm_update_ms": per(bhm_s[0]),
+        "bhm_features_ms": per(feat_s[0]),
+        "mapper_host_ms_per_update": 1e3 * (map_s - gp[0]) / max(n_map, 1),
+        "bhm_update_ms_per_update": 1e3 * bhm_s[0] / max(n_map, 1),
+        "bhm_features_ms_per_update": 1e3 * feat_s[0] / max(n_map, 1),
         "max_realtime_factor": 1e3 / max(total / cores, host),
     }
 
@@ -115,7 +136,9 @@ def main() -> None:
         print(f"{r['env']}: per simulated second, mapper host {r['mapper_host_ms']:.0f} ms + GP kernels "
               f"{r['gp_kernels_ms']:.0f} + refine {r['refine_ms']:.0f} + filter {r['filter_ms']:.0f} + env "
               f"{r['env_ms']:.0f} = {r['total_ms']:.0f} ms of CPU ({r['host_thread_ms']:.0f} on the host thread): "
-              f"at most {r['max_realtime_factor']:.1f}x real time on {r['cores']} cores")
+              f"at most {r['max_realtime_factor']:.1f}x real time on {r['cores']} cores; per map update the "
+              f"mapper's host work is {r['mapper_host_ms_per_update']:.1f} ms, of which BHM update "
+              f"{r['bhm_update_ms_per_update']:.1f} ms and its features {r['bhm_features_ms_per_update']:.1f} ms")
     print(json.dumps({"benchmark": "cpu_budget", "resolution_m": args.resolution, "runs": results}))
 
 
