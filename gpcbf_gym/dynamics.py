@@ -10,6 +10,7 @@ operates on the *last* axis of ``x``, so the same code evaluates one state or a 
 """
 from __future__ import annotations
 
+import cmath
 import math
 from dataclasses import dataclass
 from functools import cached_property
@@ -21,8 +22,14 @@ __all__ = ["ControlAffineDynamics", "Jackal4D", "Unicycle3D", "wrap_angle"]
 
 
 def wrap_angle(theta, xp: Any = np):
-    """Wrap angles to [-π, π)."""
-    return (theta + np.pi) % (2.0 * np.pi) - np.pi
+    """Wrap angles to [-π, π).
+
+    ``(θ + π) mod 2π − π`` alone can round to +π for θ just below −π (the modulo of a tiny
+    negative number is 2π in floating point); those are mapped to −π.
+    """
+    r = (theta + np.pi) % (2.0 * np.pi) - np.pi
+    out = xp.where(r >= np.pi, r - 2.0 * np.pi, r)
+    return float(out) if xp is np and np.ndim(out) == 0 else out
 
 
 @dataclass(frozen=True)
@@ -218,19 +225,33 @@ class Jackal4D(ControlAffineDynamics):
 
 
 def _unicycle_arc(px, py, th, v, a, w, t):
-    """Exact integral of ẋ = v cosθ, ẏ = v sinθ, θ̇ = w, v̇ = a over t (constant a, w)."""
+    """Exact integral of ẋ = v cosθ, ẏ = v sinθ, θ̇ = w, v̇ = a over t (constant a, w).
+
+    In complex form, ``Δx + iΔy = e^{iθ} (v t E₁(iwt) + a t² E₂(iwt))`` with
+    ``E₁(z) = (eᶻ − 1)/z`` and ``E₂(z) = ∫₀¹ s e^{zs} ds = (eᶻ(z − 1) + 1)/z²``. Both closed forms
+    cancel catastrophically as z → 0 (E₂'s error grows like ε/|z|²: at w = 1e-9 rad/s a 25 ms
+    step moved the robot 27 m), so below |z| = 1e-2 their Taylor series are used instead
+    (truncation error < 1e-22).
+    """
     if t <= 0:
         return px, py, th, v
     th1 = th + w * t
     v1 = v + a * t
-    if abs(w) < 1e-9:
-        dist = v * t + 0.5 * a * t * t
-        c, s = np.cos(th + 0.5 * w * t), np.sin(th + 0.5 * w * t)
-        return px + dist * c, py + dist * s, th1, v1
-    # ∫ (v + a τ) cos(θ + w τ) dτ, by parts
-    dx = (v1 * np.sin(th1) - v * np.sin(th)) / w + a * (np.cos(th1) - np.cos(th)) / w**2
-    dy = (-v1 * np.cos(th1) + v * np.cos(th)) / w + a * (np.sin(th1) - np.sin(th)) / w**2
-    return px + dx, py + dy, th1, v1
+    z = 1j * w * t
+    if abs(w * t) < 1e-2:
+        e1 = e2 = 0.0
+        zk, fact = 1.0 + 0j, 1.0
+        for k in range(10):  # E₁ = Σ zᵏ/(k+1)!,  E₂ = Σ zᵏ/(k!(k+2))
+            e1 += zk / (fact * (k + 1))
+            e2 += zk / (fact * (k + 2))
+            fact *= k + 1
+            zk *= z
+    else:
+        ez = cmath.exp(z)
+        e1 = (ez - 1.0) / z
+        e2 = (ez * (z - 1.0) + 1.0) / (z * z)
+    d = cmath.exp(1j * th) * (v * t * e1 + a * t * t * e2)
+    return px + d.real, py + d.imag, th1, v1
 
 
 @dataclass(frozen=True)

@@ -74,6 +74,27 @@ def test_exact_step_matches_fine_integration(x0, u, dt):
     assert abs(wrap_angle(out[2] - ref[2])) < 1e-9
 
 
+@pytest.mark.parametrize("w", [1e-12, 7.5e-10, 1.1e-9, 1e-8, 1e-7, 1e-5, 1e-3, 0.39, 0.41, -1e-9, -0.2, 1.5])
+def test_exact_step_is_exact_for_every_turn_rate(w):
+    """Near-zero ω (where the closed form cancels catastrophically) against a tight ODE solve."""
+    from scipy.integrate import solve_ivp
+
+    for th, v, a in [(0.3, 1.0, 0.0), (-2.0, 0.4, 0.5), (2.9, 0.7, -0.5)]:
+        rhs = lambda t, x: [x[3] * np.cos(x[2]), x[3] * np.sin(x[2]), w, a]  # noqa: E731
+        ref = solve_ivp(rhs, (0.0, 0.025), [5.0, 5.0, th, v], rtol=1e-12, atol=1e-14).y[:, -1]
+        out = Jackal4D().exact_step(np.array([5.0, 5.0, th, v]), [a, w], 0.025)
+        np.testing.assert_allclose(out[[0, 1, 3]], ref[[0, 1, 3]], atol=1e-12)
+
+
+def test_wrap_angle_stays_in_the_half_open_range():
+    below = np.nextafter(-np.pi, -4.0)  # (θ + π) mod 2π rounds this to 2π: +π before the fix
+    for th in [below, -np.pi, np.pi, 3 * np.pi, -3 * np.pi, np.nextafter(np.pi, 4.0), 0.0, 1e-300]:
+        r = wrap_angle(th)
+        assert isinstance(r, float) and -np.pi <= r < np.pi, (th, r)
+    arr = wrap_angle(np.array([below, np.pi, 7.0]))
+    assert arr.shape == (3,) and np.all((arr >= -np.pi) & (arr < np.pi))
+
+
 def test_exact_step_straight_acceleration_closed_form():
     out = Jackal4D().exact_step(np.array([0.0, 0.0, 0.0, 0.2]), [0.5, 0.0], 1.0)
     np.testing.assert_allclose(out, [0.2 + 0.25, 0.0, 0.0, 0.7], atol=1e-12)
