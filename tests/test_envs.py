@@ -232,3 +232,32 @@ def test_pickle_round_trip():
     a = env.step(np.array([0.5, 0.5]))
     b = clone.step(np.array([0.5, 0.5]))
     np.testing.assert_array_equal(a[0], b[0])
+
+
+def test_reset_options_are_checked():
+    env = gym.make("gpcbf_gym/SimpleNav-v0").unwrapped
+    for state in ([-50.0, -50.0, 0.0, 0.0], [12.0, 5.0, 0.0, 0.0], [5.0, 10.5, 0.0, 0.0]):
+        with pytest.raises(ValueError, match="outside the world bounds"):
+            env.reset(seed=0, options={"state": state})
+    with pytest.raises(ValueError, match="unknown reset option"):
+        env.reset(seed=0, options={"State": [2.0, 3.0, 0.0, 0.0]})  # a typo is not ignored
+    env.reset(seed=0, options={})  # an empty dict is the default start
+
+
+@pytest.mark.parametrize("kwargs, exc", [
+    ({"lidar_beams": 90.7}, TypeError), ({"lidar_beams": True}, TypeError),
+    ({"terminate_on_collision": "no"}, TypeError), ({"progress_weight": float("nan")}, ValueError),
+    ({"goal_bonus": float("inf")}, ValueError), ({"collision_penalty": float("nan")}, ValueError),
+])
+def test_constructor_rejects_bad_kwargs(kwargs, exc):
+    with pytest.raises(exc):
+        gym.make("gpcbf_gym/SimpleNav-v0", **kwargs)
+
+
+def test_clearance_is_negative_beyond_the_wall_frame():
+    """The walls are a 1 m frame; a centre beyond it is in collision, not 'far from everything'."""
+    env = gym.make("gpcbf_gym/SimpleNav-v0").unwrapped
+    env.reset(seed=0)
+    for p, expect in (((-50.0, -50.0), -50.0), ((12.0, 5.0), -2.0), ((10.5, 5.0), -0.5)):
+        env._set_state(np.array([p[0], p[1], 0.0, 0.0]))
+        assert env._clearance() == pytest.approx(expect - JACKAL_RADIUS, abs=1e-9)

@@ -168,8 +168,16 @@ class NavEnv(NormalisedActions, gym.Env):
         self.world: World = resolve_world(world)
         self.dynamics = Jackal4D()
         self.dt: float = 0.025
+        if isinstance(lidar_beams, bool) or not isinstance(lidar_beams, (int, np.integer)):
+            raise TypeError(f"lidar_beams must be an int, got {lidar_beams!r}")
         self.lidar = LidarConfig(range_max=float(lidar_range), noise_std=float(lidar_noise_std), beams=int(lidar_beams), fov=float(lidar_fov))
+        if not isinstance(terminate_on_collision, (bool, np.bool_)):
+            raise TypeError(f"terminate_on_collision must be a bool, got {terminate_on_collision!r}")
         self.terminate_on_collision = bool(terminate_on_collision)
+        for name, value in (("goal_bonus", goal_bonus), ("collision_penalty", collision_penalty),
+                            ("progress_weight", progress_weight)):
+            if not np.isfinite(float(value)):
+                raise ValueError(f"{name} must be a finite number, got {value!r}")
         self.goal_bonus = float(goal_bonus)
         self.collision_penalty = float(collision_penalty)
         self.progress_weight = float(progress_weight)
@@ -200,10 +208,15 @@ class NavEnv(NormalisedActions, gym.Env):
 
     # --- sensing -----------------------------------------------------------------------------
     def _clearance(self) -> float:
-        q = self.space.point_query_nearest(tuple(self._x[:2].tolist()), self._query_range, self._query_filter)
-        if q is None:  # cannot happen inside the walls; keep it finite anyway
-            return self._query_range
-        return float(q.distance) - JACKAL_RADIUS
+        """Signed clearance of the robot disk: the nearest obstacle or wall surface minus the
+        radius. The walls are a finite-thickness frame, so the distance to the bounds' boundary
+        (negative outside them) is taken too: beyond the frame the robot is in collision, not free."""
+        px, py = float(self._x[0]), float(self._x[1])
+        xmin, ymin, xmax, ymax = self.world.bounds
+        inside = min(px - xmin, xmax - px, py - ymin, ymax - py)
+        q = self.space.point_query_nearest((px, py), self._query_range, self._query_filter)
+        d = inside if q is None else min(float(q.distance), inside)
+        return d - JACKAL_RADIUS
 
     def _cast_scan(self) -> dict[str, Any]:
         px, py, th = float(self._x[0]), float(self._x[1]), float(self._x[2])
@@ -244,13 +257,20 @@ class NavEnv(NormalisedActions, gym.Env):
 
     # --- gymnasium API -----------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        """Start at ``world.start`` with v = 0. ``options={"state": [px, py, θ, v]}`` overrides it."""
+        """Start at ``world.start`` with v = 0. ``options={"state": [px, py, θ, v]}`` overrides it
+        (finite, inside the world bounds; v is clipped to its box). Other option keys raise."""
         super().reset(seed=seed)
         x0 = np.array([*self.world.start, 0.0], dtype=float)
+        unknown = set(options or {}) - {"state"}
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; the env takes 'state'")
         if options and "state" in options:
             x0 = np.asarray(options["state"], dtype=float).reshape(4)
             if not np.all(np.isfinite(x0)):
                 raise ValueError(f"options['state'] must be finite, got {x0}")
+            xmin, ymin, xmax, ymax = self.world.bounds
+            if not (xmin <= x0[0] <= xmax and ymin <= x0[1] <= ymax):
+                raise ValueError(f"options['state'] position {x0[:2]} is outside the world bounds {self.world.bounds}")
         self._set_state(self.dynamics.clip_state(x0))
         self._goals.reset(self._x)
         self._steps = 0
