@@ -32,6 +32,11 @@ class Grid2D:
     def from_bounds(cls, bounds: tuple[float, float, float, float], resolution: float) -> "Grid2D":
         """Grid over ``(xmin, ymin, xmax, ymax)`` with spacing ≤ ``resolution`` (rounded up to fit)."""
         xmin, ymin, xmax, ymax = map(float, bounds)
+        resolution = float(resolution)
+        if not (np.isfinite(resolution) and resolution > 0):
+            raise ValueError(f"resolution must be a positive finite number, got {resolution!r}")
+        if not (np.all(np.isfinite([xmin, ymin, xmax, ymax])) and xmax > xmin and ymax > ymin):
+            raise ValueError(f"bounds must be finite with xmax > xmin and ymax > ymin, got {bounds!r}")
         nx = int(np.ceil((xmax - xmin) / resolution - 1e-9)) + 1
         ny = int(np.ceil((ymax - ymin) / resolution - 1e-9)) + 1
         return cls((xmin, ymin), (xmax, ymax), (nx, ny))
@@ -59,6 +64,8 @@ class Grid2D:
     def index_of(self, p: np.ndarray) -> np.ndarray:
         """Nearest node index (clamped) of points ``p`` (..., 2) → int (..., 2)."""
         p = np.asarray(p, dtype=float)
+        if not np.all(np.isfinite(p)):
+            raise ValueError("index_of: points must be finite")
         ij = np.rint((p - np.asarray(self.lo)) / np.asarray(self.spacing))
         return np.clip(ij, 0, np.asarray(self.shape) - 1).astype(int)
 

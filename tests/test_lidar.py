@@ -12,7 +12,7 @@ from gpcbf_gym.worlds import Box, Circle, Polygon, World, get_world, list_worlds
 
 
 def _room(obstacles=(), size=10.0):
-    return World(name="t", bounds=(0.0, 0.0, size, size), start=(1.0, 1.0, 0.0), goals=((5.0, 5.0),), obstacles=tuple(obstacles))
+    return World(name="t", bounds=(0.0, 0.0, size, size), start=(0.5, 0.5, 0.0), goals=((5.0, 5.0),), obstacles=tuple(obstacles))
 
 
 def test_empty_room_matches_wall_formula():

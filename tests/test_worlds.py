@@ -12,6 +12,7 @@ from gpcbf_gym.worlds import (
     JACKAL_RADIUS,
     Box,
     Circle,
+    Polygon,
     World,
     WorldFileError,
     get_world,
@@ -153,6 +154,11 @@ GOOD = {"name": "r", "bounds": [0, 0, 5, 5], "start": [1, 1, 0], "goals": [[4, 4
         ({"obstacles": [{"type": "box", "center": [2, 2], "size": [1, 0]}]}, "obstacles[0].size"),
         ({"obstacles": [{"type": "polygon", "points": [[0, 0], [1, 1]]}]}, "obstacles[0].points"),
         ({"colour": "red"}, "colour"),
+        ({"obstacles": [{"type": "box", "center": [2, 2], "size": [1, 1], "angel": 0.8}]}, "angel"),  # typo
+        ({"obstacles": [{"type": "circle", "center": [2, 2], "radius": 0.5, "size": [1, 1]}]}, "size"),
+        ({"obstacles": [{"type": "polygon", "points": [[1, 1], [3, 3], [3, 1], [1, 3]]}]}, "obstacles[0].points"),  # bowtie
+        ({"start": [2, 2, 0]}, "start"),  # inside the circle
+        ({"goals": [[4, 4], [2.2, 2]]}, "goals[1]"),  # inside the circle
     ],
 )
 def test_malformed_world_files_name_field_and_file(tmp_path, patch, field):
@@ -223,3 +229,63 @@ def test_occupancy_to_boxes_is_an_exact_cover():
         cover[r0 : r0 + nr, c0 : c0 + nc] += 1
     np.testing.assert_array_equal(cover, img.astype(int))
     assert len(rects) < img.sum()
+
+
+@pytest.mark.parametrize("make", [
+    lambda: World("w", (0, 0, 5, 5), (float("nan"), 1, 0), ((4, 4),)),
+    lambda: World("w", (0, 0, 5, 5), (1, 1, 0), ((float("nan"), 4),)),
+    lambda: World("w", (0, 0, float("inf"), 5), (1, 1, 0), ((4, 4),)),
+    lambda: World("w", (0, 0, 5, 5), (1, 1, 0), ((4, 4),), goal_radius=float("nan")),
+    lambda: World("w", (0, 0, 5, 5), (1, 1, 0), ((4, 4),), goal_radius=-1.0),
+    lambda: World("w", (0, 0, 5, 5), (6, 1, 0), ((4, 4),)),  # start outside the bounds
+    lambda: World("w", (0, 0, 5, 5), (1, 1, 0), ((4, 9),)),  # goal outside the bounds
+    lambda: World("w", (0, 0, 5, 5), (2, 2, 0), ((4, 4),), (Circle((2, 2), 0.5),)),  # start inside
+    lambda: Circle((2, 2), -0.5),
+    lambda: Circle((2, float("nan")), 0.5),
+    lambda: Box((2, 2), (1, 0)),
+    lambda: Box((2, 2), (1, 1), float("inf")),
+    lambda: Polygon(((1, 1), (3, 3), (3, 1), (1, 3))),  # self-intersecting
+    lambda: Polygon(((0, 0), (2, 0), (2, 2), (1, 0), (0, 2))),  # a vertex touching an edge
+])
+def test_worlds_built_in_code_are_validated_too(make):
+    with pytest.raises(ValueError):
+        make()
+
+
+def test_simple_polygons_are_accepted():
+    Polygon(((3.0, 3.0), (5.0, 3.0), (5.0, 5.0), (4.0, 4.0), (3.0, 5.0)))  # non-convex, simple
+    Polygon(((0, 0), (1, 0), (0, 1)))
+
+
+def test_map_server_modes(tmp_path):
+    from PIL import Image
+
+    img = np.zeros((20, 30), np.uint8)  # raw: 0 = free
+    img[5:10, 10:20] = 100  # occupied
+    img[0:3, 0:5] = 255  # unknown
+    Image.fromarray(img).save(tmp_path / "raw.pgm")
+    base = {"image": "raw.pgm", "resolution": 0.2, "origin": [0.0, 0.0, 0.0], "occupied_thresh": 0.65,
+            "start": [0.5, 0.5, 0], "goals": [[5.5, 3.5]]}
+    world = load_world(_write(tmp_path, {**base, "mode": "raw"}, "raw.yaml"))
+    assert len(world.obstacles) == 1 and world.obstacles[0].size == pytest.approx((2.0, 1.0))
+    with pytest.raises(WorldFileError, match="mode"):
+        load_world(_write(tmp_path, {**base, "mode": "fancy"}, "fancy.yaml"))
+    # trinary (the default) and scale read the same image the same way
+    img = np.full((20, 30), 254, np.uint8)
+    img[5:10, 10:20] = 0
+    Image.fromarray(img).save(tmp_path / "t.pgm")
+    a = load_world(_write(tmp_path, {**base, "image": "t.pgm"}, "t.yaml"))
+    b = load_world(_write(tmp_path, {**base, "image": "t.pgm", "mode": "scale"}, "s.yaml"))
+    assert a.obstacles == b.obstacles and len(a.obstacles) == 1
+
+
+def test_grid2d_rejects_bad_resolution_and_non_finite_points():
+    from gpcbf_gym.grid2d import Grid2D
+
+    for res in (0.0, -0.1, float("nan")):
+        with pytest.raises(ValueError, match="resolution"):
+            Grid2D.from_bounds((0, 0, 10, 10), res)
+    grid = Grid2D.from_bounds((0, 0, 10, 10), 0.1)
+    np.testing.assert_array_equal(grid.index_of(np.array([[-5.0, 5.0], [50.0, 5.04]])), [[0, 50], [100, 50]])  # clamped
+    with pytest.raises(ValueError, match="finite"):
+        grid.index_of(np.array([np.nan, 5.0]))  # was int64 min, used as a slice bound

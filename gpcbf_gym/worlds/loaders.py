@@ -113,6 +113,10 @@ def _obstacle(spec: Any, i: int, source: str):
     if not isinstance(spec, dict):
         raise WorldFileError(f"{source}: field '{where}' must be a mapping, got {spec!r}")
     kind = spec.get("type")
+    allowed = {"circle": {"center", "radius"}, "box": {"center", "size", "angle"}, "polygon": {"points"}}.get(kind)
+    if allowed is not None and set(spec) - allowed - {"type"}:
+        raise WorldFileError(f"{source}: unknown field(s) {sorted(set(spec) - allowed - {'type'})} in '{where}' "
+                             f"(a {kind} takes {sorted(allowed)})")
     if kind == "circle":
         center = _numbers(_require(spec, "center", f"{source}: {where}"), 2, f"{where}.center", source)
         radius = _number(_require(spec, "radius", f"{source}: {where}"), f"{where}.radius", source, positive=True)
@@ -132,7 +136,10 @@ def _obstacle(spec: Any, i: int, source: str):
         area = 0.5 * sum(a[0] * b[1] - b[0] * a[1] for a, b in zip(points, points[1:] + points[:1]))
         if abs(area) < 1e-12:
             raise WorldFileError(f"{source}: field '{where}.points' has zero area")
-        return Polygon(points)
+        try:
+            return Polygon(points)
+        except ValueError as exc:
+            raise WorldFileError(f"{source}: field '{where}.points': {exc}") from None
     raise WorldFileError(f"{source}: field '{where}.type' must be one of circle, box, polygon; got {kind!r}")
 
 
@@ -160,7 +167,19 @@ def world_from_dict(data: dict, source: str = "<dict>") -> World:
     for field, p in [("start", start[:2])] + [(f"goals[{i}]", g) for i, g in enumerate(goals)]:
         if not (xmin < p[0] < xmax and ymin < p[1] < ymax):
             raise WorldFileError(f"{source}: field '{field}' = {list(p)} lies outside 'bounds' {list(bounds)}")
-    return World(name=name, bounds=bounds, start=start, goals=goals, obstacles=obstacles, goal_radius=goal_radius)
+    try:
+        world = World(name=name, bounds=bounds, start=start, goals=goals, obstacles=obstacles, goal_radius=goal_radius)
+    except ValueError as exc:  # e.g. a start inside an obstacle
+        raise WorldFileError(f"{source}: {exc}") from None
+    _check_goals_clear(world, source)
+    return world
+
+
+def _check_goals_clear(world: World, source: str) -> None:
+    if world.obstacles:
+        d = world.signed_distance(np.asarray(world.goals, float), include_walls=False)
+        for i in np.flatnonzero(d <= 0.0):
+            raise WorldFileError(f"{source}: field 'goals[{i}]' = {list(world.goals[i])} lies inside an obstacle")
 
 
 def world_to_dict(world: World) -> dict:
@@ -226,8 +245,10 @@ def _read_image(path: Path, source: str) -> np.ndarray:
 def load_map_server(path: str | Path, data: dict | None = None) -> World:
     """Load a ROS map_server map (YAML + PGM/PNG) as a ``World`` of box obstacles.
 
-    Occupancy follows map_server's "trinary" mode: p = (255 − pixel)/255 (or pixel/255 with
-    ``negate: 1``); a pixel is an obstacle when p > ``occupied_thresh``. Unknown space counts as
+    Occupancy follows map_server's ``mode``: in "trinary" (the default) and "scale",
+    p = (255 − pixel)/255 (or pixel/255 with ``negate: 1``) and a pixel is an obstacle when
+    p > ``occupied_thresh``; in "raw" the pixel value is the occupancy (0–100) and a pixel is an
+    obstacle when it exceeds 100·``occupied_thresh``. Unknown space counts as
     free (the robot's LiDAR, not the map, decides what is there).
     """
     path = Path(path)
@@ -243,13 +264,19 @@ def load_map_server(path: str | Path, data: dict | None = None) -> World:
     negate = data.get("negate", 0)
     if negate not in (0, 1, True, False):
         raise WorldFileError(f"{source}: field 'negate' must be 0 or 1, got {negate!r}")
+    mode = data.get("mode", "trinary")
+    if mode not in ("trinary", "scale", "raw"):
+        raise WorldFileError(f"{source}: field 'mode' must be trinary, scale or raw, got {mode!r}")
     occ_thresh = _number(data.get("occupied_thresh", 0.65), "occupied_thresh", source)
     if not 0.0 <= occ_thresh <= 1.0:
         raise WorldFileError(f"{source}: field 'occupied_thresh' must be in [0, 1], got {occ_thresh}")
     img_path = Path(image) if Path(image).is_absolute() else path.parent / image
     pixels = _read_image(img_path, source)
-    p = pixels / 255.0 if negate else (255.0 - pixels) / 255.0
-    occupied = p > occ_thresh
+    if mode == "raw":  # the pixel is the occupancy value itself (0–100; others, e.g. 255, unknown)
+        occupied = (pixels > 100.0 * occ_thresh) & (pixels <= 100.0)
+    else:  # trinary and scale threshold the same p for "occupied"
+        p = pixels / 255.0 if negate else (255.0 - pixels) / 255.0
+        occupied = p > occ_thresh
     h, w = occupied.shape
     x0, y0 = origin[0], origin[1]
     boxes = []
@@ -268,7 +295,12 @@ def load_map_server(path: str | Path, data: dict | None = None) -> World:
     world = world_from_dict(spec, source=source)
     from dataclasses import replace
 
-    return replace(world, obstacles=tuple(boxes))
+    try:
+        world = replace(world, obstacles=tuple(boxes))
+    except ValueError as exc:  # a start on an occupied pixel
+        raise WorldFileError(f"{source}: {exc}") from None
+    _check_goals_clear(world, source)
+    return world
 
 
 def _missing_pose(source: str):

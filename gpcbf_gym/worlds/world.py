@@ -28,10 +28,20 @@ JACKAL_FOOTPRINT: tuple[float, float] = (0.508, 0.430)
 JACKAL_RADIUS: float = float(np.hypot(*JACKAL_FOOTPRINT) / 2.0)
 
 
+def _finite_pair(value, what: str) -> None:
+    if len(value) != 2 or not all(np.isfinite(float(c)) for c in value):
+        raise ValueError(f"{what} must be two finite numbers, got {value!r}")
+
+
 @dataclass(frozen=True)
 class Circle:
     center: tuple[float, float]
     radius: float
+
+    def __post_init__(self) -> None:
+        _finite_pair(self.center, "Circle.center")
+        if not (np.isfinite(self.radius) and self.radius > 0):
+            raise ValueError(f"Circle.radius must be a positive finite number, got {self.radius!r}")
 
     def signed_distance(self, p: np.ndarray) -> np.ndarray:
         return np.linalg.norm(p - np.asarray(self.center), axis=-1) - self.radius
@@ -47,6 +57,18 @@ class Polygon:
 
     points: tuple[tuple[float, float], ...]
 
+    def __post_init__(self) -> None:
+        v = np.asarray(self.points, dtype=float)
+        if v.ndim != 2 or v.shape[1] != 2 or len(v) < 3 or not np.all(np.isfinite(v)):
+            raise ValueError(f"Polygon.points must be at least 3 finite (x, y) points, got {self.points!r}")
+        w = np.roll(v, -1, axis=0)
+        if abs(0.5 * np.sum(v[:, 0] * w[:, 1] - w[:, 0] * v[:, 1])) < 1e-12:
+            raise ValueError("Polygon.points has zero area")
+        crossing = _self_intersection(v)
+        if crossing is not None:
+            raise ValueError(f"Polygon.points is not a simple polygon: edges {crossing[0]} and {crossing[1]} cross "
+                             "(the simulator and the signed distance would disagree about its inside)")
+
     def vertices(self) -> np.ndarray:
         return np.asarray(self.points, dtype=float)
 
@@ -59,6 +81,13 @@ class Box:
     center: tuple[float, float]
     size: tuple[float, float]
     angle: float = 0.0
+
+    def __post_init__(self) -> None:
+        _finite_pair(self.center, "Box.center")
+        if len(self.size) != 2 or not all(np.isfinite(float(c)) and float(c) > 0 for c in self.size):
+            raise ValueError(f"Box.size must be two positive finite numbers, got {self.size!r}")
+        if not np.isfinite(self.angle):
+            raise ValueError(f"Box.angle must be finite, got {self.angle!r}")
 
     def vertices(self) -> np.ndarray:
         w, h = self.size[0] / 2.0, self.size[1] / 2.0
@@ -78,6 +107,31 @@ class Box:
 
 
 Obstacle = Union[Circle, Box, Polygon]
+
+
+def _self_intersection(v: np.ndarray):
+    """The first pair of non-adjacent edges of the closed polyline ``v`` that touch or cross, else None."""
+    n = len(v)
+
+    def orient(a, b, c):
+        return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+
+    def on_segment(a, b, c):  # c collinear with ab: within its box
+        return min(a[0], b[0]) <= c[0] <= max(a[0], b[0]) and min(a[1], b[1]) <= c[1] <= max(a[1], b[1])
+
+    for i in range(n):
+        a, b = v[i], v[(i + 1) % n]
+        for j in range(i + 1, n):
+            if j == i or (j + 1) % n == i or (i + 1) % n == j:
+                continue  # adjacent edges share a vertex
+            c, d = v[j], v[(j + 1) % n]
+            o1, o2, o3, o4 = orient(a, b, c), orient(a, b, d), orient(c, d, a), orient(c, d, b)
+            if ((o1 > 0) != (o2 > 0) and o1 != 0 and o2 != 0) and ((o3 > 0) != (o4 > 0) and o3 != 0 and o4 != 0):
+                return i, j
+            if (o1 == 0 and on_segment(a, b, c)) or (o2 == 0 and on_segment(a, b, d)) or \
+                    (o3 == 0 and on_segment(c, d, a)) or (o4 == 0 and on_segment(c, d, b)):
+                return i, j
+    return None
 
 
 def _polygon_sdf(p: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -120,13 +174,29 @@ class World:
     goal_radius: float = 0.3
 
     def __post_init__(self) -> None:
+        """Checks what the file loader checks, so a World built in code cannot carry NaN, a
+        start/goal outside the room or a start inside an obstacle either (a goal inside one is
+        rejected by the file loader; code may build such worlds as pure geometry)."""
+        if len(self.bounds) != 4 or not all(np.isfinite(float(b)) for b in self.bounds):
+            raise ValueError(f"world {self.name!r}: bounds must be 4 finite numbers, got {self.bounds!r}")
         xmin, ymin, xmax, ymax = self.bounds
         if not (xmax > xmin and ymax > ymin):
             raise ValueError(f"world {self.name!r}: bounds must satisfy xmax > xmin and ymax > ymin, got {self.bounds}")
-        if len(self.start) != 3:
-            raise ValueError(f"world {self.name!r}: start must be (x, y, theta), got {self.start}")
+        if len(self.start) != 3 or not all(np.isfinite(float(c)) for c in self.start):
+            raise ValueError(f"world {self.name!r}: start must be three finite numbers (x, y, theta), got {self.start}")
         if len(self.goals) == 0:
             raise ValueError(f"world {self.name!r}: at least one goal is required")
+        if not (np.isfinite(self.goal_radius) and self.goal_radius > 0):
+            raise ValueError(f"world {self.name!r}: goal_radius must be a positive finite number, got {self.goal_radius!r}")
+        for ob in self.obstacles:
+            if not isinstance(ob, (Circle, Box, Polygon)):
+                raise TypeError(f"world {self.name!r}: obstacles must be Circle, Box or Polygon, got {type(ob).__name__}")
+        for what, p in [("start", tuple(self.start[:2]))] + [(f"goals[{i}]", tuple(g)) for i, g in enumerate(self.goals)]:
+            _finite_pair(p, f"world {self.name!r}: {what}")
+            if not (xmin < p[0] < xmax and ymin < p[1] < ymax):
+                raise ValueError(f"world {self.name!r}: {what} = {list(p)} lies outside the bounds {list(self.bounds)}")
+        if self.obstacles and float(self.signed_distance(np.asarray(self.start[:2], float), include_walls=False)) <= 0.0:
+            raise ValueError(f"world {self.name!r}: start = {list(self.start[:2])} lies inside an obstacle")
 
     @property
     def size(self) -> tuple[float, float]:
