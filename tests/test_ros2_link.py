@@ -97,7 +97,9 @@ def link_run(world_file, tmp_path_factory):
     """PD drives through the bridge (tight limits, recorded to a bag); then the bridge is killed."""
     from gpcbf_gym.baselines import PDController
 
-    config = RosConfig(stale_after_s=0.3, max_linear=0.6, max_angular=0.8, cmd_hz=50.0, domain_id=DOMAIN_ID)
+    # the watchdog's defaults (0.5 s, 20 Hz): the "zero within 0.5 s of the kill" claim is theirs
+    config = RosConfig(max_linear=0.6, max_angular=0.8, domain_id=DOMAIN_ID)
+    assert config.stale_after_s == 0.5 and config.cmd_hz == 20.0
     bag = tmp_path_factory.mktemp("bag") / "run.mcap"
     bridge = Bridge(world_file, "--scan-hz", "10")
     probe = Probe(config)
@@ -216,3 +218,34 @@ def test_replay_cli_saves_the_learned_safe_set(link_run, tmp_path, capsys):
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert Path(summary["plot"]).stat().st_size > 10_000
     assert summary["scans"] == len(link_run["live"]) and summary["map_updates"] >= 1 and 0.0 < summary["safe_fraction"] < 1.0
+
+
+def test_a_collision_ends_the_episode_with_the_robot_stopped(world_file):
+    """Straight at the cylinder with no filter: once the env reports the collision (terminated),
+    every command on the wire is zero and step() wants a reset, so a control loop that goes on
+    stepping (or pauses to log) does not keep driving the robot."""
+    import gymnasium as gym
+
+    config = RosConfig(domain_id=DOMAIN_ID)
+    bridge = Bridge(world_file)
+    probe = Probe(config)
+    env = JackalROS2Env(world_file, ros_config=config)
+    try:
+        env.reset()
+        t_end, terminated = time.monotonic() + 20.0, False
+        while time.monotonic() < t_end and not terminated:
+            _, _, terminated, _, info = env.step(np.array([1.0, 0.0], np.float32))
+        t_term = time.monotonic()
+        assert terminated and info["collision"], info["state"]
+        time.sleep(0.6)
+        with pytest.raises(gym.error.ResetNeeded):
+            env.step(np.array([1.0, 0.0], np.float32))
+        time.sleep(0.2)
+    finally:
+        env.close()
+        probe.close()
+        bridge.stop()
+    cmds = np.asarray(probe.commands)
+    assert np.any(cmds[cmds[:, 0] < t_term, 1] > 0.5), "the robot was driving"
+    after = cmds[cmds[:, 0] > t_term + 0.02]  # a message already on the wire may still arrive
+    assert len(after) >= 10 and np.all(after[:, 1:] == 0.0), after[:5]

@@ -54,7 +54,9 @@ class RosConfig:
     :param laser_offset: laser pose (x, y, yaw) in ``base_frame``.
     :param odom_in_world: pose of the odometry origin in the world (map) frame of the env's world file.
     :param cmd_hz: command publishing rate, Hz (≥ 10; the Jackal base stops after a 0.25–0.5 s gap).
-    :param stale_after_s: the watchdog limit on the age of the newest scan and odometry, s.
+    :param stale_after_s: the watchdog limit on the age of the newest scan and odometry, s: the
+        zero command goes out no later than this after the newest message (the watchdog, which
+        runs at ``cmd_hz``, trips one command period early so that its tick cannot overshoot).
     :param control_timeout_s: command zero when ``step`` has not been called for this long, s.
     :param max_linear: forward speed command limit, m/s (also capped by the model's v ≤ 1).
     :param max_angular: yaw-rate command limit, rad/s.
@@ -101,6 +103,9 @@ class RosConfig:
             value = getattr(self, name)
             if not (value > 0 and np.isfinite(value)):
                 raise ValueError(f"RosConfig.{name} must be a positive finite number, got {value}")
+        if not self.stale_after_s > 1.0 / self.cmd_hz:
+            raise ValueError(f"RosConfig.stale_after_s must exceed one command period (1/cmd_hz = {1.0 / self.cmd_hz:.3f} s), "
+                             f"got {self.stale_after_s}")
         if not self.max_velocity_lead >= 0:
             raise ValueError(f"RosConfig.max_velocity_lead must be >= 0, got {self.max_velocity_lead}")
         if self.domain_id is not None and not (0 <= int(self.domain_id) <= 232):
@@ -346,12 +351,15 @@ class JackalROS2Env(NormalisedActions, gym.Env):
             self._on_scan(scan, state)
 
     def _check_link(self, now: float) -> tuple[bool, str]:
+        """Stale when the newest scan or odometry will be older than ``stale_after_s`` before the
+        next watchdog tick (one command period from now): then zero goes out in time."""
         c = self.config
+        limit = c.stale_after_s - 1.0 / c.cmd_hz
         reasons = []
-        if self._t_scan is None or now - self._t_scan > c.stale_after_s:
-            reasons.append(f"scan on {c.topic('scan')} older than {c.stale_after_s} s")
-        if self._t_odom is None or now - self._t_odom > c.stale_after_s:
-            reasons.append(f"odometry on {c.topic('odom')} older than {c.stale_after_s} s")
+        if self._t_scan is None or now - self._t_scan > limit:
+            reasons.append(f"scan on {c.topic('scan')} older than {limit:.3g} s (stale_after_s {c.stale_after_s} s less one command period)")
+        if self._t_odom is None or now - self._t_odom > limit:
+            reasons.append(f"odometry on {c.topic('odom')} older than {limit:.3g} s (stale_after_s {c.stale_after_s} s less one command period)")
         return bool(reasons), "; ".join(reasons)
 
     def _on_timer(self) -> None:
@@ -529,9 +537,12 @@ class JackalROS2Env(NormalisedActions, gym.Env):
         if info["collision"]:
             reward -= self.collision_penalty
         terminated = done or (info["collision"] and self.terminate_on_collision)
-        if done:
+        if terminated:
+            # the episode is over (all goals, or a collision): the robot stops here and stays
+            # stopped until reset(); the watchdog timer keeps publishing zero meanwhile
             with self._lock:
                 self.commands.stop()
+                self._needs_reset = True
             self._publish(0.0, 0.0)
         self._last_obs, self._last_info = obs, info
         return obs, float(reward), bool(terminated), False, info
