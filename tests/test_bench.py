@@ -39,7 +39,7 @@ def test_table1_mean_std_and_paper_columns():
     assert rows["GP-SDF"][0] == "3.5 ± 0.7 / 5" and rows["GP-SDF"][1].endswith("†")
     assert rows["GP-SDF"][5] == "collision ×2" and rows["GP-SDF"][6:] == ["4/5", "56", "30"]
     assert list(rows) == ["GP-SDF", "GP-CBF (ours)"]  # the paper's row order
-    assert "Failed runs: isdf on SimpleNav seed 0" in md
+    assert "Failed runs:\n- isdf on SimpleNav seed 0: Traceback ..." in md
     assert mean_std([]) == "–" and mean_std([2.0]) == "2"
 
 
@@ -168,3 +168,53 @@ def test_factory_import_path_runs_an_unregistered_method():
     assert rec["method"] == "plain" and rec["sim_time_s"] == pytest.approx(0.5)
     with pytest.raises(ValueError, match="module:attr"):
         run_spec(EpisodeSpec(method="plain", factory="gpcbf_gym.bench.cli", max_time=0.5, reference=False))
+
+
+def _specs(kind, argv):
+    from gpcbf_gym.bench.bench_cli import ablation_specs, bench_specs
+
+    return (bench_specs if kind == "bench" else ablation_specs)(cli.build_parser().parse_args([kind, *argv]))
+
+
+def test_bench_specs_from_flags():
+    # --world replaces the envs' worlds: the episode runs once, not once per --envs entry
+    specs = _specs("bench", ["--methods", "none", "--world", "simple_nav_hw", "--seeds", "0"])
+    assert len(specs) == 1
+    # --map-resolution reaches the filterless method too (its Oracle reference's grid)
+    specs = _specs("bench", ["--methods", "none", "gpcbf", "--envs", "SimpleNav", "--seeds", "0", "--map-resolution", "0.2"])
+    assert [s.method_config.get("map_resolution") for s in specs] == [0.2, 0.2]
+    # ablation: Table II's 7 goals where the world has them, else all
+    assert {s.n_goals for s in _specs("ablation", ["--method", "none", "--env", "Warehouse"])} == {7}
+    assert {s.n_goals for s in _specs("ablation", ["--method", "none", "--env", "SimpleNav"])} == {None}
+    # cutting the goals keeps the env the user named (its id and horizon) in the record
+    from gpcbf_gym.bench.runner import make_spec_env
+
+    env = make_spec_env(EpisodeSpec(method="none", env="Warehouse", n_goals=7))
+    assert env.spec.id == "gpcbf_gym/Warehouse-v0" and len(env.unwrapped.world.goals) == 7
+
+
+def test_none_takes_only_the_reference_grid_keys():
+    env = gym.make("gpcbf_gym/SimpleNav-v0")
+    assert cli.METHODS["none"](env, map_resolution=0.2, n_theta=16) is env
+    with pytest.raises(TypeError, match="bogus"):
+        cli.METHODS["none"](env, bogus=1)
+
+
+def test_bad_input_is_one_line_not_a_traceback(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: b\nbounds: [0, 0, 5]\nstart: [1, 1, 0]\ngoals: [[4, 4]]\n")
+    assert cli.main(["run", "--world", str(bad), "--max-time", "1", "--no-progress", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "field 'bounds'" in err and "Traceback" not in err
+    # a bad --config key fails before any run, naming the key
+    with pytest.raises(SystemExit, match="bogus_key"):
+        cli.main(["bench", "--methods", "gpcbf", "--envs", "SimpleNav", "--seeds", "0", "--max-time", "1",
+                  "--config", "bogus_key=1", "--out", str(tmp_path), "--no-progress", "--no-reference"])
+    assert not (tmp_path / "results.json").exists()
+
+
+def test_failed_runs_say_why_in_the_table():
+    rec = {"method": "gpcbf", "env": "gpcbf_gym/SimpleNav-v0", "world": "SimpleNav", "seed": 0,
+           "error": "Traceback (most recent call last):\n  ...\nTypeError: GPCBF got unknown config keys: ['x']\n"}
+    table = table1_markdown([_rec("none", "SimpleNav", 0, 1, 5, 10.0, 3.0), rec])
+    assert "gpcbf on gpcbf_gym/SimpleNav-v0 seed 0: TypeError: GPCBF got unknown config keys: ['x']" in table

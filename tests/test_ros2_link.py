@@ -211,10 +211,11 @@ def test_gpcbf_through_the_bridge_reaches_the_goals_without_collision(world_file
     assert sf["map_updates"] > 5 and sf["refine_updates"] > 2  # the threaded scheduler ran
 
 
-def test_replay_cli_saves_the_learned_safe_set(link_run, tmp_path, capsys):
+@pytest.mark.parametrize("method", ["gpcbf", "sdfcbf", "gpsdf"])
+def test_replay_cli_saves_the_learned_safe_set(link_run, tmp_path, capsys, method):
     from gpcbf_gym.bench.cli import main
 
-    assert main(["replay", str(link_run["bag"].with_suffix("") / "run.mcap"), "--method", "gpcbf", "--map-resolution", "0.2", "--out", str(tmp_path)]) == 0
+    assert main(["replay", str(link_run["bag"].with_suffix("") / "run.mcap"), "--method", method, "--map-resolution", "0.2", "--out", str(tmp_path)]) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert Path(summary["plot"]).stat().st_size > 10_000
     assert summary["scans"] == len(link_run["live"]) and summary["map_updates"] >= 1 and 0.0 < summary["safe_fraction"] < 1.0

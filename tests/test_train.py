@@ -11,6 +11,7 @@ import pytest
 import gpcbf_gym
 from gpcbf_gym.bench import cli
 from gpcbf_gym.training import (
+    FAST_FILTER_CONFIG,
     FilteredPolicy,
     InterventionPenalty,
     SafetyStatsCallback,
@@ -194,7 +195,7 @@ def test_train_subcommand_is_registered():
     from gpcbf_gym.training.cli import config_from_args
 
     cfg = config_from_args(args)
-    assert not cfg.filtered and cfg.total_timesteps == 10 and cfg.filter_config == {"map_hz": 5}
+    assert not cfg.filtered and cfg.total_timesteps == 10 and cfg.filter_config == {**FAST_FILTER_CONFIG, "map_hz": 5}  # added to the preset
 
 
 def test_sac_tiny_run_saves_a_model_detected_as_sac(tmp_path):

@@ -83,7 +83,7 @@ def _method_config(method: str, world: str, config: dict[str, dict[str, Any]], p
     cfg: dict[str, Any] = {}
     if preset and method in MAPPING_METHODS:
         cfg.update(ENV_PRESETS.get(world, {}))
-    if map_resolution is not None and method != "none":
+    if map_resolution is not None:  # "none" too: it sets its Oracle reference's grid
         cfg["map_resolution"] = map_resolution
     cfg.update(config.get(method, {}))
     return cfg
@@ -100,7 +100,9 @@ def bench_specs(args: argparse.Namespace) -> list:
         raise SystemExit(f"unknown --methods {', '.join(unknown)}; available: {', '.join(sorted(METHODS))}")
     config = parse_config(args.config, methods)
     specs = []
-    for env in args.envs:
+    # --world replaces the envs' worlds: every env would run the same episode, so run it once
+    envs = args.envs[:1] if args.world is not None else args.envs
+    for env in envs:
         world = _world_name(env, args.world)
         max_time = args.max_time if args.max_time is not None else DEFAULT_MAX_TIME.get(world, 600.0)
         for method in methods:
@@ -141,6 +143,13 @@ def ablation_specs(args: argparse.Namespace) -> list:
     else:
         cells = list(PAPER_ABLATION_CELLS)
     world = _world_name(args.env, args.world)
+    n_goals = args.goals
+    if n_goals is None:  # Table II's first 7 goals, where the world has that many
+        from .cli import make_env
+
+        e = make_env(args.env, args.world)
+        n_goals = 7 if len(e.unwrapped.world.goals) >= 7 else None
+        e.close()
     config = parse_config(args.config, [args.method])
     max_time = args.max_time if args.max_time is not None else DEFAULT_MAX_TIME.get(world, 600.0)
     specs = []
@@ -153,7 +162,7 @@ def ablation_specs(args: argparse.Namespace) -> list:
             specs.append(EpisodeSpec(
                 method=args.method, env=args.env, seed=seed, world=args.world, max_time=max_time,
                 method_config=_method_config(args.method, world, config, args.preset == "paper", args.map_resolution),
-                env_kwargs=kw, n_goals=args.goals, snapshot_goals=tuple(args.snapshot_goals),
+                env_kwargs=kw, n_goals=n_goals, snapshot_goals=tuple(args.snapshot_goals),
                 stall_time=args.stall_time or None, fraction_dt=args.fraction_dt,
                 reference=not args.no_reference, label=f"{rng:g} m, σ={sigma:g}"))
     return specs
@@ -205,6 +214,8 @@ def _run_and_write(args: argparse.Namespace, argv: Optional[Sequence[str]], spec
     """Run ``specs``, write ``results.json`` and the markdown table; ``{"records", "meta", "paths", "table"}``."""
     from .parallel import run_many
 
+    if getattr(args, "config", None):
+        _check_method_configs(specs)
     t0 = time.perf_counter()
     records = run_many(specs, workers=args.workers, ray_address=args.ray, progress=not args.no_progress,
                        desc=f"{what} runs")
@@ -216,6 +227,26 @@ def _run_and_write(args: argparse.Namespace, argv: Optional[Sequence[str]], spec
     (out / table_file).write_text(f"# {title} — `{meta['command']}`\n\nWall time {wall:.0f} s.\n\n" + table)
     paths["table"] = out / table_file
     return {"records": records, "meta": meta, "paths": paths, "table": table}
+
+
+def _check_method_configs(specs: list) -> None:
+    """Build each distinct (method, config) once on its env before any run, so that a bad
+    ``--config`` key fails at once with its reason instead of failing every run."""
+    from .runner import build_method, make_spec_env
+
+    seen = set()
+    for spec in specs:
+        key = (spec.method, spec.factory, spec.env, spec.world, json.dumps(spec.method_config, sort_keys=True, default=str))
+        if key in seen:
+            continue
+        seen.add(key)
+        env = make_spec_env(spec)
+        try:
+            build_method(spec, env).close()
+        except (TypeError, ValueError) as exc:
+            raise SystemExit(f"--config: method {spec.method!r} rejects its config {spec.method_config}: {exc}") from None
+        finally:
+            env.close()
 
 
 def _plots(records: list, out: Path, safe_set_method: str) -> dict[str, Path]:
@@ -287,7 +318,7 @@ def add_subcommands(subparsers) -> None:
     bench.add_argument("--methods", nargs="+", default=None,
                        help=f"methods (default: those of {', '.join(PAPER_METHODS)} that are registered);"
                             " NAME=module:attr benchmarks any factory(env, **config) under NAME")
-    bench.add_argument("--envs", nargs="+", default=["SimpleNav", "Warehouse"], help="env ids or short names")
+    bench.add_argument("--envs", nargs="+", default=["SimpleNav", "Warehouse"], help="env ids or short names (with --world: the first one only)")
     bench.add_argument("--lidar-range", type=float, default=None, help="LiDAR range, m (env default 30)")
     bench.add_argument("--lidar-noise", type=float, default=None, help="LiDAR noise σ, m (env default 0.05)")
     bench.add_argument("--safe-set-method", default="gpcbf", help="whose safe set Fig. 2 draws (default gpcbf)")
@@ -305,5 +336,4 @@ def add_subcommands(subparsers) -> None:
     # Table II uses the Warehouse's first 7 goals
     for action in abl._actions:
         if action.dest == "goals":
-            action.default = 7
-            action.help = "keep only the first N goals (default 7, as in Table II)"
+            action.help = "keep only the first N goals (default 7, as in Table II, where the world has 7 or more; else all)"

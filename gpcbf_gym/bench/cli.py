@@ -11,6 +11,7 @@ import argparse
 import importlib
 import importlib.util
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -37,8 +38,20 @@ def register_method(name: str, factory: Callable[..., gym.Env]) -> None:
     METHODS[name] = factory
 
 
-def _no_filter(env: gym.Env, **_: Any) -> gym.Env:
-    """The nominal controller alone, no safety filter: the unsafe reference."""
+def _no_filter(env: gym.Env, **config: Any) -> gym.Env:
+    """The nominal controller alone, no safety filter: the unsafe reference.
+
+    It filters nothing, but takes the grid keys (``map_resolution`` and the ``RefineConfig``
+    fields) that ``bench`` gives every method, because they set the grid its Oracle reference is
+    computed on; any other key raises ``TypeError``, as every method's unknown keys do."""
+    import dataclasses
+
+    from ..reachability import RefineConfig
+
+    grid_keys = {f.name for f in dataclasses.fields(RefineConfig)} | {"map_resolution"}
+    unknown = sorted(set(config) - grid_keys)
+    if unknown:
+        raise TypeError(f"method 'none' got unknown config keys: {unknown} (it takes only the reference grid's keys)")
     return env
 
 
@@ -83,10 +96,14 @@ def _env_id(name: str) -> str:
     raise SystemExit(f"unknown env {name!r}; registered: {', '.join(gpcbf_gym.ENV_IDS)}")
 
 
-def make_env(env: str = "gpcbf_gym/SimpleNav-v0", world: str | None = None, **kwargs: Any) -> gym.Env:
-    """``gym.make`` the env; ``world`` (a name or a world file) selects ``Nav-v0`` with that world."""
+def make_env(env: str = "gpcbf_gym/SimpleNav-v0", world: Any = None, world_override: Any = None, **kwargs: Any) -> gym.Env:
+    """``gym.make`` the env; ``world`` (a name, a world file or a World) selects ``Nav-v0`` with
+    that world; ``world_override`` keeps the env's id and registration (horizon) but replaces
+    its world (e.g. the same world with fewer goals)."""
     if world is not None:
         return gym.make("gpcbf_gym/Nav-v0", world=world, **kwargs)
+    if world_override is not None:
+        kwargs["world"] = world_override
     return gym.make(_env_id(env), **kwargs)
 
 
@@ -326,7 +343,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     if getattr(args, "method", None) is not None and args.method not in METHODS:
         parser.error(f"unknown --method {args.method!r}; available: {', '.join(sorted(METHODS))}")
-    return args.func(args)
+    return run_command(f"gpcbf-gym {args.command}", args.func, args)
+
+
+def run_command(prog: str, func: Callable[[argparse.Namespace], int], args: argparse.Namespace) -> int:
+    """``func(args)``, with bad input (a malformed world file, an unknown config key, a bad value:
+    ``ValueError``/``TypeError``) reported in one line and exit status 2 instead of a traceback.
+    ``GPCBF_DEBUG=1`` re-raises, for a bug rather than bad input."""
+    try:
+        return func(args)
+    except (ValueError, TypeError) as exc:
+        if os.environ.get("GPCBF_DEBUG"):
+            raise
+        print(f"{prog}: error: {type(exc).__name__}: {exc}\n(set GPCBF_DEBUG=1 for the traceback)", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

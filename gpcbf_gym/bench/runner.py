@@ -514,8 +514,6 @@ def make_spec_env(spec: EpisodeSpec, render_mode: Optional[str] = None):
         kwargs["render_mode"] = render_mode
     if spec.n_goals is None:
         return make_env(spec.env, spec.world, **kwargs)
-    import gymnasium as gym
-
     from ..worlds import get_world, load_world
 
     if spec.world is not None:
@@ -525,7 +523,10 @@ def make_spec_env(spec: EpisodeSpec, render_mode: Optional[str] = None):
     if spec.n_goals > len(world.goals):
         raise ValueError(f"n_goals={spec.n_goals} but world {world.name!r} has {len(world.goals)} goals")
     world = world.with_goals(world.goals[: spec.n_goals])
-    return gym.make("gpcbf_gym/Nav-v0", world=world, **kwargs)
+    if spec.world is not None:
+        return make_env(spec.env, world=world, **kwargs)
+    # the env the user named, its world's goals cut: the record keeps its id (and horizon)
+    return make_env(spec.env, world_override=world, **kwargs)
 
 
 def build_method(spec: EpisodeSpec, env):

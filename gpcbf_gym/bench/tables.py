@@ -133,8 +133,14 @@ def _footer(records: Sequence[dict]) -> list[str]:
     failed = [r for r in records if "error" in r]
     if failed:
         out.append("")
-        out.append("Failed runs: " + ", ".join(f"{r['method']} on {r['env']} seed {r['seed']}" for r in failed))
+        out.append("Failed runs:")
+        out += [f"- {r['method']} on {r['env']} seed {r['seed']}: {_last_line(r['error'])}" for r in failed]
     return out
+
+
+def _last_line(error: Any) -> str:
+    lines = [ln for ln in str(error).strip().splitlines() if ln.strip()]
+    return lines[-1].strip() if lines else "(no message)"
 
 
 def _cell_key(r: dict) -> tuple[float, float]:

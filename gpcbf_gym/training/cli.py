@@ -37,7 +37,8 @@ def add_train_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--vec-env", default=d.vec_env, choices=["dummy", "subproc"])
     p.add_argument("--no-filter", action="store_true", help="train without the GP-CBF safety filter (the unsafe reference)")
     p.add_argument("--filter-config", type=_json_dict, default=None,
-                   help=f"GPCBF config keys as JSON (default {json.dumps(FAST_FILTER_CONFIG)}; e.g. add \"map_hz\": 5)")
+                   help=f"GPCBF config keys as JSON, added to (and overriding) the training preset {json.dumps(FAST_FILTER_CONFIG)}; "
+                        "e.g. '{\"map_resolution\": 0.1}'")
     p.add_argument("--intervention-penalty", type=float, default=d.intervention_penalty,
                    help="reward -= this x ||a_nom - a_safe|| on every filtered step (default 0)")
     p.add_argument("--max-episode-steps", type=int, default=d.max_episode_steps, help="training episode length, steps at 40 Hz")
@@ -61,7 +62,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     return TrainConfig(
         env=args.env, world=args.world, algo=args.algo, total_timesteps=args.total_timesteps, n_envs=args.n_envs,
         vec_env=args.vec_env, filtered=not args.no_filter,
-        filter_config=dict(FAST_FILTER_CONFIG) if args.filter_config is None else dict(args.filter_config),
+        filter_config={**FAST_FILTER_CONFIG, **(args.filter_config or {})},
         intervention_penalty=args.intervention_penalty, max_episode_steps=args.max_episode_steps,
         lidar_beams=args.lidar_beams, env_kwargs=args.env_kwargs, seed=args.seed, out=args.out,
         checkpoint_freq=args.checkpoint_freq, eval_episodes=args.eval_episodes, eval_max_time=args.eval_max_time,
@@ -116,7 +117,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     """``train.py``: the ``gpcbf-gym train`` options as a standalone script."""
     parser = add_train_arguments(argparse.ArgumentParser(prog="train.py", description="Train a navigation policy with SB3 behind the GP-CBF safety filter."))
     args = parser.parse_args(sys.argv[1:] if argv is None else list(argv))
-    return _cmd_train(args)
+    from ..bench.cli import run_command
+
+    return run_command("train.py", _cmd_train, args)
 
 
 if __name__ == "__main__":

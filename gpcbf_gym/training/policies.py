@@ -40,7 +40,7 @@ def _sb3():
     try:
         import stable_baselines3
     except ImportError as e:  # pragma: no cover - installed with the package's rl extra
-        raise gym.error.DependencyNotInstalled("stable-baselines3 is needed for learned policies: pip install 'gpcbf_gym[rl]'") from e
+        raise gym.error.DependencyNotInstalled("stable-baselines3 is needed for learned policies: pip install 'gpcbf_gym[train]'") from e
     return stable_baselines3
 
 

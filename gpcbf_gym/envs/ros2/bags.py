@@ -246,6 +246,26 @@ def _gpcbf_builder(base: Any, config: dict) -> Any:
 register_replay_method("gpcbf", _gpcbf_builder)
 
 
+def _baseline_builder(path: str) -> Callable[..., Any]:
+    """The filter of a scan-mapping baseline wrapper (``module:Class``, a ConfiguredFilterWrapper
+    with its parts swapped in), imported when used."""
+    def build(base: Any, config: dict) -> Any:
+        import importlib
+
+        from ...wrappers.safety_filter import build_gpcbf_filter
+
+        module, _, name = path.partition(":")
+        cls = getattr(importlib.import_module(module), name)
+        return build_gpcbf_filter(base, config, name=cls.__name__, **cls._parts)
+    return build
+
+
+# the baselines that map scans (the Oracle reads the world, D* Lite is a planner, not a filter)
+for _name, _path in {"gpsdf": "gpcbf_gym.baselines.gp_sdf:GPSDF", "sdfcbf": "gpcbf_gym.baselines.sdf_cbf:SDFCBF",
+                     "isdf": "gpcbf_gym.baselines.isdf:ISDF"}.items():
+    register_replay_method(_name, _baseline_builder(_path))
+
+
 def replay_method(path: str | Path, method: str = "gpcbf", world: Optional[World] = None, **config: Any) -> tuple[Any, ReplayResult]:
     """Build ``method``'s safety filter for the bag's world and replay the bag through it.
 
@@ -256,7 +276,7 @@ def replay_method(path: str | Path, method: str = "gpcbf", world: Optional[World
     from ...dynamics import Jackal4D
 
     if method not in REPLAY_METHODS:
-        raise KeyError(f"unknown replay method {method!r}; available: {', '.join(sorted(REPLAY_METHODS))}")
+        raise ValueError(f"unknown replay method {method!r}; available: {', '.join(sorted(REPLAY_METHODS))}")
     if world is None:
         world = _world_from_meta(path)
     if world is None:
