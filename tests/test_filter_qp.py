@@ -83,6 +83,39 @@ def test_osqp_does_not_print(capfd):
     assert out == ""
 
 
+def test_concurrent_solves_keep_stdout(capfd):
+    """Solves in two threads share the stdout redirect; fd 1 ends where it started (unguarded
+    save/restore pairs once interleaved and left it on /dev/null)."""
+    import os
+    import threading
+
+    before = os.fstat(1)
+
+    def work(seed):
+        qp = CBFQP(LO, HI)
+        rng = np.random.default_rng(seed)
+        for _ in range(5000):  # an unsafe nominal input: every call goes through OSQP
+            qp.solve(0.1, -0.5, rng.normal(size=2), np.array([-0.5, 0.0]))
+
+    threads = [threading.Thread(target=work, args=(s,)) for s in (1, 2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    after = os.fstat(1)
+    assert (after.st_dev, after.st_ino) == (before.st_dev, before.st_ino)
+    print("still visible")
+    assert capfd.readouterr().out == "still visible\n"
+
+
+@pytest.mark.parametrize("kw", [dict(gamma=-1.0), dict(gamma=float("nan")), dict(gamma=float("inf")),
+                                dict(cbf_tol=-1.0), dict(cbf_tol=float("nan")), dict(eps_abs=0.0),
+                                dict(eps_rel=float("inf")), dict(max_iter=0), dict(max_iter=2.5)])
+def test_bad_config_values(kw):
+    with pytest.raises(ValueError):
+        FilterConfig(**kw)
+
+
 def test_bad_config():
     with pytest.raises(ValueError):
         FilterConfig(gamma=-1.0)

@@ -214,6 +214,56 @@ def test_unknown_config_and_wrong_env():
         GPCBF(gym.make("CartPole-v1"))
 
 
+def test_an_action_wrapper_below_the_filter_is_refused():
+    """The filter certifies base-env actions: a rescaling wrapper under it would make the robot
+    execute something else. Above it is fine."""
+    from gymnasium.wrappers import RescaleAction
+
+    with pytest.raises(TypeError, match="changes the action space"):
+        GPCBF(RescaleAction(gym.make("gpcbf_gym/SimpleNav-v0"), 0.0, 1.0), **FAST)
+    outer = RescaleAction(make(), 0.0, 1.0)
+    assert outer.action_space.low.tolist() == [0.0, 0.0]
+    outer.close()
+
+
+def test_forked_child_gets_a_clear_error_not_a_hang():
+    """After JAX started, a fork-started child (gym.make_vec's async default) would hang in its
+    first JAX call; it raises at construction instead."""
+    import multiprocessing as mp
+
+    import jax.numpy as jnp
+
+    jnp.zeros(1).block_until_ready()  # JAX's runtime is up in this process
+
+    q = mp.get_context("fork").Queue()
+    p = mp.get_context("fork").Process(target=_build_in_child, args=(q,))
+    p.start()
+    p.join(60)
+    assert p.exitcode == 0, p.exitcode
+    msg = q.get(timeout=5)
+    assert msg.startswith("RuntimeError") and "spawn" in msg, msg
+
+
+def _build_in_child(q):
+    try:
+        GPCBF(gym.make("gpcbf_gym/SimpleNav-v0"), **FAST)
+        q.put("built")
+    except Exception as exc:  # noqa: BLE001
+        q.put(f"{type(exc).__name__}: {exc}")
+
+
+def test_info_counts_the_updates_of_its_own_step(env):
+    """info["safety_filter"]'s counters include the map/refine ticks of the step it reports."""
+    obs, info = env.reset(seed=0)
+    sf = env.safety_filter
+    for _ in range(30):
+        obs, _, _, _, info = env.step(np.zeros(2, np.float32))
+        rec = info["safety_filter"]
+        assert (rec["map_updates"], rec["refine_updates"]) == (sf.map_updates, sf.refine_updates)
+        assert rec["safe_fraction"] == sf.safe_fraction
+    assert sf.map_updates >= 3 and sf.refine_updates >= 2
+
+
 def test_spec_round_trip():
     env = make(gamma=0.3)
     rebuilt = gym.make(env.spec)

@@ -7,6 +7,7 @@ import time
 
 import gymnasium as gym
 import numpy as np
+import pytest
 
 import gpcbf_gym  # noqa: F401
 from gpcbf_gym.baselines import PDController
@@ -100,4 +101,42 @@ def test_dstar_lite_runs_threaded():
         assert info["safety_filter"]["map_updates"] > 3
         assert env.safety_filter.replans > replans0  # the background map updates replanned
     finally:
+        env.close()
+
+
+def test_stop_waits_for_an_update_in_flight():
+    """reset() stops the loops before it resets the map: an update still running then must not
+    land in the next episode (stop() once gave up after 5 s and let it)."""
+    env = GPCBF(gym.make("gpcbf_gym/SimpleNav-v0"), threaded=True, map_resolution=0.2, n_theta=16, map_hz=10.0)
+    f = env.safety_filter
+    real = f.update_map
+    log = []
+
+    def slow_update(state, scan, **kw):
+        log.append(("start", threading.current_thread().name))
+        if threading.current_thread().name == "gpcbf-map":
+            time.sleep(1.5)
+        real(state, scan, **kw)
+        log.append(("end", threading.current_thread().name))
+
+    f.update_map = slow_update
+    try:
+        env.reset(seed=0)
+        time.sleep(0.3)  # the map loop is inside its slow update now
+        env._scheduler.stop(timeout=10.0)
+        n_after_stop = len(log)
+        assert log[-1] == ("end", "gpcbf-map")  # stop returned after the update finished
+        time.sleep(0.5)
+        assert len(log) == n_after_stop  # and nothing ran after it
+        with pytest.raises(RuntimeError, match="did not stop"):  # a stuck loop is reported
+            env._scheduler.submit(env._state, env._scan)  # stop() dropped the newest data
+            env._scheduler.start()
+            time.sleep(0.3)
+            env._scheduler.stop(timeout=0.1)
+    finally:
+        f.update_map = real
+        env._scheduler._threads = [t for t in env._scheduler._threads if t.is_alive()]
+        for t in env._scheduler._threads:
+            t.join(10)
+        env._scheduler._threads = []
         env.close()

@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 import os
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from typing import NamedTuple, Optional
@@ -54,8 +55,14 @@ class FilterConfig:
     nan_action: str = "raise"
 
     def __post_init__(self) -> None:
-        if self.gamma < 0:
-            raise ValueError(f"gamma must be >= 0, got {self.gamma}")
+        if not (math.isfinite(self.gamma) and self.gamma >= 0):
+            raise ValueError(f"gamma must be a finite number >= 0, got {self.gamma}")
+        for name in ("eps_abs", "eps_rel", "cbf_tol"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive finite number, got {value}")
+        if isinstance(self.max_iter, bool) or int(self.max_iter) != self.max_iter or self.max_iter < 1:
+            raise ValueError(f"max_iter must be a positive integer, got {self.max_iter}")
         if self.nan_action not in ("raise", "fallback"):
             raise ValueError(f"nan_action must be 'raise' or 'fallback', got {self.nan_action!r}")
 
@@ -223,14 +230,40 @@ class CBFQP:
 
     def _quiet(self, solve):
         # OSQP's polishing printf goes to the C stdout even with verbose=False.
-        sys.stdout.flush()
-        saved = os.dup(1)
+        _silence_stdout(self._devnull)
         try:
-            os.dup2(self._devnull, 1)
             return solve()
         finally:
-            os.dup2(saved, 1)
-            os.close(saved)
+            _restore_stdout()
+
+
+# fd 1 is process-wide: solves in several threads (e.g. one filter per thread) share one
+# redirect, counted, so the last one out restores the real stdout (unguarded save/restore pairs
+# interleaved and could leave fd 1 on /dev/null for good). While any solve runs, other threads'
+# C-level and Python stdout writes are discarded too; stderr is never touched.
+_stdout_lock = threading.Lock()
+_stdout_depth = 0
+_stdout_saved: Optional[int] = None
+
+
+def _silence_stdout(devnull: int) -> None:
+    global _stdout_depth, _stdout_saved
+    with _stdout_lock:
+        if _stdout_depth == 0:
+            sys.stdout.flush()
+            _stdout_saved = os.dup(1)
+            os.dup2(devnull, 1)
+        _stdout_depth += 1
+
+
+def _restore_stdout() -> None:
+    global _stdout_depth, _stdout_saved
+    with _stdout_lock:
+        _stdout_depth -= 1
+        if _stdout_depth == 0 and _stdout_saved is not None:
+            os.dup2(_stdout_saved, 1)
+            os.close(_stdout_saved)
+            _stdout_saved = None
 
 
 def solve_box_halfspace_qp(weights, u_nom, a, b, lo, hi) -> np.ndarray | None:

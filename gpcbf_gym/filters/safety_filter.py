@@ -156,6 +156,11 @@ class SafetyFilter:
         self._next_refine_t = 0.0
         self._safe_fraction = float("nan")
 
+    @property
+    def safe_fraction(self) -> float:
+        """The certified fraction of the grid after the newest published refine (NaN before reset)."""
+        return self._safe_fraction
+
     # --- Algorithm 1 -----------------------------------------------------------------------
     def reset(self, state: np.ndarray, scan: Optional[dict], t: float = 0.0) -> None:
         """Map the first scan and (by default) refine to convergence (Algorithm 1, line 2)."""
@@ -370,6 +375,8 @@ class ThreadedScheduler:
 
     def start(self) -> None:
         if self._threads:
+            if self._stop.is_set():
+                raise RuntimeError("the loops of a stop() that timed out are still running; cannot start again")
             return
         self._stop.clear()
         f = self.filter
@@ -389,8 +396,21 @@ class ThreadedScheduler:
         for t in self._threads:
             t.start()
 
-    def stop(self, timeout: float = 5.0) -> None:
+    def stop(self, timeout: float = 60.0) -> None:
+        """Stop both loops and wait for them: an update in flight finishes first (a loop checks
+        the stop flag between updates), so none lands after ``stop`` returns, e.g. in the next
+        episode's map. The newest submitted data is dropped.
+
+        :raises RuntimeError: a loop still runs after ``timeout`` s (its thread is kept, and the
+            scheduler cannot start again until it has ended).
+        """
         self._stop.set()
+        deadline = time.monotonic() + timeout
         for t in self._threads:
-            t.join(timeout)
+            t.join(max(0.0, deadline - time.monotonic()))
+        alive = [t.name for t in self._threads if t.is_alive()]
+        if alive:
+            raise RuntimeError(f"safety-filter background loop(s) {alive} did not stop within {timeout} s")
         self._threads = []
+        with self._lock:
+            self._latest = None

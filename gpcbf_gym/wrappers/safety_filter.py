@@ -13,6 +13,7 @@ Action handling (documented, reported, never silent):
 """
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import fields, replace
 from typing import Any, Callable, Optional
@@ -35,6 +36,34 @@ def _split_config(cls, overrides: dict, base=None):
     return replace(base, **mine)
 
 
+# A process forked after JAX started its runtime threads deadlocks in its first JAX call
+# (gym.make_vec(..., vectorization_mode="async") forks by default, after building one env in the
+# parent). Noticed at construction, it is a clear error instead of a hang.
+_FORKED_AFTER_JAX = False
+
+
+def _note_fork() -> None:
+    global _FORKED_AFTER_JAX
+    try:
+        from jax._src import xla_bridge
+
+        _FORKED_AFTER_JAX = _FORKED_AFTER_JAX or bool(xla_bridge.backends_are_initialized())
+    except Exception:  # a JAX without this private helper: no check
+        pass
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_note_fork)
+
+
+def _check_not_forked_after_jax() -> None:
+    if _FORKED_AFTER_JAX:
+        raise RuntimeError(
+            "this process was forked after JAX had started (its threads do not survive a fork, and the filter's first "
+            "JAX call would hang). Use the 'spawn' start method, e.g. gym.make_vec(..., vectorization_mode='async', "
+            "vector_kwargs={'context': 'spawn'}) or SubprocVecEnv(..., start_method='spawn')")
+
+
 class SafetyFilterWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
     """Filter every action of the wrapped NavEnv through a :class:`SafetyFilter`.
 
@@ -53,6 +82,13 @@ class SafetyFilterWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         for attr in ("dynamics", "action_to_control", "control_to_action"):
             if not hasattr(base, attr):
                 raise TypeError(f"SafetyFilterWrapper needs a gpcbf_gym NavEnv-like env with `{attr}`; got {type(base).__name__}")
+        if env.action_space != base.action_space:
+            # the filter certifies base-env actions and hands them to `env`: an action wrapper in
+            # between (e.g. RescaleAction) would make the robot execute something else
+            raise TypeError(
+                f"SafetyFilterWrapper must see the base env's actions, but a wrapper below it changes the action space "
+                f"({base.action_space} -> {env.action_space}); put action wrappers outside (on top of) the filter")
+        _check_not_forked_after_jax()
         gym.utils.RecordConstructorArgs.__init__(self, make_filter=make_filter, threaded=threaded)
         gym.ActionWrapper.__init__(self, env)
         self.safety_filter = make_filter(base)
@@ -132,6 +168,11 @@ class SafetyFilterWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         else:
             self.safety_filter.observe(float(info["sim_time"]), self._state, self._scan)
         rec = dict(self._last)
+        # the filter's counters as of after this step's scheduled updates (the rest of the
+        # record is the filter call's, made before the step)
+        f = self.safety_filter
+        rec.update(map_updates=f.map_updates, refine_updates=f.refine_updates, map_time_s=f.map_time_s,
+                   refine_time_s=f.refine_time_s, safe_fraction=f.safe_fraction)
         rec["interventions"] = self.interventions
         rec["fallbacks"] = self.fallbacks
         info["safety_filter"] = rec
