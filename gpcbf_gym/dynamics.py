@@ -130,6 +130,12 @@ class ControlAffineDynamics:
         """
         return float(grad @ self.f(x)), grad @ self.g(x)
 
+    def reach_m(self) -> float | None:
+        """How far (m, in position) a change of the constraint can move the value function: the
+        braking distance plus the turning radius at full speed. A refine window must extend at
+        least this far around what changed. ``None``: unknown for this model."""
+        return None
+
     def optimal_control(self, grad, x, xp: Any = np):
         """u* = argmax_u ∇h·g(x) u over the input box (bang-bang, mid-box where the gain is 0).
 
@@ -198,6 +204,11 @@ class Jackal4D(ControlAffineDynamics):
         theta, v = float(x[2]), float(x[3])
         lf = v * (float(grad[0]) * math.cos(theta) + float(grad[1]) * math.sin(theta))
         return lf, np.array([float(grad[3]), float(grad[2])])
+
+    def reach_m(self) -> float:
+        """v_max²/(2 a_max) (braking) + v_max/ω_max (turning radius): 1.0 + 0.67 m for the Jackal."""
+        v = float(self.state_hi[3])
+        return v * v / (2.0 * float(self.control_hi[0])) + v / float(self.control_hi[1])
 
     def exact_step(self, x, u, dt: float) -> np.ndarray:
         """Closed-form solution for a constant input over ``dt`` (numpy), honouring v ∈ [v_lo, v_hi].
@@ -279,3 +290,7 @@ class Unicycle3D(ControlAffineDynamics):
             xp.stack([zero, one], axis=-1),
         ]
         return xp.stack(rows, axis=-2)
+
+    def reach_m(self) -> float:
+        """v_max/ω_max, the turning radius at full speed (it stops at once: v is an input)."""
+        return float(self.control_hi[0]) / float(self.control_hi[1])

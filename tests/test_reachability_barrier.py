@@ -250,3 +250,83 @@ def test_async_refine_publishes_exactly_the_synchronous_update(room_barrier):
     b.set_values(converged)
     assert not b.pending
     np.testing.assert_array_equal(b.values, converged)
+
+
+SMALL = World("small", (0.0, 0.0, 6.0, 6.0), (1.0, 1.0, 0.0), ((5.0, 5.0),), (Circle((3.0, 3.0), 0.5),))
+
+
+@pytest.fixture(scope="module")
+def small_barrier():
+    g2 = Grid2D.from_bounds(SMALL.bounds, 0.2)
+    b = RefinedBarrier(g2, DYN, RefineConfig(xy_resolution=0.2, n_theta=16, n_v=11, window_m=4.0))
+    b.set_constraint(SMALL.clearance(g2.points()))
+    b.converge(max_iterations=200)
+    return g2, b
+
+
+def test_non_finite_inputs_are_refused(small_barrier):
+    """One NaN in ℓ or h spread through eq. (18) to the whole grid, and converge() still said
+    converged; a NaN state was looked up at the grid edge."""
+    g2, b = small_barrier
+    bad = SMALL.clearance(g2.points())
+    for value in (np.nan, -np.inf, np.inf):
+        bad2 = bad.copy()
+        bad2[5, 5] = value
+        with pytest.raises(ValueError, match="non-finite"):
+            b.set_constraint(bad2)
+    h = np.array(b.values)
+    h[0, 0, 0, 0] = np.nan
+    with pytest.raises(ValueError, match="non-finite"):
+        b.set_values(h)
+    for state in ([np.nan, 1.0, 0.0, 0.5], [1.0, 1.0, np.inf, 0.5], [1.0, 1.0, 0.0, np.nan]):
+        with pytest.raises(ValueError, match="not finite"):
+            b.value(state)
+    assert np.all(np.isfinite(b.values))
+
+
+def test_step_counts_and_caps(small_barrier):
+    g2, b = small_barrier
+    before = np.array(b.values)
+    assert b.refine(n_steps=0) == 0.0 and b.refine(horizon=0.0) == 0.0  # nothing, not the default 10
+    np.testing.assert_array_equal(b.values, before)
+    for kw in (dict(n_steps=-1), dict(n_steps=2.5), dict(horizon=-1.0), dict(horizon=np.nan)):
+        with pytest.raises(ValueError):
+            b.refine(**kw)
+    for call in (lambda: b.converge(max_iterations=0), lambda: b.converge_region((1, 1, 2, 2), max_iterations=0),
+                 lambda: b.converge(eps=np.nan)):
+        with pytest.raises(ValueError):
+            call()
+    np.testing.assert_array_equal(b.values, before)  # the host mirror was not touched (was NaN)
+
+
+@pytest.mark.parametrize("kw", [dict(window_m=np.nan), dict(window_m=np.inf), dict(xy_resolution=np.nan),
+                                dict(convergence_eps=np.inf), dict(v_min=np.nan), dict(n_theta=16.5),
+                                dict(n_v=True), dict(substeps_per_update=2.5), dict(max_iterations=np.nan)])
+def test_refine_config_rejects_bad_values(kw):
+    with pytest.raises(ValueError):
+        RefineConfig(**kw)
+
+
+def test_barrier_setup_checks():
+    g2 = Grid2D.from_bounds((0.0, 0.0, 12.0, 12.0), 0.2)
+    # a window narrower than braking + turning certified states the full grid does not
+    with pytest.raises(ValueError, match="window_m"):
+        RefinedBarrier(g2, DYN, RefineConfig(xy_resolution=0.2, n_theta=16, window_m=2.0))
+    with pytest.raises(ValueError, match="v_min"):
+        RefinedBarrier(g2, DYN, RefineConfig(xy_resolution=0.2, n_theta=16, v_min=1.0))
+    # 3-D dynamics have no speed axis: "auto" finds none (the 4-D default used to crash there)
+    b = RefinedBarrier(g2, Unicycle3D(), RefineConfig(xy_resolution=0.2, n_theta=16))
+    assert b.grid.ndim == 3
+
+
+def test_kernel_does_not_cache_an_edited_numpy_constraint():
+    from gpcbf_gym.reachability.refine import get_kernel
+
+    g2 = Grid2D.from_bounds(SMALL.bounds, 0.2)
+    b = RefinedBarrier(g2, DYN, RefineConfig(xy_resolution=0.2, n_theta=16, window_m=4.0))
+    k = get_kernel(DYN, b.grid, tuple(b.grid.shape[:2]))
+    l = np.full(b.grid.shape, 0.9, np.float32)
+    h, _, _ = k(np.array(l), l, 0, 0, b.dt, 1)
+    l[...] = -1.0  # edited in place: the same object, new values
+    h, _, _ = k(np.asarray(h), l, 0, 0, b.dt, 1)
+    assert float(np.max(h)) <= -1.0  # h <- min(ℓ, ·) with the new ℓ

@@ -12,6 +12,7 @@ four more copies of a 40 M-point array).
 """
 from __future__ import annotations
 
+import math
 import threading
 from typing import Optional, Sequence
 
@@ -32,7 +33,8 @@ class RefinedBarrier:
     :param grid2d: the map grid the mapper writes ℓ_sdf on; the state grid uses its (px, py) nodes.
     :param dynamics: control-affine robot model (its state box spans the other axes).
     :param config: refine settings.
-    :param speed_axis: the state axis the ``v − v_min`` constraint applies to (``None``: none).
+    :param speed_axis: the state axis the ``v − v_min`` constraint applies to (``None``: none;
+        ``"auto"``, the default: the state named ``v`` if the dynamics has one).
     """
 
     def __init__(
@@ -40,20 +42,36 @@ class RefinedBarrier:
         grid2d: Grid2D,
         dynamics: ControlAffineDynamics = Jackal4D(),
         config: RefineConfig = RefineConfig.paper(),
-        speed_axis: Optional[int] = 3,
+        speed_axis: Optional[int] | str = "auto",
     ):
+        if speed_axis == "auto":  # the state named "v", if any (3 for the Jackal; none for Unicycle3D)
+            names = tuple(getattr(dynamics, "state_names", ()))
+            speed_axis = names.index("v") if "v" in names else None
+        if speed_axis is not None and not 2 <= int(speed_axis) < dynamics.state_dim:
+            raise ValueError(f"speed_axis {speed_axis} is not a state axis beyond (px, py) of {type(dynamics).__name__}")
         self.dynamics = dynamics
         self.config = config
         rest = tuple((config.n_theta if d in dynamics.periodic_dims else config.n_v) for d in range(2, dynamics.state_dim))
         self.grid = StateGrid.from_grid2d(grid2d, dynamics, rest)
         self.grid2d = grid2d
         dx, dy = grid2d.spacing
+        reach = dynamics.reach_m() if hasattr(dynamics, "reach_m") else None
+        span = min(grid2d.hi[0] - grid2d.lo[0], grid2d.hi[1] - grid2d.lo[1])
+        if reach is not None and config.window_m < span and config.window_m / 2.0 < reach + max(dx, dy):
+            # a change of ℓ moves h up to `reach` away; a narrower window freezes h there and
+            # certified states the full grid does not (measured with a 2 m window)
+            raise ValueError(f"window_m = {config.window_m} m is too small for {type(dynamics).__name__}: a refine window "
+                             f"must reach {reach:.2f} m (braking + turning) and a cell beyond, i.e. window_m >= "
+                             f"{2.0 * (reach + max(dx, dy)):.2f} m")
         window = (int(round(config.window_m / dx)) + 1, int(round(config.window_m / dy)) + 1)
         self._kernel_window = get_kernel(dynamics, self.grid, window)
         self._kernel_full = get_kernel(dynamics, self.grid, tuple(self.grid.shape[:2]))
         self.dt = config.cfl * self._kernel_full.dt_max
         self._speed_axis = speed_axis
         if speed_axis is not None:
+            lo_v, hi_v = dynamics.state_lo[speed_axis], dynamics.state_hi[speed_axis]
+            if not lo_v <= config.v_min < hi_v:
+                raise ValueError(f"v_min = {config.v_min} must lie in [{lo_v}, {hi_v}) of the speed axis")
             shape = [1] * self.grid.ndim
             shape[speed_axis] = self.grid.shape[speed_axis]
             v = self.grid.coordinate_vectors[speed_axis]
@@ -118,6 +136,10 @@ class RefinedBarrier:
         l_sdf_2d = np.array(l_sdf_2d, dtype=np.float32)
         if l_sdf_2d.shape != tuple(self.grid.shape[:2]):
             raise ValueError(f"ℓ_sdf has shape {l_sdf_2d.shape}, the map grid is {self.grid.shape[:2]}")
+        if not np.all(np.isfinite(l_sdf_2d)):
+            # one NaN spreads through eq. (18) to the whole grid (and min(ℓ, ·) skips a NaN ℓ:
+            # that node would lose its constraint); a mapper marks unknown space finite-negative
+            raise ValueError(f"ℓ_sdf has {int(np.count_nonzero(~np.isfinite(l_sdf_2d)))} non-finite values")
         if self._l_sdf is not None:
             if dirty is None:
                 changed = np.argwhere(l_sdf_2d != self._l_sdf)
@@ -145,6 +167,8 @@ class RefinedBarrier:
         h = np.asarray(h, dtype=np.float32)
         if h.shape != tuple(self.grid.shape):
             raise ValueError(f"h has shape {h.shape}, the grid is {self.grid.shape}")
+        if not np.all(np.isfinite(h)):
+            raise ValueError(f"h has {int(np.count_nonzero(~np.isfinite(h)))} non-finite values")
         with self._publish_lock:
             self._h = jnp.array(h)
             self._h_np = np.array(h)
@@ -171,26 +195,33 @@ class RefinedBarrier:
         (the robot's (px, py)); else windows tiling the dirty box grown by half a window; with
         nothing dirty and no centre, the whole grid.
 
-        :param n_steps: substeps of size Δ (default ``config.substeps_per_update``).
+        :param n_steps: substeps of size Δ (default ``config.substeps_per_update``; 0: nothing).
         :param horizon: alternatively, seconds of backward time (CFL steps, then the remainder).
-        :returns: max |h^k − h^(k−1)| of the last substep over the refined region.
+        :returns: max |h^k − h^(k−1)| of the last substep over the refined region (0.0 when no
+            substep ran; NaN propagates, it is not hidden by the max).
         """
         self._require_constraint()
         self.publish()
         if horizon is not None:
+            if not (math.isfinite(horizon) and horizon >= 0):
+                raise ValueError(f"horizon must be a finite number >= 0, got {horizon}")
             schedule = self._kernel_full.schedule(horizon, self.config.cfl)
         else:
-            schedule = [(self.dt, int(n_steps or self.config.substeps_per_update))]
+            schedule = [(self.dt, _substeps(n_steps, self.config.substeps_per_update))]
         origins = self._origins(center, full)
         kernel = self._kernel_full if origins is None else self._kernel_window
         delta = 0.0
         for i0, j0 in (origins or [(0, 0)]):
+            window = None
             for dt, n in schedule:
                 if n < 1:
                     continue
                 self._h, window, d = kernel(self._h, self._l_dev, i0, j0, dt, n, self._l_state)
-                delta = max(delta, float(d))
-            self._write_back(kernel, i0, j0, window)
+                d = float(d)
+                if not d <= delta:  # also NaN
+                    delta = d
+            if window is not None:
+                self._write_back(kernel, i0, j0, window)
         return delta
 
     def refine_async(self, center: Sequence[float], n_steps: Optional[int] = None) -> None:
@@ -206,7 +237,9 @@ class RefinedBarrier:
         self.publish()
         kernel = self._kernel_window
         (i0, j0), = self._origins(center, False)
-        n = int(n_steps or self.config.substeps_per_update)
+        n = _substeps(n_steps, self.config.substeps_per_update)
+        if n == 0:
+            return
         self._h, _, _ = kernel(self._h, self._l_dev, i0, j0, self.dt, n, self._l_state, lean=True)
         self._pending = (kernel, i0, j0)
 
@@ -245,14 +278,15 @@ class RefinedBarrier:
 
         :returns: (substeps taken, whether it converged).
         """
-        eps = self.config.convergence_eps if eps is None else eps
-        cap = self.config.max_iterations if max_iterations is None else max_iterations
+        eps, cap = _convergence_args(self.config, eps, max_iterations)
         chunk = max(self.config.substeps_per_update, 10)
         steps = 0
         while steps < cap:
             n = min(chunk, cap - steps)
             delta = self.refine(n_steps=n, center=center, full=full and center is None)
             steps += n
+            if not math.isfinite(delta):
+                raise FloatingPointError(f"refinement produced a non-finite h (max |Δh| = {delta})")
             if delta < eps:
                 if center is None:
                     self.dirty = None
@@ -274,8 +308,7 @@ class RefinedBarrier:
         """
         self._require_constraint()
         self.publish()
-        eps = self.config.convergence_eps if eps is None else eps
-        cap = self.config.max_iterations if max_iterations is None else max_iterations
+        eps, cap = _convergence_args(self.config, eps, max_iterations)
         nx, ny = self.grid.shape[:2]
         i0, j0 = self.grid2d.index_of(np.array(box[:2]))
         i1, j1 = self.grid2d.index_of(np.array(box[2:]))
@@ -291,6 +324,8 @@ class RefinedBarrier:
             n = min(chunk, cap - steps)
             self._h, window, delta = kernel(self._h, self._l_dev, oi, oj, self.dt, n, self._l_state)
             steps += n
+            if not math.isfinite(float(delta)):
+                raise FloatingPointError(f"refinement produced a non-finite h (max |Δh| = {float(delta)})")
             if float(delta) < eps:
                 self._write_back(kernel, oi, oj, window)
                 return steps, True
@@ -354,7 +389,10 @@ class RefinedBarrier:
         base, ws, spans = [], [], []
         for d in range(nd):
             n, dx = n_l[d], dx_l[d]
-            q = (float(state[d]) - lo_l[d]) / dx
+            x = float(state[d])
+            if not math.isfinite(x):
+                raise ValueError(f"state component {d} is not finite: {x}")
+            q = (x - lo_l[d]) / dx
             if per_l[d]:
                 q %= n
                 i = int(q)
@@ -362,7 +400,7 @@ class RefinedBarrier:
                     i = n - 1
                 spans.append((2.0 * dx, 2.0 * dx))
             else:
-                if not q > 0.0:  # also NaN (the filter rejects non-finite states before this)
+                if q < 0.0:
                     q = 0.0
                 elif q > n - 1.0:
                     q = n - 1.0
@@ -429,6 +467,25 @@ class RefinedBarrier:
     def _require_values(self) -> None:
         if self._h_np is None:
             raise RuntimeError("no value function yet: call set_constraint(l_sdf_2d) or set_values(h) first")
+
+
+def _substeps(n_steps, default: int) -> int:
+    """``n_steps`` (None: ``default``) as a substep count >= 0."""
+    if n_steps is None:
+        return int(default)
+    if isinstance(n_steps, bool) or int(n_steps) != n_steps or n_steps < 0:
+        raise ValueError(f"n_steps must be an integer >= 0, got {n_steps}")
+    return int(n_steps)
+
+
+def _convergence_args(config, eps, max_iterations) -> tuple[float, int]:
+    eps = config.convergence_eps if eps is None else eps
+    cap = config.max_iterations if max_iterations is None else max_iterations
+    if not (math.isfinite(eps) and eps > 0):
+        raise ValueError(f"eps must be a positive finite number, got {eps}")
+    if isinstance(cap, bool) or int(cap) != cap or cap < 1:
+        raise ValueError(f"max_iterations must be an integer >= 1, got {cap}")
+    return float(eps), int(cap)
 
 
 def _value_and_grad_4d(ws: list, spans: list, B: list) -> tuple[float, np.ndarray]:

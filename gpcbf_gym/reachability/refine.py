@@ -34,6 +34,7 @@ Speed (measured on the 2-core CPU box; see benchmarks/refine_speed.py) comes fro
 from __future__ import annotations
 
 import functools
+import math
 import threading
 from dataclasses import dataclass
 from typing import Optional
@@ -75,14 +76,18 @@ class RefineConfig:
     window_m: float = 8.0
 
     def __post_init__(self) -> None:
-        if self.n_theta < 4 or self.n_v < 2:
-            raise ValueError(f"need n_theta >= 4 and n_v >= 2, got {self.n_theta}, {self.n_v}")
-        if not 0.0 < self.cfl <= 1.0:
+        for name, lo in (("n_theta", 4), ("n_v", 2), ("substeps_per_update", 1), ("max_iterations", 1)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo:
+                raise ValueError(f"{name} must be an integer >= {lo}, got {value!r}")
+        if not 0.0 < self.cfl <= 1.0:  # also rejects NaN
             raise ValueError(f"cfl must be in (0, 1], got {self.cfl}")
-        if self.substeps_per_update < 1 or self.max_iterations < 1:
-            raise ValueError("substeps_per_update and max_iterations must be >= 1")
-        if self.window_m <= 0 or self.xy_resolution <= 0 or self.convergence_eps <= 0:
-            raise ValueError("window_m, xy_resolution and convergence_eps must be positive")
+        for name in ("window_m", "xy_resolution", "convergence_eps"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+        if not (math.isfinite(self.v_min) and self.v_min >= 0):
+            raise ValueError(f"v_min must be a finite number >= 0, got {self.v_min!r}")
 
     @classmethod
     def paper(cls) -> "RefineConfig":
@@ -517,6 +522,8 @@ class RefineKernel:
             # A full-size ℓ is loop-invariant across calls too: re-lay it out once per ℓ.
             with self._lock:
                 cache = self._l_cache
+            if not isinstance(l, jax.Array):
+                l = jnp.asarray(l)  # a numpy ℓ may be edited in place: never cached by identity
             if cache is None or cache[0] is not l:
                 cache = (l, self._l_internal(l))
                 with self._lock:
