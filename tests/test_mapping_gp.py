@@ -148,3 +148,33 @@ def test_fused_batch_kernel_matches_numpy(temperature):
     for b in range(2):
         np.testing.assert_allclose(out[b], refs[b], atol=3e-3)
         assert np.mean(out[b] < cap - 1e-3) > 0.2  # the test exercises unsaturated nodes
+
+
+@pytest.mark.parametrize("temperature", [10.0, 7.0], ids=["lam=2T", "generic"])
+def test_cell_kernel_the_mapper_runs_matches_numpy(temperature):
+    """field_cell_jax (what GPSDFMapper dispatches per refitted cell) against the float64
+    reference, on a node count that is not a multiple of the chunk: only the first n_nodes are
+    defined, the rest is the cap."""
+    rng = np.random.default_rng(5)
+    cap, beta, n, n_nodes = 1.5, 2.0, 90, lg.NODE_CHUNK + 37
+    t = np.sort(rng.uniform(0, 2 * np.pi, n))
+    P = np.stack([1 + 0.8 * np.cos(t), 2 + 0.5 * np.sin(t)], -1)
+    pts, _ = lg.pad_points(P, 128)
+    valid = np.zeros(128, bool)
+    valid[:n] = True
+    pv = np.zeros(128, np.float32)
+    pv[:n] = rng.uniform(0.001, 0.05, n)
+    M = 3 * lg.NODE_CHUNK
+    nodes = np.zeros((M, 2), np.float32)
+    nodes[:n_nodes] = np.concatenate([P[:60] + rng.normal(0, 0.1, (60, 2)), rng.uniform(-1.5, 3.5, (n_nodes - 60, 2))])
+    X = nodes[:n_nodes].astype(float)
+    gp = lg.fit(P, pv[:n].astype(float), LAM, 0.01)
+    d = lg.distance(lg.posterior_mean(gp, X), LAM, cap)
+    ref = np.minimum(d - beta * np.sqrt(lg.softmin_variance(P, pv[:n].astype(float), X, temperature)), cap)
+    kernel = lg.field_cell_jax(lam_is_twice_temperature=(LAM == 2 * temperature))
+    with lg.single_thread_blas():
+        out = np.asarray(kernel(pts, valid, pv, nodes, np.int32(n_nodes), *map(np.float32, (LAM, 0.01, temperature, beta, cap))))
+    assert out.shape == (M,)
+    np.testing.assert_allclose(out[:n_nodes], ref, atol=3e-3)
+    assert np.mean(out[:n_nodes] < cap - 1e-3) > 0.2
+    np.testing.assert_array_equal(out[2 * lg.NODE_CHUNK:], cap)  # chunks past n_nodes are not computed

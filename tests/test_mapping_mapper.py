@@ -236,3 +236,57 @@ def test_begin_update_then_flush_is_update():
     assert both.dirty == (min(a0, c0), max(a1, c1), min(b0, d0), max(b1, d1))
     assert both.n_beams == u1.n_beams + u2.n_beams and both.n_refit == u1.n_refit + u2.n_refit
     np.testing.assert_array_equal(split.sdf, ref.sdf)
+
+
+def test_hits_bound_the_map_where_the_bhm_smooths_a_thin_pole_away():
+    """A 10 cm pole seen from 1.5 m is hit by 3 beams among ~4,700 free samples: the 0.5 m RBFs
+    keep q ≥ τ over it, no contour forms, and its centre was certified +1.1 m clear. The measured
+    hits bound ℓ there (|x − hit| + noise + snap − radius), and later scans cannot lift it back
+    (the monotone rule applies under that bound)."""
+    from gpcbf_gym.worlds.world import Circle, World
+
+    world = World("pole", (0.0, 0.0, 10.0, 10.0), (3.5, 5.0, 0.0), ((9.0, 9.0),), (Circle((5.0, 5.0), 0.05),))
+    grid = Grid2D.from_bounds(world.bounds, 0.1)
+    m = GPSDFMapper(grid)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        m.update(make_scan(world, (3.5, 5.0, 0.0), noise_std=0.05, rng=rng), np.array([3.5, 5.0, 0.0, 0.0]))
+        assert m.query(np.array([[5.0, 5.0]]))[0] < 0.0
+    cap = m._hit_cap
+    assert np.isfinite(cap).any() and np.all(m.sdf <= cap + 1e-12)
+    m.reset()
+    assert np.all(np.isinf(m._hit_cap))
+
+
+@pytest.mark.parametrize("kw", [dict(beta=float("nan")), dict(beta=-2.0), dict(noise_var=-0.1), dict(noise_var=float("nan")),
+                                dict(surface_resolution=0.0), dict(rbf_scale=0.0), dict(lam=float("inf")),
+                                dict(free_samples_per_beam=2.5)])
+def test_config_rejects_values_that_made_the_bound_unsound(kw):
+    with pytest.raises(ValueError):
+        GPSDFConfig.paper(**kw)
+
+
+def test_a_nan_field_value_is_unsafe_not_the_cap(monkeypatch):
+    """np.fmin skips NaN (it marks 'not evaluated' where q < τ); where q certifies, a NaN field
+    value would have become the distance cap: the most certified value there is."""
+    m = GPSDFMapper(GRID)
+    real = m._field_of
+    monkeypatch.setattr(m, "_field_of", lambda cell: np.full_like(real(cell), np.nan))
+    rng = np.random.default_rng(0)
+    m.update(make_scan(WORLD, (1.0, 1.0, 0.0), noise_std=0.05, rng=rng), np.array([1.0, 1.0, 0.0, 0.0]))
+    assert np.all(m.sdf < 0.0)
+
+
+def test_bad_range_max_and_ground_truth_queries():
+    from gpcbf_gym.mapping import ScanError
+
+    m = GPSDFMapper(GRID)
+    scan = make_scan(WORLD, (1.0, 1.0, 0.0), noise_std=0.05, rng=np.random.default_rng(0))
+    m.update({**scan, "range_max": None}, np.array([1.0, 1.0, 0.0, 0.0]))  # None: no range limit
+    for bad in ("far", float("nan"), -1.0):
+        with pytest.raises(ScanError, match="range_max"):
+            m.update({**scan, "range_max": bad}, np.array([1.0, 1.0, 0.0, 0.0]))
+    gt = GroundTruthMapper(WORLD, GRID)
+    out = gt.query(np.array([[np.nan, 1.0], [1.0, np.inf], [2.0, 2.0]]))
+    assert np.all(np.isfinite(out)) and out[0] < 0 and out[1] < 0
+    assert out[2] == pytest.approx(WORLD.clearance(np.array([2.0, 2.0])))

@@ -58,7 +58,13 @@ def parse_scan(scan: dict, state: np.ndarray | None = None):
         world_ang = np.arctan2(d[:, 1], d[:, 0])
     else:
         return none
-    rmax = float(scan.get("range_max", np.inf))
+    rmax = scan.get("range_max", np.inf)
+    try:
+        rmax = float(np.inf if rmax is None else rmax)
+    except (TypeError, ValueError):
+        raise ScanError(f"scan['range_max'] must be a number, got {rmax!r}") from None
+    if np.isnan(rmax) or rmax <= 0:
+        raise ScanError(f"scan['range_max'] must be positive, got {rmax}")
     hit = scan.get("hit")
     hit = np.ones(n, bool) if hit is None or np.size(hit) != n else np.asarray(hit, bool).ravel()
     hit = hit & (ranges < rmax)
@@ -157,4 +163,10 @@ class GroundTruthMapper:
         return self._sdf
 
     def query(self, points: np.ndarray) -> np.ndarray:
-        return self.world.signed_distance(np.asarray(points, dtype=float)) - self.robot_radius
+        """Exact clearance at ``points``; a non-finite point gets the unsafe value −radius − 1 (as
+        the learned mappers answer outside their grid), never NaN."""
+        p = np.asarray(points, dtype=float)
+        ok = np.all(np.isfinite(p), axis=-1)
+        out = np.full(p.shape[:-1], -self.robot_radius - 1.0)
+        out[ok] = self.world.signed_distance(p[ok]) - self.robot_radius
+        return out

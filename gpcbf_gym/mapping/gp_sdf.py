@@ -45,6 +45,7 @@ decreases on it.
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, replace
 
@@ -142,6 +143,20 @@ class GPSDFConfig:
             raise ValueError(f"max_range_used must be positive or None, got {self.max_range_used}")
         if self.hinges_per_cell < 2 or self.max_surface_points < 1:
             raise ValueError("hinges_per_cell must be ≥ 2 and max_surface_points ≥ 1")
+        positive = ("cell_half_width", "rbf_scale", "prior_var", "surface_resolution", "lam", "noise_var",
+                    "softmin_temperature", "invalid_position_var", "occupied_weight", "near_distance")
+        for name in positive:  # a NaN, zero or negative one made the bound unsound or divided by zero
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+        for name in ("beta", "free_gap", "position_std_floor"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        for name in ("bhm_iterations", "free_samples_per_beam", "near_samples_per_beam"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or int(value) != value or value < 0:
+                raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
 
     @classmethod
     def paper(cls, **overrides) -> "GPSDFConfig":
@@ -259,6 +274,13 @@ class GPSDFMapper:
 
         self._kconst = tuple(jax.device_put(np.float32(v)) for v in (c.lam, c.noise_var, c.softmin_temperature,
                                                                      c.beta, c.distance_cap))
+        # the hit cap's stencil: node offsets within distance_cap (beyond it the cap cannot bind)
+        ri, rj = int(np.ceil(c.distance_cap / dx)), int(np.ceil(c.distance_cap / dy))
+        di, dj = np.meshgrid(np.arange(-ri, ri + 1), np.arange(-rj, rj + 1), indexing="ij")
+        dd = np.hypot(di * dx, dj * dy)
+        keep = dd <= c.distance_cap + 0.5 * max(dx, dy)
+        self._stencil = (di[keep], dj[keep], dd[keep], ri, rj)
+        self._snap = 0.5 * float(np.hypot(dx, dy))  # a hit's distance to its nearest node, at most
         self.reset()
 
     # ---------------------------------------------------------------- state
@@ -271,6 +293,10 @@ class GPSDFMapper:
         self._field: dict = {}  # cell → _CellField
         self._alpha: dict = {}  # cell → GP weights (K + σ²I)⁻¹ 1
         self._sdf = np.full(self.grid.shape, -c.distance_cap - self.robot_radius)
+        # the hit cap: min over recorded hits of |node − hit node| + margin − radius, see _stamp_hits
+        self._hit_cap = np.full(self.grid.shape, np.inf)
+        self._hit_node = np.zeros(self.grid.shape, bool)
+        self._cap_box = None  # node box (i0, i1, j0, j1) where the cap changed since the last combination
         self._rng = np.random.default_rng(c.seed)
         # a begun update: (cells to recompute with their certified masks, refitted cells,
         # n_beams, n_dropped, seconds so far); see begin_update / flush
@@ -356,6 +382,7 @@ class GPSDFMapper:
         occ = np.zeros(len(pts), bool)
         occ[: len(hits)] = True
         w = np.where(occ, c.occupied_weight, 1.0)
+        self._stamp_hits(hits, noise)
         idx, phi = _bhm.sparse_features(self._lattice, pts)
         self._state, touched = _bhm.bhm_update(self._state, idx, phi, occ, w, c.bhm_iterations)
         self.n_updates += 1
@@ -409,7 +436,49 @@ class GPSDFMapper:
         for cell, free in recompute:
             if self._recompute_nodes(cell, free):
                 box = _union_box(box, self._own[cell])
+        if self._cap_box is not None:  # new hits may cap nodes of cells nothing else touched
+            i0, i1, j0, j1 = self._cap_box
+            self._cap_box = None
+            sub = self._sdf[i0:i1, j0:j1]
+            capped = np.minimum(sub, self._hit_cap[i0:i1, j0:j1])
+            if not np.array_equal(capped, sub):
+                sub[...] = capped
+                box = _union_box(box, (i0, i1, j0, j1))
         return MapUpdate(box, n, n_drop, len(self.surface_points), seconds + time.perf_counter() - t0, len(refit))
+
+    def _stamp_hits(self, hits: np.ndarray, noise: float) -> None:
+        """Record this scan's hits in the hit cap: ℓ_sdf(x) ≤ |x − hit| + 3σ + (snap) − radius.
+
+        A hit is a measured surface point (within its noise), so the true clearance of a disk at
+        x is at most its distance to the hit, plus the noise, minus the radius: a bound from the
+        measurements themselves, applied over eq. (15) (and over the monotone rule, which may
+        never lift a node above it). It removes what the BHM's 0.5 m RBFs smooth away: a pole
+        thinner than the hinge spacing, hit by a few beams among many free samples, forms no
+        q = τ contour, and its centre was certified ~1 m clear. Hits are snapped to grid nodes
+        (``_snap`` added); only nodes not hit before are stamped.
+        """
+        if len(hits) == 0:
+            return
+        g = self.grid
+        inside = (hits[:, 0] >= g.lo[0]) & (hits[:, 0] <= g.hi[0]) & (hits[:, 1] >= g.lo[1]) & (hits[:, 1] <= g.hi[1])
+        if not inside.any():
+            return
+        ij = np.unique(g.index_of(hits[inside]), axis=0)
+        new = ~self._hit_node[ij[:, 0], ij[:, 1]]
+        ij = ij[new]
+        if len(ij) == 0:
+            return
+        self._hit_node[ij[:, 0], ij[:, 1]] = True
+        di, dj, dd, ri, rj = self._stencil
+        nx, ny = g.shape
+        ii = ij[:, 0:1] + di[None, :]
+        jj = ij[:, 1:2] + dj[None, :]
+        ok = (ii >= 0) & (ii < nx) & (jj >= 0) & (jj < ny)
+        value = np.broadcast_to(dd + (3.0 * noise + self._snap - self.robot_radius), ii.shape)
+        np.minimum.at(self._hit_cap.reshape(-1), ii[ok] * ny + jj[ok], value[ok])
+        box = (max(int(ij[:, 0].min()) - ri, 0), min(int(ij[:, 0].max()) + ri + 1, nx),
+               max(int(ij[:, 1].min()) - rj, 0), min(int(ij[:, 1].max()) + rj + 1, ny))
+        self._cap_box = box if self._cap_box is None else _union_box(self._cap_box, box)
 
     def _cell_fine_axes(self, cell):
         C = self.config.cell_size
@@ -621,15 +690,20 @@ class GPSDFMapper:
             return False
         i0, i1, j0, j1 = self._own[cell]
         dist = np.full((i1 - i0, j1 - j0), c.distance_cap)
+        nan = np.zeros(dist.shape, bool)
         for nb, (x0, x1, y0, y1) in self._neighbour_overlaps(cell):
             k0, k1, l0, l1 = self._infl[nb]
             fs = self._field_of(nb)[x0 - k0 : x1 - k0, y0 - l0 : y1 - l0]
             sub = dist[x0 - i0 : x1 - i0, y0 - j0 : y1 - j0]
-            np.fmin(sub, fs, out=sub)  # NaN (not evaluated) only where q < τ: ignored
-        new = np.where(free, dist, -c.distance_cap) - self.robot_radius
+            np.fmin(sub, fs, out=sub)  # NaN (not evaluated) only where q < τ: ignored there
+            nan[x0 - i0 : x1 - i0, y0 - j0 : y1 - j0] |= np.isnan(fs)
+        # where q certifies, every reaching field was evaluated: a NaN there is a fault of the
+        # field (e.g. a NaN config value), and fmin would have turned it into the cap: unsafe
+        new = np.where(free & ~nan, dist, -c.distance_cap) - self.robot_radius
         old = self._sdf[i0:i1, j0:j1]
         if c.monotone:
             new = np.where(old >= 0.0, np.maximum(new, old), new)
+        np.minimum(new, self._hit_cap[i0:i1, j0:j1], out=new)  # measured hits bound everything
         if np.array_equal(new, old):
             return False
         self._sdf[i0:i1, j0:j1] = new
