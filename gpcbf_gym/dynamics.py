@@ -238,31 +238,35 @@ class Jackal4D(ControlAffineDynamics):
 def _unicycle_arc(px, py, th, v, a, w, t):
     """Exact integral of ẋ = v cosθ, ẏ = v sinθ, θ̇ = w, v̇ = a over t (constant a, w).
 
-    In complex form, ``Δx + iΔy = e^{iθ} (v t E₁(iwt) + a t² E₂(iwt))`` with
-    ``E₁(z) = (eᶻ − 1)/z`` and ``E₂(z) = ∫₀¹ s e^{zs} ds = (eᶻ(z − 1) + 1)/z²``. Both closed forms
-    cancel catastrophically as z → 0 (E₂'s error grows like ε/|z|²: at w = 1e-9 rad/s a 25 ms
-    step moved the robot 27 m), so below |z| = 1e-2 their Taylor series are used instead
-    (truncation error < 1e-22).
+    By parts, ``Δx = (v₁ sin θ₁ − v sin θ)/w + a (cos θ₁ − cos θ)/w²`` (and Δy alike). The a/w²
+    term cancels catastrophically as w → 0: its error is ~ a t² ε/(wt)², so at w = 1e-9 rad/s a
+    25 ms step moved the robot 27 m. Below |wt| = 1e-4 (error there ≤ 1e-11 m) the complex form
+    ``Δx + iΔy = e^{iθ} (v t E₁(iwt) + a t² E₂(iwt))`` is used instead, with the Taylor series of
+    ``E₁(z) = (eᶻ − 1)/z`` and ``E₂(z) = ∫₀¹ s e^{zs} ds`` (truncation error < 1e-30); below
+    |w| = 1e-9 the straight step along the mid-step heading (error < 1e-11 m).
     """
     if t <= 0:
         return px, py, th, v
     th1 = th + w * t
     v1 = v + a * t
-    z = 1j * w * t
-    if abs(w * t) < 1e-2:
+    if abs(w) < 1e-9:
+        dist = v * t + 0.5 * a * t * t
+        c, s = np.cos(th + 0.5 * w * t), np.sin(th + 0.5 * w * t)
+        return px + dist * c, py + dist * s, th1, v1
+    if abs(w * t) < 1e-4:
+        z = 1j * w * t
         e1 = e2 = 0.0
         zk, fact = 1.0 + 0j, 1.0
-        for k in range(10):  # E₁ = Σ zᵏ/(k+1)!,  E₂ = Σ zᵏ/(k!(k+2))
+        for k in range(6):  # E₁ = Σ zᵏ/(k+1)!,  E₂ = Σ zᵏ/(k!(k+2))
             e1 += zk / (fact * (k + 1))
             e2 += zk / (fact * (k + 2))
             fact *= k + 1
             zk *= z
-    else:
-        ez = cmath.exp(z)
-        e1 = (ez - 1.0) / z
-        e2 = (ez * (z - 1.0) + 1.0) / (z * z)
-    d = cmath.exp(1j * th) * (v * t * e1 + a * t * t * e2)
-    return px + d.real, py + d.imag, th1, v1
+        d = cmath.exp(1j * th) * (v * t * e1 + a * t * t * e2)
+        return px + d.real, py + d.imag, th1, v1
+    dx = (v1 * np.sin(th1) - v * np.sin(th)) / w + a * (np.cos(th1) - np.cos(th)) / w**2
+    dy = (-v1 * np.cos(th1) + v * np.cos(th)) / w + a * (np.sin(th1) - np.sin(th)) / w**2
+    return px + dx, py + dy, th1, v1
 
 
 @dataclass(frozen=True)
