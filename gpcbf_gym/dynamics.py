@@ -28,8 +28,7 @@ def wrap_angle(theta, xp: Any = np):
     negative number is 2π in floating point); those are mapped to −π.
     """
     r = (theta + np.pi) % (2.0 * np.pi) - np.pi
-    out = xp.where(r >= np.pi, r - 2.0 * np.pi, r)
-    return float(out) if xp is np and np.ndim(out) == 0 else out
+    return r - 2.0 * np.pi * (r >= np.pi)  # arithmetic, not a select: works on floats, arrays and JAX tracers
 
 
 @dataclass(frozen=True)

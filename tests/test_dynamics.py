@@ -93,6 +93,10 @@ def test_wrap_angle_stays_in_the_half_open_range():
         assert isinstance(r, float) and -np.pi <= r < np.pi, (th, r)
     arr = wrap_angle(np.array([below, np.pi, 7.0]))
     assert arr.shape == (3,) and np.all((arr >= -np.pi) & (arr < np.pi))
+    import jax
+
+    out = jax.jit(lambda t: wrap_angle(t))(np.array([4.0, -4.0], np.float32))  # traceable with the default xp
+    np.testing.assert_allclose(np.asarray(out), [4.0 - 2 * np.pi, -4.0 + 2 * np.pi], rtol=1e-6)
 
 
 def test_exact_step_straight_acceleration_closed_form():

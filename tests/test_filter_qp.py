@@ -109,11 +109,17 @@ def test_concurrent_solves_keep_stdout(capfd):
 
 
 @pytest.mark.parametrize("kw", [dict(gamma=-1.0), dict(gamma=float("nan")), dict(gamma=float("inf")),
-                                dict(cbf_tol=-1.0), dict(cbf_tol=float("nan")), dict(eps_abs=0.0),
-                                dict(eps_rel=float("inf")), dict(max_iter=0), dict(max_iter=2.5)])
+                                dict(cbf_tol=-1.0), dict(cbf_tol=float("nan")), dict(eps_abs=0.0, eps_rel=0.0),
+                                dict(eps_rel=float("inf")), dict(max_iter=0), dict(max_iter=2.5),
+                                dict(max_iter=float("inf"))])
 def test_bad_config_values(kw):
     with pytest.raises(ValueError):
         FilterConfig(**kw)
+
+
+def test_edge_config_values_are_valid():
+    FilterConfig(eps_abs=0.0)  # OSQP takes it when eps_rel > 0
+    FilterConfig(cbf_tol=0.0)
 
 
 def test_bad_config():

@@ -219,8 +219,13 @@ def test_an_action_wrapper_below_the_filter_is_refused():
     execute something else. Above it is fine."""
     from gymnasium.wrappers import RescaleAction
 
-    with pytest.raises(TypeError, match="changes the action space"):
+    from gymnasium.wrappers import TransformAction
+
+    with pytest.raises(TypeError, match="RescaleAction below it changes"):
         GPCBF(RescaleAction(gym.make("gpcbf_gym/SimpleNav-v0"), 0.0, 1.0), **FAST)
+    flip = TransformAction(gym.make("gpcbf_gym/SimpleNav-v0"), lambda a: -a, action_space=None)  # same Box
+    with pytest.raises(TypeError, match="TransformAction below it changes"):
+        GPCBF(flip, **FAST)
     outer = RescaleAction(make(), 0.0, 1.0)
     assert outer.action_space.low.tolist() == [0.0, 0.0]
     outer.close()
@@ -250,6 +255,16 @@ def _build_in_child(q):
         q.put("built")
     except Exception as exc:  # noqa: BLE001
         q.put(f"{type(exc).__name__}: {exc}")
+
+
+def test_close_closes_the_inner_env_even_if_the_loops_do_not_stop(monkeypatch):
+    env = make()
+    closed = []
+    monkeypatch.setattr(env.env, "close", lambda: closed.append(True))
+    env._scheduler = type("Stuck", (), {"stop": lambda self: (_ for _ in ()).throw(RuntimeError("stuck"))})()
+    with pytest.raises(RuntimeError, match="stuck"):
+        env.close()
+    assert closed == [True]
 
 
 def test_info_counts_the_updates_of_its_own_step(env):

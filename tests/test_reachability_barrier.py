@@ -289,7 +289,7 @@ def test_step_counts_and_caps(small_barrier):
     before = np.array(b.values)
     assert b.refine(n_steps=0) == 0.0 and b.refine(horizon=0.0) == 0.0  # nothing, not the default 10
     np.testing.assert_array_equal(b.values, before)
-    for kw in (dict(n_steps=-1), dict(n_steps=2.5), dict(horizon=-1.0), dict(horizon=np.nan)):
+    for kw in (dict(n_steps=-1), dict(n_steps=2.5), dict(n_steps=np.inf), dict(horizon=-1.0), dict(horizon=np.nan)):
         with pytest.raises(ValueError):
             b.refine(**kw)
     for call in (lambda: b.converge(max_iterations=0), lambda: b.converge_region((1, 1, 2, 2), max_iterations=0),
@@ -312,6 +312,9 @@ def test_barrier_setup_checks():
     # a window narrower than braking + turning certified states the full grid does not
     with pytest.raises(ValueError, match="window_m"):
         RefinedBarrier(g2, DYN, RefineConfig(xy_resolution=0.2, n_theta=16, window_m=2.0))
+    corridor = Grid2D.from_bounds((0.0, 0.0, 3.0, 20.0), 0.2)  # spans x, too short along y
+    with pytest.raises(ValueError, match="window_m"):
+        RefinedBarrier(corridor, DYN, RefineConfig(xy_resolution=0.2, n_theta=16, window_m=3.2))
     with pytest.raises(ValueError, match="v_min"):
         RefinedBarrier(g2, DYN, RefineConfig(xy_resolution=0.2, n_theta=16, v_min=1.0))
     # 3-D dynamics have no speed axis: "auto" finds none (the 4-D default used to crash there)

@@ -255,6 +255,11 @@ def test_worlds_built_in_code_are_validated_too(make):
 def test_simple_polygons_are_accepted():
     Polygon(((3.0, 3.0), (5.0, 3.0), (5.0, 5.0), (4.0, 4.0), (3.0, 5.0)))  # non-convex, simple
     Polygon(((0, 0), (1, 0), (0, 1)))
+    ring = Polygon(((0, 0), (2, 0), (2, 2), (0, 2), (0, 0)))  # written closed, and a repeated vertex
+    assert ring.points == ((0, 0), (2, 0), (2, 2), (0, 2))
+    assert Polygon(((0, 0), (2, 0), (2, 0), (2, 2))).points == ((0, 0), (2, 0), (2, 2))
+    with pytest.raises(ValueError, match="3 distinct"):
+        Polygon(((0, 0), (1, 1), (0, 0)))
 
 
 def test_map_server_modes(tmp_path):

@@ -59,9 +59,12 @@ class FilterConfig:
             raise ValueError(f"gamma must be a finite number >= 0, got {self.gamma}")
         for name in ("eps_abs", "eps_rel", "cbf_tol"):
             value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a positive finite number, got {value}")
-        if isinstance(self.max_iter, bool) or int(self.max_iter) != self.max_iter or self.max_iter < 1:
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value}")
+        if self.eps_abs == 0 and self.eps_rel == 0:
+            raise ValueError("eps_abs and eps_rel cannot both be 0")
+        if (isinstance(self.max_iter, bool) or not math.isfinite(self.max_iter) or int(self.max_iter) != self.max_iter
+                or self.max_iter < 1):
             raise ValueError(f"max_iter must be a positive integer, got {self.max_iter}")
         if self.nan_action not in ("raise", "fallback"):
             raise ValueError(f"nan_action must be 'raise' or 'fallback', got {self.nan_action!r}")

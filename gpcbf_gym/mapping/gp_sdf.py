@@ -155,7 +155,7 @@ class GPSDFConfig:
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
         for name in ("bhm_iterations", "free_samples_per_beam", "near_samples_per_beam"):
             value = getattr(self, name)
-            if isinstance(value, bool) or int(value) != value or value < 0:
+            if isinstance(value, bool) or not math.isfinite(value) or int(value) != value or value < 0:
                 raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
 
     @classmethod

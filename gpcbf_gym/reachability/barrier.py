@@ -44,9 +44,12 @@ class RefinedBarrier:
         config: RefineConfig = RefineConfig.paper(),
         speed_axis: Optional[int] | str = "auto",
     ):
-        if speed_axis == "auto":  # the state named "v", if any (3 for the Jackal; none for Unicycle3D)
-            names = tuple(getattr(dynamics, "state_names", ()))
-            speed_axis = names.index("v") if "v" in names else None
+        if speed_axis == "auto":  # the state named "v" (3 for the Jackal; none for Unicycle3D)
+            names = tuple(getattr(dynamics, "state_names", None) or ())
+            if names:
+                speed_axis = names.index("v") if "v" in names else None
+            else:  # unnamed states: the earlier default, axis 3 of a 4-D model
+                speed_axis = 3 if dynamics.state_dim >= 4 else None
         if speed_axis is not None and not 2 <= int(speed_axis) < dynamics.state_dim:
             raise ValueError(f"speed_axis {speed_axis} is not a state axis beyond (px, py) of {type(dynamics).__name__}")
         self.dynamics = dynamics
@@ -56,8 +59,9 @@ class RefinedBarrier:
         self.grid2d = grid2d
         dx, dy = grid2d.spacing
         reach = dynamics.reach_m() if hasattr(dynamics, "reach_m") else None
-        span = min(grid2d.hi[0] - grid2d.lo[0], grid2d.hi[1] - grid2d.lo[1])
-        if reach is not None and config.window_m < span and config.window_m / 2.0 < reach + max(dx, dy):
+        # per axis: a window that spans the grid along an axis is the full grid there
+        short = [config.window_m < grid2d.hi[k] - grid2d.lo[k] for k in (0, 1)]
+        if reach is not None and any(short) and config.window_m / 2.0 < reach + max(dx, dy):
             # a change of ℓ moves h up to `reach` away; a narrower window freezes h there and
             # certified states the full grid does not (measured with a 2 m window)
             raise ValueError(f"window_m = {config.window_m} m is too small for {type(dynamics).__name__}: a refine window "
@@ -218,7 +222,7 @@ class RefinedBarrier:
                     continue
                 self._h, window, d = kernel(self._h, self._l_dev, i0, j0, dt, n, self._l_state)
                 d = float(d)
-                if not d <= delta:  # also NaN
+                if math.isnan(d) or (not math.isnan(delta) and d > delta):  # a NaN sticks
                     delta = d
             if window is not None:
                 self._write_back(kernel, i0, j0, window)
@@ -473,7 +477,7 @@ def _substeps(n_steps, default: int) -> int:
     """``n_steps`` (None: ``default``) as a substep count >= 0."""
     if n_steps is None:
         return int(default)
-    if isinstance(n_steps, bool) or int(n_steps) != n_steps or n_steps < 0:
+    if isinstance(n_steps, bool) or not math.isfinite(n_steps) or int(n_steps) != n_steps or n_steps < 0:
         raise ValueError(f"n_steps must be an integer >= 0, got {n_steps}")
     return int(n_steps)
 
@@ -483,7 +487,7 @@ def _convergence_args(config, eps, max_iterations) -> tuple[float, int]:
     cap = config.max_iterations if max_iterations is None else max_iterations
     if not (math.isfinite(eps) and eps > 0):
         raise ValueError(f"eps must be a positive finite number, got {eps}")
-    if isinstance(cap, bool) or int(cap) != cap or cap < 1:
+    if isinstance(cap, bool) or not math.isfinite(cap) or int(cap) != cap or cap < 1:
         raise ValueError(f"max_iterations must be an integer >= 1, got {cap}")
     return float(eps), int(cap)
 

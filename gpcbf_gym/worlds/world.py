@@ -59,8 +59,19 @@ class Polygon:
 
     def __post_init__(self) -> None:
         v = np.asarray(self.points, dtype=float)
-        if v.ndim != 2 or v.shape[1] != 2 or len(v) < 3 or not np.all(np.isfinite(v)):
-            raise ValueError(f"Polygon.points must be at least 3 finite (x, y) points, got {self.points!r}")
+        if v.ndim != 2 or v.shape[1] != 2 or not np.all(np.isfinite(v)):
+            raise ValueError(f"Polygon.points must be finite (x, y) points, got {self.points!r}")
+        # a ring written closed (first vertex repeated last) or with repeated vertices: drop them
+        keep = np.ones(len(v), bool)
+        keep[1:] = np.any(v[1:] != v[:-1], axis=1)
+        v2 = v[keep]
+        if len(v2) > 1 and np.array_equal(v2[-1], v2[0]):
+            v2 = v2[:-1]
+        if len(v2) != len(v):
+            v = v2
+            object.__setattr__(self, "points", tuple((float(x), float(y)) for x, y in v))
+        if len(v) < 3:
+            raise ValueError(f"Polygon.points must be at least 3 distinct (x, y) points, got {self.points!r}")
         w = np.roll(v, -1, axis=0)
         if abs(0.5 * np.sum(v[:, 0] * w[:, 1] - w[:, 0] * v[:, 1])) < 1e-12:
             raise ValueError("Polygon.points has zero area")

@@ -14,6 +14,7 @@ Action handling (documented, reported, never silent):
 from __future__ import annotations
 
 import os
+import sys
 import time
 from dataclasses import fields, replace
 from typing import Any, Callable, Optional
@@ -44,6 +45,8 @@ _FORKED_AFTER_JAX = False
 
 def _note_fork() -> None:
     global _FORKED_AFTER_JAX
+    if "jax._src.xla_bridge" not in sys.modules:  # JAX never imported here: nothing to note (and no import in the child)
+        return
     try:
         from jax._src import xla_bridge
 
@@ -82,12 +85,15 @@ class SafetyFilterWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         for attr in ("dynamics", "action_to_control", "control_to_action"):
             if not hasattr(base, attr):
                 raise TypeError(f"SafetyFilterWrapper needs a gpcbf_gym NavEnv-like env with `{attr}`; got {type(base).__name__}")
-        if env.action_space != base.action_space:
-            # the filter certifies base-env actions and hands them to `env`: an action wrapper in
-            # between (e.g. RescaleAction) would make the robot execute something else
-            raise TypeError(
-                f"SafetyFilterWrapper must see the base env's actions, but a wrapper below it changes the action space "
-                f"({base.action_space} -> {env.action_space}); put action wrappers outside (on top of) the filter")
+        # the filter certifies base-env actions and hands them to `env`: an action wrapper in
+        # between (RescaleAction, TransformAction, ...) would make the robot execute something else
+        inner = env
+        while inner is not base and isinstance(inner, gym.Wrapper):
+            if isinstance(inner, gym.ActionWrapper) or inner.action_space != base.action_space:
+                raise TypeError(
+                    f"SafetyFilterWrapper must see the base env's actions, but {type(inner).__name__} below it changes "
+                    "them; put action wrappers outside (on top of) the filter")
+            inner = inner.env
         _check_not_forked_after_jax()
         gym.utils.RecordConstructorArgs.__init__(self, make_filter=make_filter, threaded=threaded)
         gym.ActionWrapper.__init__(self, env)
@@ -179,9 +185,11 @@ class SafetyFilterWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         return obs, reward, terminated, truncated, info
 
     def close(self):
-        if self._scheduler is not None:
-            self._scheduler.stop()
-        return super().close()
+        try:
+            if self._scheduler is not None:
+                self._scheduler.stop()
+        finally:  # the inner env (e.g. a real robot's backend: command zero) is closed regardless
+            super().close()
 
 
 def build_gpcbf_filter(
