@@ -355,7 +355,11 @@ def run_command(prog: str, func: Callable[[argparse.Namespace], int], args: argp
     except (ValueError, TypeError) as exc:
         if os.environ.get("GPCBF_DEBUG"):
             raise
-        print(f"{prog}: error: {type(exc).__name__}: {exc}\n(set GPCBF_DEBUG=1 for the traceback)", file=sys.stderr)
+        import traceback
+
+        frame = traceback.extract_tb(exc.__traceback__)[-1]  # where it was raised, for a bug report
+        print(f"{prog}: error: {type(exc).__name__}: {exc}\n(raised at {Path(frame.filename).name}:{frame.lineno}; "
+              "set GPCBF_DEBUG=1 for the traceback)", file=sys.stderr)
         return 2
 
 
