@@ -217,9 +217,7 @@ def test_unknown_config_and_wrong_env():
 def test_an_action_wrapper_below_the_filter_is_refused():
     """The filter certifies base-env actions: a rescaling wrapper under it would make the robot
     execute something else. Above it is fine."""
-    from gymnasium.wrappers import RescaleAction
-
-    from gymnasium.wrappers import TransformAction
+    from gymnasium.wrappers import RescaleAction, TransformAction
 
     with pytest.raises(TypeError, match="RescaleAction below it changes"):
         GPCBF(RescaleAction(gym.make("gpcbf_gym/SimpleNav-v0"), 0.0, 1.0), **FAST)
@@ -261,7 +259,11 @@ def test_close_closes_the_inner_env_even_if_the_loops_do_not_stop(monkeypatch):
     env = make()
     closed = []
     monkeypatch.setattr(env.env, "close", lambda: closed.append(True))
-    env._scheduler = type("Stuck", (), {"stop": lambda self: (_ for _ in ()).throw(RuntimeError("stuck"))})()
+    class Stuck:
+        def stop(self):
+            raise RuntimeError("stuck")
+
+    env._scheduler = Stuck()
     with pytest.raises(RuntimeError, match="stuck"):
         env.close()
     assert closed == [True]

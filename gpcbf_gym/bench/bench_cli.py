@@ -69,13 +69,14 @@ def parse_config(items: Sequence[str], methods: Sequence[str]) -> dict[str, dict
     return out
 
 
-def _world_name(env: str, world: Optional[str]) -> str:
+def _world(env: str, world: Optional[str]):
+    """The World an env id (or ``--world``) runs in."""
     from .cli import make_env
 
     e = make_env(env, world)
-    name = e.unwrapped.world.name
+    out = e.unwrapped.world
     e.close()
-    return name
+    return out
 
 
 def _method_config(method: str, world: str, config: dict[str, dict[str, Any]], preset: bool,
@@ -103,7 +104,7 @@ def bench_specs(args: argparse.Namespace) -> list:
     # --world replaces the envs' worlds: every env would run the same episode, so run it once
     envs = args.envs[:1] if args.world is not None else args.envs
     for env in envs:
-        world = _world_name(env, args.world)
+        world = _world(env, args.world).name
         max_time = args.max_time if args.max_time is not None else DEFAULT_MAX_TIME.get(world, 600.0)
         for method in methods:
             for seed in args.seeds:
@@ -142,14 +143,11 @@ def ablation_specs(args: argparse.Namespace) -> list:
         cells = [(float(r), float(s)) for r in args.ranges for s in args.noises]
     else:
         cells = list(PAPER_ABLATION_CELLS)
-    world = _world_name(args.env, args.world)
+    the_world = _world(args.env, args.world)
+    world = the_world.name
     n_goals = args.goals
     if n_goals is None:  # Table II's first 7 goals, where the world has that many
-        from .cli import make_env
-
-        e = make_env(args.env, args.world)
-        n_goals = 7 if len(e.unwrapped.world.goals) >= 7 else None
-        e.close()
+        n_goals = 7 if len(the_world.goals) >= 7 else None
     config = parse_config(args.config, [args.method])
     max_time = args.max_time if args.max_time is not None else DEFAULT_MAX_TIME.get(world, 600.0)
     specs = []

@@ -74,10 +74,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
 def _cmd_train(args: argparse.Namespace) -> int:
     from .train import train
 
-    try:
-        config = config_from_args(args)
-    except (ValueError, TypeError) as e:
-        raise SystemExit(f"gpcbf-gym train: {e}") from e
+    config = config_from_args(args)  # bad values: ValueError/TypeError, one line via run_command
     print(f"training {config.algo.upper()} on {config.env_id()} for {config.total_timesteps} steps "
           f"({'with' if config.filtered else 'WITHOUT'} the GP-CBF filter) -> {config.out}", flush=True)
     summary = train(config)

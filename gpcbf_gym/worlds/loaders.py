@@ -133,10 +133,7 @@ def _obstacle(spec: Any, i: int, source: str):
         if not isinstance(pts, (list, tuple)) or len(pts) < 3:
             raise WorldFileError(f"{source}: field '{where}.points' must list at least 3 points, got {pts!r}")
         points = tuple(_numbers(p, 2, f"{where}.points[{j}]", source) for j, p in enumerate(pts))
-        area = 0.5 * sum(a[0] * b[1] - b[0] * a[1] for a, b in zip(points, points[1:] + points[:1]))
-        if abs(area) < 1e-12:
-            raise WorldFileError(f"{source}: field '{where}.points' has zero area")
-        try:
+        try:  # Polygon checks the rest (distinct points, area, simple)
             return Polygon(points)
         except ValueError as exc:
             raise WorldFileError(f"{source}: field '{where}.points': {exc}") from None
@@ -163,13 +160,9 @@ def world_from_dict(data: dict, source: str = "<dict>") -> World:
         raise WorldFileError(f"{source}: field 'obstacles' must be a list, got {obs_raw!r}")
     obstacles = tuple(_obstacle(o, i, source) for i, o in enumerate(obs_raw))
     goal_radius = _number(data.get("goal_radius", 0.3), "goal_radius", source, positive=True)
-    xmin, ymin, xmax, ymax = bounds
-    for field, p in [("start", start[:2])] + [(f"goals[{i}]", g) for i, g in enumerate(goals)]:
-        if not (xmin < p[0] < xmax and ymin < p[1] < ymax):
-            raise WorldFileError(f"{source}: field '{field}' = {list(p)} lies outside 'bounds' {list(bounds)}")
     try:
         world = World(name=name, bounds=bounds, start=start, goals=goals, obstacles=obstacles, goal_radius=goal_radius)
-    except ValueError as exc:  # e.g. a start inside an obstacle
+    except ValueError as exc:  # World checks the start and goals (inside the bounds, start clear)
         raise WorldFileError(f"{source}: {exc}") from None
     _check_goals_clear(world, source)
     return world

@@ -45,12 +45,9 @@ _FORKED_AFTER_JAX = False
 
 def _note_fork() -> None:
     global _FORKED_AFTER_JAX
-    if "jax._src.xla_bridge" not in sys.modules:  # JAX never imported here: nothing to note (and no import in the child)
-        return
+    xla_bridge = sys.modules.get("jax._src.xla_bridge")  # None: JAX never imported here (and none is imported now)
     try:
-        from jax._src import xla_bridge
-
-        _FORKED_AFTER_JAX = _FORKED_AFTER_JAX or bool(xla_bridge.backends_are_initialized())
+        _FORKED_AFTER_JAX = _FORKED_AFTER_JAX or bool(xla_bridge is not None and xla_bridge.backends_are_initialized())
     except Exception:  # a JAX without this private helper: no check
         pass
 

@@ -355,11 +355,9 @@ class JackalROS2Env(NormalisedActions, gym.Env):
         next watchdog tick (one command period from now): then zero goes out in time."""
         c = self.config
         limit = c.stale_after_s - 1.0 / c.cmd_hz
-        reasons = []
-        if self._t_scan is None or now - self._t_scan > limit:
-            reasons.append(f"scan on {c.topic('scan')} older than {limit:.3g} s (stale_after_s {c.stale_after_s} s less one command period)")
-        if self._t_odom is None or now - self._t_odom > limit:
-            reasons.append(f"odometry on {c.topic('odom')} older than {limit:.3g} s (stale_after_s {c.stale_after_s} s less one command period)")
+        reasons = [f"{what} on {c.topic(topic)} older than {limit:.3g} s (stale_after_s {c.stale_after_s} s less one command period)"
+                   for what, topic, t in (("scan", "scan", self._t_scan), ("odometry", "odom", self._t_odom))
+                   if t is None or now - t > limit]
         return bool(reasons), "; ".join(reasons)
 
     def _on_timer(self) -> None:
