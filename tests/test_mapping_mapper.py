@@ -247,11 +247,25 @@ def test_hits_bound_the_map_where_the_bhm_smooths_a_thin_pole_away():
 
     world = World("pole", (0.0, 0.0, 10.0, 10.0), (3.5, 5.0, 0.0), ((9.0, 9.0),), (Circle((5.0, 5.0), 0.05),))
     grid = Grid2D.from_bounds(world.bounds, 0.1)
-    m = GPSDFMapper(grid)
-    rng = np.random.default_rng(0)
-    for _ in range(3):
-        m.update(make_scan(world, (3.5, 5.0, 0.0), noise_std=0.05, rng=rng), np.array([3.5, 5.0, 0.0, 0.0]))
-        assert m.query(np.array([[5.0, 5.0]]))[0] < 0.0
+    true = world.clearance(grid.points())
+
+    def mapped(config=None, cap=True):
+        m = GPSDFMapper(grid, config)
+        if not cap:
+            m._stamp_hits = lambda hits, noise: None
+        rng = np.random.default_rng(0)
+        for _ in range(3):
+            m.update(make_scan(world, (3.5, 5.0, 0.0), noise_std=0.05, rng=rng), np.array([3.5, 5.0, 0.0, 0.0]))
+        return m
+
+    def certified_in_collision(m):
+        return int(np.count_nonzero((m.sdf >= 0.0) & (true < 0.0)))
+
+    m, bare = mapped(), mapped(cap=False)
+    assert bare.query(np.array([[5.0, 5.0]]))[0] > 1.0  # what the BHM alone certifies there
+    assert m.query(np.array([[5.0, 5.0]]))[0] < 0.0
+    assert certified_in_collision(m) < certified_in_collision(bare)  # 37 < 45 (README)
+    assert certified_in_collision(mapped(GPSDFConfig.paper(hinges_per_cell=20))) == 0  # the finer lattice's remedy
     cap = m._hit_cap
     assert np.isfinite(cap).any() and np.all(m.sdf <= cap + 1e-12)
     m.reset()
