@@ -29,15 +29,16 @@ from gpcbf_gym.wrappers import GPCBF
 
 
 def run(env_id: str, seconds: float, resolution: float, seed: int, map_hz: float | None = None,
-        async_refine: bool = True, async_map: bool = True) -> dict:
+        async_refine: bool = True, async_map: bool = True, lazy_map: bool = True) -> dict:
     base = gym.make(env_id)
-    config = dict(ENV_PRESETS.get(base.unwrapped.world.name, {}), async_refine=async_refine, async_map=async_map)
+    config = dict(ENV_PRESETS.get(base.unwrapped.world.name, {}), async_refine=async_refine, async_map=async_map,
+                  lazy_map=lazy_map)
     if map_hz is not None:
         config["map_hz"] = map_hz
     env = GPCBF(base, map_resolution=resolution, **config)
     sched = env.safety_filter.schedule
     rates = {"map_hz": sched.map_hz, "refine_hz": sched.refine_hz, "async_refine": sched.async_refine,
-             "async_map": sched.async_map}
+             "async_map": sched.async_map, "lazy_map": sched.lazy_map}
     pd = PDController(env)
     t0 = time.perf_counter()
     obs, info = env.reset(seed=seed)
@@ -46,6 +47,13 @@ def run(env_id: str, seconds: float, resolution: float, seed: int, map_hz: float
     # the loop's split: the filter's counters after reset (which maps the first scan, compiles,
     # and converges) are taken out
     map0, refine0 = sf.map_time_s, sf.refine_time_s
+    full = [0]  # scans whose map was built (steps 3-5 of the GP-SDF mapper): lazy_map skips the others
+    begin = getattr(sf.mapper, "_begin", None)
+    if begin is not None:
+        def counted():
+            full[0] += 1
+            return begin()
+        sf.mapper._begin = counted
     filt = 0.0
     t0 = time.perf_counter()
     steps = 0
@@ -76,6 +84,7 @@ def run(env_id: str, seconds: float, resolution: float, seed: int, map_hz: float
         "filter_s": filt,
         "env_and_rest_s": wall - map_s - refine_s - filt,
         "map_updates": sf.map_updates,
+        "full_map_updates": full[0],
         "refine_updates": sf.refine_updates,
         "goals_reached": int(info["goals_reached"]),
         "goals_total": int(info["goals_total"]),
@@ -95,9 +104,11 @@ def main() -> None:
                     help="use each refine update at once (async_refine=False) instead of from the next refine tick")
     ap.add_argument("--sync-map", action="store_true",
                     help="hand each scan's map to the barrier at once (async_map=False) instead of at the next map tick")
+    ap.add_argument("--eager-map", action="store_true",
+                    help="build every scan's map (lazy_map=False), not only those a refine reads")
     args = ap.parse_args()
-    results = [run(e, args.seconds, args.resolution, args.seed, args.map_hz, not args.sync_refine, not args.sync_map)
-               for e in args.envs]
+    results = [run(e, args.seconds, args.resolution, args.seed, args.map_hz, not args.sync_refine, not args.sync_map,
+                   not args.eager_map) for e in args.envs]
     for r in results:
         print(f"{r['env']} (map {r['map_hz']:g} Hz, refine {r['refine_hz']:g} Hz): {r['realtime_factor']:.1f}x real time "
               f"(map {r['map_s']:.1f}s, refine {r['refine_s']:.1f}s, filter {r['filter_s']:.2f}s, "

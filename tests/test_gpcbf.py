@@ -153,7 +153,7 @@ def test_map_update_reaches_the_barrier_at_the_next_map_tick():
     of tick k − 1, as built by an independent mapper fed the same scans one by one; with
     async_map=False it is the map of tick k's scan."""
     for lag in (True, False):
-        env = make(async_map=lag)
+        env = make(async_map=lag, lazy_map=False)  # every scan's map built (see the lazy test)
         sf = env.safety_filter
         obs, info = env.reset(seed=3)
         m = sf.mapper
@@ -172,6 +172,73 @@ def test_map_update_reaches_the_barrier_at_the_next_map_tick():
                 np.testing.assert_array_equal(sf.barrier._l_sdf, maps[-2] if lag else maps[-1])
         assert len(maps) >= 10 and not np.array_equal(maps[-1], maps[-2])
         env.close()
+
+
+def test_lazy_map_builds_only_the_maps_a_refine_reads():
+    """lazy_map (the default): at the paper's SimpleNav rates (10 Hz map, 3 Hz refine) every
+    scan goes into the BHM but only the scans whose ℓ a refine reads are mapped fully, and each
+    refine reads the map of the scan it would read with every map built (the scan of the map
+    tick before the last one: async_map), or one tick older where a map tick and the refine
+    fall in the same env step. With refine_hz ≥ map_hz (every map read) it changes nothing."""
+    env = make()
+    sf = env.safety_filter
+    assert sf.schedule.lazy_map and sf.schedule.async_map
+    obs, info = env.reset(seed=3)
+    m = sf.mapper
+    keep = lambda scan: {k: np.array(v, copy=True) if isinstance(v, np.ndarray) else v for k, v in scan.items()}
+    calls = [("full", keep(info["scan"]), info["state"].copy())]  # the reset's scan is mapped at once
+    fuse, begin = m.fuse, m.begin_update
+    m.fuse = lambda scan, x: (calls.append(("fuse", keep(scan), x.copy())), fuse(scan, x))[1]
+    m.begin_update = lambda scan, x: (calls.append(("full", keep(scan), x.copy())), begin(scan, x))[1]
+    reads, map_ticks, steps = [], [], 0
+    refine_async = sf.barrier.refine_async
+
+    def on_refine(*a, **k):  # what the refine reads: ℓ, at this step, after this many map ticks
+        reads.append((steps, sf.map_updates - 1, sf.barrier._l_sdf.copy()))  # (less the reset's)
+        return refine_async(*a, **k)
+    sf.barrier.refine_async = on_refine
+    pd = PDController(env)
+    n_map = sf.map_updates
+    for steps in range(1, 161):  # 4 s: 40 map ticks, 12 refines
+        obs, _, _, _, info = env.step(pd(obs, info))
+        if sf.map_updates != n_map:
+            n_map = sf.map_updates
+            map_ticks.append(steps)
+    env.close()
+    kinds = [kind for kind, _, _ in calls[1:]]
+    assert len(kinds) == len(map_ticks) == 40 and len(reads) == 12
+    assert 12 <= kinds.count("full") <= 16, kinds  # about one full map per refine, not 40
+    assert m.n_updates == 41  # but every scan went into the BHM
+    # an independent mapper replays the calls: its map after each fully mapped scan
+    ref = GPSDFMapper(m.grid, m.config, robot_radius=m.robot_radius)
+    maps = {}
+    for k, (kind, scan, x) in enumerate(calls):
+        if kind == "fuse":
+            ref.fuse(scan, x)
+        else:
+            ref.update(scan, x)
+            maps[k] = ref.sdf.astype(np.float32)
+    for step, ticks, l_read in reads:
+        eager = max(ticks - 1, 0)  # with every map built: the scan of the map tick before the last
+        got = max(k for k in maps if k <= eager)  # the newest fully mapped scan handed over by then
+        same_step = step in map_ticks  # this step's map tick came first
+        assert got == eager or (same_step and got == eager - 1), (step, got, eager)
+        np.testing.assert_array_equal(l_read, maps[got])
+
+    # refine_hz ≥ map_hz: every map is read, so lazy_map changes nothing, bit for bit
+    runs = []
+    for lazy in (True, False):
+        env = make(map_hz=2.0, lazy_map=lazy)
+        obs, info = env.reset(seed=1)
+        pd = PDController(env)
+        traj = []
+        for _ in range(120):
+            obs, _, _, _, info = env.step(pd(obs, info))
+            traj.append(info["state"])
+        runs.append((np.array(traj), env.safety_filter.barrier.values.copy()))
+        env.close()
+    np.testing.assert_array_equal(runs[0][0], runs[1][0])
+    np.testing.assert_array_equal(runs[0][1], runs[1][1])
 
 
 def test_info_schema_and_reset(env):

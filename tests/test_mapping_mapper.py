@@ -238,6 +238,58 @@ def test_begin_update_then_flush_is_update():
     np.testing.assert_array_equal(split.sdf, ref.sdf)
 
 
+def test_fuse_defers_the_surface_and_gps_but_keeps_every_scan():
+    """``fuse`` (the scheduler's lazy map): the BHM posterior and the hit cap take every scan at
+    once, bit for bit as ``update`` would, while ℓ_sdf is left for later; one fused scan then
+    ``refresh`` is exactly ``update``; several fused scans give a sound map of all of them (the
+    same criterion as the eager map's), and ``sdf``/``query``/``reset`` see the stale scans."""
+    poses = path_poses(WORLD, TOUR, 1.0)[:12]
+    scans = [make_scan(WORLD, p, noise_std=0.05, rng=np.random.default_rng(k)) for k, p in enumerate(poses)]
+    ref, lazy = GPSDFMapper(GRID), GPSDFMapper(GRID)
+    u_ref = ref.update(scans[0], np.r_[poses[0], 0.0])
+    first = int(np.sum(ref.sdf >= 0))
+    assert lazy.fuse(scans[0], np.r_[poses[0], 0.0]) is None
+    assert lazy.stale and not lazy.pending
+    assert np.all(lazy._sdf < 0)  # nothing combined yet
+    u = lazy.refresh()
+    assert not lazy.stale and lazy.refresh() is None
+    np.testing.assert_array_equal(lazy._sdf, ref.sdf)  # one scan: exactly update
+    assert (u.dirty, u.n_beams, u.n_refit) == (u_ref.dirty, u_ref.n_beams, u_ref.n_refit)
+
+    eager_certified = []
+    for k in range(1, len(scans)):
+        x = np.r_[poses[k], 0.0]
+        ref.update(scans[k], x)
+        eager_certified.append(int(np.sum(ref.sdf >= 0)))
+        before = lazy._sdf.copy()
+        lazy.fuse(scans[k], x)
+        np.testing.assert_array_equal(lazy._state.mean, ref._state.mean)  # every scan in the BHM
+        np.testing.assert_array_equal(lazy._state.var, ref._state.var)
+        np.testing.assert_array_equal(lazy._hit_cap, ref._hit_cap)
+        np.testing.assert_array_equal(lazy._sdf, before)  # ℓ waits for a reader
+    u = lazy.refresh()  # eleven scans at once
+    assert u.n_beams == 11 * 360 and u.dirty is not None
+    sdf = lazy.sdf
+    assert np.mean(sdf > TRUE) <= 0.01 and np.mean(TRUE[sdf >= 0] < 0) <= 0.01
+    # the lazy map certifies what the eager one does at the end (all the scans are in it)
+    assert np.sum(sdf >= 0) >= 0.95 * eager_certified[-1], (np.sum(sdf >= 0), eager_certified[-1])
+    assert np.sum(sdf >= 0) > 1.5 * first  # and more than the first scan's map: the later scans count
+
+    # readers fold stale scans in: sdf, query and the surface points
+    a, b = GPSDFMapper(GRID), GPSDFMapper(GRID)
+    for k in range(3):
+        a.fuse(scans[k], np.r_[poses[k], 0.0])
+        b.fuse(scans[k], np.r_[poses[k], 0.0])
+    P = GRID.points()[::9, ::9].reshape(-1, 2)
+    q = a.query(P)
+    assert not a.stale
+    np.testing.assert_allclose(q, b.sdf[::9, ::9].ravel(), atol=1e-9)
+    assert not b.stale and len(a.surface_points) == len(b.surface_points) > 0
+    b.fuse(scans[3], np.r_[poses[3], 0.0])
+    b.reset()
+    assert not b.stale and np.all(b.sdf < 0)
+
+
 def test_hits_bound_the_map_where_the_bhm_smooths_a_thin_pole_away():
     """A 10 cm pole seen from 1.5 m is hit by 3 beams among ~4,700 free samples: the 0.5 m RBFs
     keep q ≥ τ over it, no contour forms, and its centre was certified +1.1 m clear. The measured

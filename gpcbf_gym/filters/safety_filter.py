@@ -67,6 +67,16 @@ class SchedulerConfig:
         Deterministic for the same reason; the older ℓ is a valid lower bound too (it is built
         from less data), so this also costs conservatism, not safety. The reset's first scan
         and the threaded mode are always mapped at once.
+    :param lazy_map: simulation-time mode, with a barrier that reads ℓ only when it refines
+        (the refined CBVF) and a mapper that has ``fuse`` (GP-SDF): every scan still goes into
+        the map at ``map_hz`` (its BHM update), but the rest of the update (surface, local GPs,
+        eq. (15): most of its cost) runs only for the scans whose ℓ a refine tick reads, once
+        for all the scans fused since. At the paper's SimpleNav rates (10 Hz map, 3 Hz refine)
+        that is 3 or 4 scans in 10; each refine reads the map of the same scans as without it,
+        except where a refine and a map tick fall in one env step (then the map one tick
+        older, as ``async_map`` has it anyway). No effect where ``refine_hz ≥ map_hz`` (every
+        map is read). The threaded mode and a barrier that is ℓ itself (GP-SDF, SDF-CBF)
+        always map fully.
     """
 
     map_hz: float = 10.0
@@ -75,6 +85,7 @@ class SchedulerConfig:
     converge_margin_m: float = 1.0
     async_refine: bool = True
     async_map: bool = True
+    lazy_map: bool = True
 
     def __post_init__(self) -> None:
         if not (self.map_hz > 0 and self.refine_hz > 0):
@@ -208,27 +219,49 @@ class SafetyFilter:
         box = (g.lo[0] + i0 * dx - margin, g.lo[1] + j0 * dy - margin, g.lo[0] + i1 * dx + margin, g.lo[1] + j1 * dy + margin)
         converge_region(box)
 
-    def update_map(self, state: np.ndarray, scan: Optional[dict], pipelined: Optional[bool] = None) -> None:
+    def update_map(self, state: np.ndarray, scan: Optional[dict], pipelined: Optional[bool] = None,
+                   next_tick: Optional[float] = None) -> None:
         """One mapper update, then hand the new ℓ_sdf to the barrier (not yet refined).
 
         :param pipelined: begin mapping the scan and hand the barrier the PREVIOUS scan's
             completed map (``async_map``, the default in simulation time; needs a mapper with
             ``begin_update``/``flush``), or map the scan and hand over its map now.
+        :param next_tick: the scheduler's next map tick (sim time), which lets ``lazy_map`` only
+            fuse a scan whose map no refine tick would read; None: map it fully.
         """
         if self.mapper is None or scan is None:
             return
         use_async = ((self.schedule.async_map if pipelined is None else pipelined)
                      and hasattr(self.mapper, "begin_update") and self.map_updates > 0)
+        fuse_only = (next_tick is not None and self.schedule.lazy_map and self.map_updates > 0
+                     and hasattr(self.mapper, "fuse") and getattr(self.barrier, "reads_map_at_refine", False)
+                     # async: this scan's map would reach the barrier at the next map tick
+                     and not self._map_read(next_tick if use_async else next_tick - 1.0 / self.schedule.map_hz))
         with self._model_lock:
             t0 = time.perf_counter()
             if use_async:
                 # the hand-over reads sdf, so it comes before the next scan is begun
                 self._hand_over(self.mapper.flush(), first=False)
-                self.mapper.begin_update(scan, np.asarray(state))
+                (self.mapper.fuse if fuse_only else self.mapper.begin_update)(scan, np.asarray(state))
+            elif fuse_only:
+                self._hand_over(self.mapper.fuse(scan, np.asarray(state)), first=False)
             else:
                 self._hand_over(self.mapper.update(scan, np.asarray(state)), first=self.map_updates == 0)
             self.map_time_s += time.perf_counter() - t0
             self.map_updates += 1
+
+    def _map_read(self, t_hand_over: float) -> bool:
+        """Whether a map handed to the barrier at the map tick ``t_hand_over`` is read by a refine
+        tick before the next map tick replaces it: a refine tick in [t, t + 1/map_hz). The ends
+        get a little slack (tick times are sums of periods): a doubt maps the scan."""
+        period_m, period_r = 1.0 / self.schedule.map_hz, 1.0 / self.schedule.refine_hz
+        if period_r <= period_m:
+            return True
+        slack = 1e-6
+        r = self._next_refine_t  # the next refine tick (perhaps due in this very step)
+        if r < t_hand_over - slack:
+            r += math.ceil((t_hand_over - slack - r) / period_r) * period_r
+        return r < t_hand_over + period_m + slack
 
     def _hand_over(self, upd, first: bool) -> None:
         """Give the barrier the mapper's ℓ_sdf after the update ``upd`` (None: none completed)
@@ -272,9 +305,9 @@ class SafetyFilter:
         """Scheduler tick after an env step at simulation time ``t`` (Algorithm 1, lines 4–13)."""
         eps = 1e-9
         if t + eps >= self._next_map_t:
-            self.update_map(state, scan)
             while self._next_map_t <= t + eps:
                 self._next_map_t += 1.0 / self.schedule.map_hz
+            self.update_map(state, scan, next_tick=self._next_map_t)
         if t + eps >= self._next_refine_t:
             self.refine(state)
             while self._next_refine_t <= t + eps:

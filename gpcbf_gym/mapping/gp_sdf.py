@@ -301,14 +301,18 @@ class GPSDFMapper:
         # a begun update: (cells to recompute with their certified masks, refitted cells,
         # n_beams, n_dropped, seconds so far); see begin_update / flush
         self._pending = None
+        # scans fused into the BHM (see fuse) whose steps 3–5 have not run yet: (touched hinges,
+        # n_beams, n_dropped, noise std, seconds so far), or None
+        self._stale = None
         self.n_updates = 0
 
     @property
     def sdf(self) -> np.ndarray:
         """ℓ_sdf on ``grid`` (shape ``grid.shape``, float64): clearance lower bound of the robot disk.
 
-        Completes a pending :meth:`begin_update` first (see :meth:`flush`)."""
-        self.flush()
+        Up to date with every scan given: completes a pending :meth:`begin_update` and folds in
+        the scans :meth:`fuse` took since (see :meth:`refresh`)."""
+        self.refresh()
         return self._sdf
 
     @property
@@ -317,8 +321,15 @@ class GPSDFMapper:
         return self._pending is not None
 
     @property
+    def stale(self) -> bool:
+        """Whether scans taken by :meth:`fuse` are not in :attr:`sdf`'s array yet (reading
+        :attr:`sdf` or calling :meth:`refresh` folds them in)."""
+        return self._stale is not None
+
+    @property
     def surface_points(self) -> np.ndarray:
-        """All current surface points, (n, 2)."""
+        """All current surface points, (n, 2) (after folding in fused scans, see :meth:`refresh`)."""
+        self.refresh()
         pts = [p for p, _ in self._gp.values() if len(p)]
         return np.concatenate(pts) if pts else np.zeros((0, 2))
 
@@ -334,59 +345,104 @@ class GPSDFMapper:
         kernels JAX runs in the background. :attr:`sdf` does not change until :meth:`flush`
         (steps 4–5) combines them, so a caller can do other work, e.g. step an env, while the
         kernels run. ``begin_update`` then ``flush`` gives exactly what ``update`` gives.
+        Scans taken by :meth:`fuse` before are folded in by the same refits.
 
         :returns: what a pending update, completed first, did (see :meth:`flush`); else None.
         """
         earlier = self.flush()
         with _lg.single_thread_blas():
-            self._pending = self._begin(scan, state)
+            self._fuse(scan, state)
+            self._pending = self._begin()
         return earlier
+
+    def fuse(self, scan: dict, state: np.ndarray | None = None) -> MapUpdate | None:
+        """Steps 1–2 only: the scan's samples go into the BHM (and its hits into the hit cap),
+        but the surface, the local GPs and eq. (15) (steps 3–5, most of an update's cost) are
+        left for later: the next :meth:`begin_update`/:meth:`update`/:meth:`refresh`, or a read
+        of :attr:`sdf`, runs them once for all the scans fused since. For a caller that reads
+        ℓ_sdf less often than it has scans (the filter's refine reads it at 3 Hz, scans come
+        at 10 Hz): every scan still counts in the posterior, in order, so the map built then is
+        the one a sequence of ``update`` calls builds, except that the monotone rule saw fewer
+        intermediate maps (it can only have lifted ℓ where an intermediate map was higher).
+
+        :returns: what a pending :meth:`begin_update`, completed first, did; else None.
+        """
+        earlier = self.flush()
+        with _lg.single_thread_blas():
+            self._fuse(scan, state)
+        return earlier
+
+    def refresh(self) -> MapUpdate | None:
+        """Bring :attr:`sdf` up to date: complete a pending :meth:`begin_update` and run steps
+        3–5 for the scans :meth:`fuse` took since. Returns what changed (None: nothing to do)."""
+        earlier = self.flush()
+        if self._stale is None:
+            return earlier
+        with _lg.single_thread_blas():
+            self._pending = self._begin()
+        return _merged(earlier, self.flush())
 
     def flush(self) -> MapUpdate | None:
         """Complete a pending :meth:`begin_update` (waits for its GP kernels) and return what it
-        did; ``None`` if nothing is pending."""
+        did; ``None`` if nothing is pending. Scans only fused stay as they are."""
         pending, self._pending = self._pending, None
         if pending is None:
             return None
         with _lg.single_thread_blas():
             return self._finish(*pending)
 
-    def _begin(self, scan: dict, state: np.ndarray | None):
+    def _fuse(self, scan: dict, state: np.ndarray | None) -> None:
+        """Steps 1–2 for one scan; what it touched is added to ``_stale`` for :meth:`_begin`."""
         t0 = time.perf_counter()
         c = self.config
         n, origin, world_ang, r, hit = parse_scan(scan, state)
         world_ang, r = world_ang[hit], r[hit]  # a beam without a return gives no surface point here
         dirs = np.stack([np.cos(world_ang), np.sin(world_ang)], -1)
         n_drop = n - len(r)
-        if len(r) == 0:
-            return [], [], n, n_drop, time.perf_counter() - t0
-        o = origin[:2]
         noise = float(scan.get("noise_std", 0.0) or 0.0)
         noise = noise if np.isfinite(noise) and noise > 0 else 0.0
-        # beams are used up to max_range_used; a hit up to near_distance beyond it is kept (with
-        # its free samples up to the usual gap), so free evidence without a hit always ends
-        # ≥ near_distance short of the obstacle: a bare free sample just before a wall would
-        # otherwise pull the certified set onto it (we measured 0.2% unsound nodes)
-        far = np.zeros(len(r), bool) if c.max_range_used is None else r > c.max_range_used + c.near_distance
-        hits = o + r[~far, None] * dirs[~far]
-        free_end = np.maximum(r - max(c.free_gap, 3.0 * noise), 0.0)
-        free_end = np.where(far, np.minimum(free_end, c.max_range_used or np.inf), free_end)
-        kf, kn = c.free_samples_per_beam, c.near_samples_per_beam
-        u = (np.arange(kf)[None, :] + self._rng.random((len(r), kf))) / kf
-        t_far = u * free_end[:, None]
-        nd = np.minimum(c.near_distance, free_end)[:, None]
-        t_near = free_end[:, None] - nd * self._rng.random((len(r), kn))
-        t = np.concatenate([t_far, t_near], 1)
-        free = o + t[..., None] * dirs[:, None, :]
-        pts = np.concatenate([hits, free.reshape(-1, 2)])
-        occ = np.zeros(len(pts), bool)
-        occ[: len(hits)] = True
-        w = np.where(occ, c.occupied_weight, 1.0)
-        self._stamp_hits(hits, noise)
-        idx, phi = _bhm.sparse_features(self._lattice, pts)
-        self._state, touched = _bhm.bhm_update(self._state, idx, phi, occ, w, c.bhm_iterations)
-        self.n_updates += 1
+        touched = np.zeros(0, dtype=np.int64)
+        if len(r):
+            o = origin[:2]
+            # beams are used up to max_range_used; a hit up to near_distance beyond it is kept (with
+            # its free samples up to the usual gap), so free evidence without a hit always ends
+            # ≥ near_distance short of the obstacle: a bare free sample just before a wall would
+            # otherwise pull the certified set onto it (we measured 0.2% unsound nodes)
+            far = np.zeros(len(r), bool) if c.max_range_used is None else r > c.max_range_used + c.near_distance
+            hits = o + r[~far, None] * dirs[~far]
+            free_end = np.maximum(r - max(c.free_gap, 3.0 * noise), 0.0)
+            free_end = np.where(far, np.minimum(free_end, c.max_range_used or np.inf), free_end)
+            kf, kn = c.free_samples_per_beam, c.near_samples_per_beam
+            u = (np.arange(kf)[None, :] + self._rng.random((len(r), kf))) / kf
+            t_far = u * free_end[:, None]
+            nd = np.minimum(c.near_distance, free_end)[:, None]
+            t_near = free_end[:, None] - nd * self._rng.random((len(r), kn))
+            t = np.concatenate([t_far, t_near], 1)
+            free = o + t[..., None] * dirs[:, None, :]
+            pts = np.concatenate([hits, free.reshape(-1, 2)])
+            occ = np.zeros(len(pts), bool)
+            occ[: len(hits)] = True
+            w = np.where(occ, c.occupied_weight, 1.0)
+            self._stamp_hits(hits, noise)
+            idx, phi = _bhm.sparse_features(self._lattice, pts)
+            self._state, touched = _bhm.bhm_update(self._state, idx, phi, occ, w, c.bhm_iterations)
+            self.n_updates += 1
+        seconds = time.perf_counter() - t0
+        if self._stale is None:
+            self._stale = (touched, n, n_drop, noise, seconds)
+        else:  # several fused scans: their hinges together; the largest noise (wider variances)
+            t_old, n_old, d_old, noise_old, s_old = self._stale
+            both = np.union1d(t_old, touched) if len(t_old) and len(touched) else (t_old if len(t_old) else touched)
+            self._stale = (both, n_old + n, d_old + n_drop, max(noise_old, noise), s_old + seconds)
 
+    def _begin(self):
+        """Step 3 for the scans fused since the last one (``_stale``), kernels dispatched."""
+        t0 = time.perf_counter()
+        touched, n, n_drop, noise, seconds = self._stale
+        self._stale = None
+        if len(touched) == 0:
+            return [], [], n, n_drop, seconds + time.perf_counter() - t0
+        c = self.config
         # cells whose fine field depends on a touched hinge
         hi_, hj_ = np.unravel_index(touched, self._lattice.shape)
         hx = self._lattice.lo[0] + hi_ * self._lattice.spacing
@@ -428,7 +484,7 @@ class GPSDFMapper:
         # which own nodes q certifies, and the kernels for the ones a neighbouring field has not
         # been evaluated on yet: dispatched now too, so flush finds them done more often
         recompute = [(cell, self._prepare_nodes(cell)) for cell in sorted(recompute, key=lambda cl: (wait_key(cl), cl))]
-        return recompute, refit, n, n_drop, time.perf_counter() - t0
+        return recompute, refit, n, n_drop, seconds + time.perf_counter() - t0
 
     def _finish(self, recompute, refit, n, n_drop, seconds) -> MapUpdate:
         t0 = time.perf_counter()
@@ -719,6 +775,7 @@ class GPSDFMapper:
     def query_model(self, points: np.ndarray) -> np.ndarray:
         """Eq. (15) of the CURRENT model evaluated directly at points (float64 numpy; no monotone
         rule): the combination of the ≤ 4 local GPs whose domains reach each point."""
+        self.refresh()  # the local GPs of the scans fused since the last refresh
         c = self.config
         p = np.asarray(points, dtype=float)
         flat = p.reshape(-1, 2)

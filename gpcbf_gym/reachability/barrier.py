@@ -37,6 +37,10 @@ class RefinedBarrier:
         ``"auto"``, the default: the state named ``v`` if the dynamics has one).
     """
 
+    #: ℓ is read only by refine/converge, never by a lookup: a map handed over and replaced
+    #: before the next refine is never used (the filter's ``lazy_map`` skips building it).
+    reads_map_at_refine = True
+
     def __init__(
         self,
         grid2d: Grid2D,
