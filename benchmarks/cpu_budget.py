@@ -13,13 +13,17 @@ and nothing overlaps:
   into the lookup's host mirror);
 - ``filter_ms`` and ``env_ms``: the 40 Hz filter calls, and the env steps with the rest of the loop.
 
+``*_per_update`` divide by the map ticks (scans). With ``lazy_map`` (the default) every scan is
+fused into the BHM but only ``full_map_updates`` of the ``map_ticks`` scans are mapped fully (those
+whose ℓ a refine reads); ``--eager-map`` maps every scan, as before ``lazy_map``.
+
 Per simulated second. With the pipelined default the parts overlap, but the work stays: the
 loop's wall time per simulated second is at least ``total / cores`` and at least the host
 thread's share (mapper host work + filter + env: one Python thread), so
 ``max_realtime_factor = 1000 / max(total / cores, host)``. Measured on an otherwise idle machine
 (a kernel waited for alone gets both cores), so the bound is optimistic.
 
-    python benchmarks/cpu_budget.py [--seconds 60] [--resolution 0.1]
+    python benchmarks/cpu_budget.py [--seconds 60] [--resolution 0.1] [--eager-map]
 
 Prints one JSON object as its last line.
 """
@@ -48,9 +52,9 @@ def _timed(fn, acc: list):
     return wrapped
 
 
-def run(env_id: str, seconds: float, resolution: float, seed: int) -> dict:
+def run(env_id: str, seconds: float, resolution: float, seed: int, lazy_map: bool = True) -> dict:
     base = gym.make(env_id)
-    config = dict(ENV_PRESETS.get(base.unwrapped.world.name, {}), async_map=False)
+    config = dict(ENV_PRESETS.get(base.unwrapped.world.name, {}), async_map=False, lazy_map=lazy_map)
     env = GPCBF(base, map_resolution=resolution, **config)
     sf = env.safety_filter
     mapper = sf.mapper
@@ -79,6 +83,13 @@ def run(env_id: str, seconds: float, resolution: float, seed: int) -> dict:
     bhm_s, feat_s = [0.0], [0.0]  # the mapper calls these through the module
     saved = bhm.bhm_update, bhm.sparse_features
     bhm.bhm_update, bhm.sparse_features = _timed(saved[0], bhm_s), _timed(saved[1], feat_s)
+    full = [0]  # scans whose map was built (lazy_map builds only those a refine reads)
+    begin = mapper._begin
+
+    def counted():
+        full[0] += 1
+        return begin()
+    mapper._begin = counted
     map0, refine0 = sf.map_time_s, sf.refine_time_s
     filt, steps = 0.0, 0
     t0 = time.perf_counter()
@@ -109,7 +120,10 @@ def run(env_id: str, seconds: float, resolution: float, seed: int) -> dict:
         "env": env_id,
         "map_hz": sf.schedule.map_hz,
         "refine_hz": sf.schedule.refine_hz,
+        "lazy_map": sf.schedule.lazy_map,
         "sim_s": sim,
+        "map_ticks": n_map,
+        "full_map_updates": full[0],
         **parts,
         "total_ms": total,
         "host_thread_ms": host,
@@ -130,14 +144,16 @@ def main() -> None:
     ap.add_argument("--resolution", type=float, default=0.1)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--envs", nargs="+", default=["gpcbf_gym/SimpleNav-v0", "gpcbf_gym/Warehouse-v0"])
+    ap.add_argument("--eager-map", action="store_true",
+                    help="build every scan's map (lazy_map=False), not only those a refine reads")
     args = ap.parse_args()
-    results = [run(e, args.seconds, args.resolution, args.seed) for e in args.envs]
+    results = [run(e, args.seconds, args.resolution, args.seed, not args.eager_map) for e in args.envs]
     for r in results:
         print(f"{r['env']}: per simulated second, mapper host {r['mapper_host_ms']:.0f} ms + GP kernels "
               f"{r['gp_kernels_ms']:.0f} + refine {r['refine_ms']:.0f} + filter {r['filter_ms']:.0f} + env "
               f"{r['env_ms']:.0f} = {r['total_ms']:.0f} ms of CPU ({r['host_thread_ms']:.0f} on the host thread): "
-              f"at most {r['max_realtime_factor']:.1f}x real time on {r['cores']} cores; per map update the "
-              f"mapper's host work is {r['mapper_host_ms_per_update']:.1f} ms, of which BHM update "
+              f"at most {r['max_realtime_factor']:.1f}x real time on {r['cores']} cores; {r['full_map_updates']} of "
+              f"{r['map_ticks']} scans mapped fully; per scan the mapper's host work is {r['mapper_host_ms_per_update']:.1f} ms, of which BHM update "
               f"{r['bhm_update_ms_per_update']:.1f} ms and its features {r['bhm_features_ms_per_update']:.1f} ms")
     print(json.dumps({"benchmark": "cpu_budget", "resolution_m": args.resolution, "runs": results}))
 
