@@ -174,58 +174,71 @@ def test_map_update_reaches_the_barrier_at_the_next_map_tick():
         env.close()
 
 
-def test_lazy_map_builds_only_the_maps_a_refine_reads():
-    """lazy_map (the default): at the paper's SimpleNav rates (10 Hz map, 3 Hz refine) every
-    scan goes into the BHM but only the scans whose ℓ a refine reads are mapped fully, and each
-    refine reads the map of the scan it would read with every map built (the scan of the map
-    tick before the last one: async_map), or one tick older where a map tick and the refine
-    fall in the same env step. With refine_hz ≥ map_hz (every map read) it changes nothing."""
-    env = make()
+def _lazy_episode(steps, seed=3, replay=False, **config):
+    """A PD episode logging, per map call, whether the scan was fused only or mapped fully, and,
+    per refine, the number of map calls so far and the ℓ it read. ``replay``: also the map an
+    independent mapper builds after each fully mapped scan, replaying the same calls."""
+    env = make(**config)
     sf = env.safety_filter
-    assert sf.schedule.lazy_map and sf.schedule.async_map
-    obs, info = env.reset(seed=3)
+    obs, info = env.reset(seed=seed)
     m = sf.mapper
     keep = lambda scan: {k: np.array(v, copy=True) if isinstance(v, np.ndarray) else v for k, v in scan.items()}
     calls = [("full", keep(info["scan"]), info["state"].copy())]  # the reset's scan is mapped at once
-    fuse, begin = m.fuse, m.begin_update
-    m.fuse = lambda scan, x: (calls.append(("fuse", keep(scan), x.copy())), fuse(scan, x))[1]
-    m.begin_update = lambda scan, x: (calls.append(("full", keep(scan), x.copy())), begin(scan, x))[1]
-    reads, map_ticks, steps = [], [], 0
-    refine_async = sf.barrier.refine_async
+    for name, kind in (("fuse", "fuse"), ("begin_update", "full")):  # update() calls begin_update
+        inner = getattr(m, name)
+        setattr(m, name, lambda scan, x, inner=inner, kind=kind: (calls.append((kind, keep(scan), x.copy())),
+                                                                 inner(scan, x))[1])
+    reads = []
+    barrier = sf.barrier
+    name = "refine_async" if sf.schedule.async_refine else "refine"
+    inner_refine = getattr(barrier, name)
 
-    def on_refine(*a, **k):  # what the refine reads: ℓ, at this step, after this many map ticks
-        reads.append((steps, sf.map_updates - 1, sf.barrier._l_sdf.copy()))  # (less the reset's)
-        return refine_async(*a, **k)
-    sf.barrier.refine_async = on_refine
+    def on_refine(*a, **k):  # what the refine reads: ℓ, after this many map calls (less the reset's)
+        reads.append((sf.map_updates - 1, barrier._l_sdf.copy()))
+        return inner_refine(*a, **k)
+    setattr(barrier, name, on_refine)
     pd = PDController(env)
-    n_map = sf.map_updates
-    for steps in range(1, 161):  # 4 s: 40 map ticks, 12 refines
+    for _ in range(steps):
         obs, _, _, _, info = env.step(pd(obs, info))
-        if sf.map_updates != n_map:
-            n_map = sf.map_updates
-            map_ticks.append(steps)
     env.close()
-    kinds = [kind for kind, _, _ in calls[1:]]
-    assert len(kinds) == len(map_ticks) == 40 and len(reads) == 12
-    assert 12 <= kinds.count("full") <= 16, kinds  # about one full map per refine, not 40
-    assert m.n_updates == 41  # but every scan went into the BHM
-    # an independent mapper replays the calls: its map after each fully mapped scan
-    ref = GPSDFMapper(m.grid, m.config, robot_radius=m.robot_radius)
     maps = {}
-    for k, (kind, scan, x) in enumerate(calls):
-        if kind == "fuse":
-            ref.fuse(scan, x)
-        else:
-            ref.update(scan, x)
-            maps[k] = ref.sdf.astype(np.float32)
-    for step, ticks, l_read in reads:
-        eager = max(ticks - 1, 0)  # with every map built: the scan of the map tick before the last
-        got = max(k for k in maps if k <= eager)  # the newest fully mapped scan handed over by then
-        same_step = step in map_ticks  # this step's map tick came first
-        assert got == eager or (same_step and got == eager - 1), (step, got, eager)
-        np.testing.assert_array_equal(l_read, maps[got])
+    if replay:
+        ref = GPSDFMapper(m.grid, m.config, robot_radius=m.robot_radius)
+        for k, (kind, scan, x) in enumerate(calls):
+            if kind == "fuse":
+                ref.fuse(scan, x)
+            else:
+                ref.update(scan, x)
+                maps[k] = ref.sdf.astype(np.float32)
+    return [kind for kind, _, _ in calls[1:]], reads, maps, m
 
-    # refine_hz ≥ map_hz: every map is read, so lazy_map changes nothing, bit for bit
+
+@pytest.mark.parametrize("rates", [dict(), dict(async_map=False), dict(map_hz=100.0), dict(map_hz=10.0, refine_hz=5.0),
+                                   dict(map_hz=10.0, refine_hz=7.0, async_map=False), dict(map_hz=30.0, refine_hz=4.0)])
+def test_lazy_map_builds_only_the_maps_a_refine_reads(rates):
+    """lazy_map (the default): every scan goes into the BHM, but only the scans whose ℓ a
+    refine reads are mapped fully, and each refine reads the map of exactly the scan it would
+    read with every map built: the scan of the map call before the last one with async_map,
+    of the last one without. Rates include a map faster than the 40 Hz step and refine ticks
+    on map ticks."""
+    kinds, reads, maps, m = _lazy_episode(120, replay=not rates, **rates)
+    use_async = rates.get("async_map", True)
+    assert m.n_updates == 1 + len(kinds)  # every scan (and the reset's) went into the BHM
+    assert kinds.count("full") <= len(reads) + 1 < len(kinds), (kinds.count("full"), len(reads), len(kinds))
+    full = [0] + [k + 1 for k, kind in enumerate(kinds) if kind == "full"]  # scan 0: the reset's
+    for calls_so_far, l_read in reads:
+        eager = max(calls_so_far - 1, 0) if use_async else calls_so_far  # with every map built
+        got = max(k for k in full if k <= eager)  # the newest fully mapped scan handed over by then
+        assert got == eager, (calls_so_far, got, eager)
+        if maps:  # and what it reads is that scan's map, as an independent replay builds it
+            np.testing.assert_array_equal(l_read, maps[got])
+    if not rates:  # the paper's SimpleNav rates, 10 Hz / 3 Hz: one map built per refine, 3 in 10
+        assert len(kinds) == 30 and kinds.count("full") == len(reads) == 9
+
+
+def test_lazy_map_changes_nothing_where_every_map_is_read_or_calls_are_irregular():
+    """refine_hz ≥ map_hz: every map is read, so lazy_map changes nothing, bit for bit. And a
+    scheduler driven at irregular times (a bag replay's scan stamps) maps every scan."""
     runs = []
     for lazy in (True, False):
         env = make(map_hz=2.0, lazy_map=lazy)
@@ -239,6 +252,51 @@ def test_lazy_map_builds_only_the_maps_a_refine_reads():
         env.close()
     np.testing.assert_array_equal(runs[0][0], runs[1][0])
     np.testing.assert_array_equal(runs[0][1], runs[1][1])
+
+    env = make()
+    sf = env.safety_filter
+    obs, info = env.reset(seed=0)
+    fused = []
+    fuse = sf.mapper.fuse
+    sf.mapper.fuse = lambda *a: (fused.append(1), fuse(*a))[1]
+    rng = np.random.default_rng(0)
+    t = 0.0
+    for k in range(30):  # 10 Hz scans with 4 ms of jitter on their stamps
+        t = 0.1 * (k + 1) + rng.normal(0.0, 0.004)
+        sf.observe(t, info["state"], info["scan"])
+    assert sf.map_updates > 20 and not fused  # (a stamp just before its tick maps at the next)
+    env.close()
+
+
+def test_reading_the_map_does_not_change_the_episode():
+    """Reading the mapper mid-episode (sdf, query, surface points), as a dashboard would, leaves
+    the episode as it is: a read completes a pending update quietly and its report reaches the
+    barrier at the filter's next flush; it does not build the scans only fused."""
+    runs = []
+    for read in (False, True):
+        for lazy in (True, False):
+            env = make(lazy_map=lazy)
+            sf = env.safety_filter
+            obs, info = env.reset(seed=2)
+            pd = PDController(env)
+            handed = [0]
+            set_constraint = sf.barrier.set_constraint
+            sf.barrier.set_constraint = lambda *a: (handed.__setitem__(0, handed[0] + 1), set_constraint(*a))[1]
+            traj = []
+            for _ in range(100):
+                obs, _, _, _, info = env.step(pd(obs, info))
+                traj.append(info["state"])
+                if read:
+                    m = sf.mapper
+                    stale = m.stale
+                    _ = m.sdf, len(m.surface_points), m.query(info["state"][None, :2])
+                    assert m.stale == stale and not m.pending
+            runs.append((read, lazy, np.array(traj), handed[0]))
+            env.close()
+    by = {(read, lazy): (traj, n) for read, lazy, traj, n in runs}
+    for lazy in (True, False):
+        np.testing.assert_array_equal(by[True, lazy][0], by[False, lazy][0])
+        assert by[True, lazy][1] == by[False, lazy][1] > 5
 
 
 def test_info_schema_and_reset(env):

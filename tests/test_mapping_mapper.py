@@ -242,7 +242,8 @@ def test_fuse_defers_the_surface_and_gps_but_keeps_every_scan():
     """``fuse`` (the scheduler's lazy map): the BHM posterior and the hit cap take every scan at
     once, bit for bit as ``update`` would, while ℓ_sdf is left for later; one fused scan then
     ``refresh`` is exactly ``update``; several fused scans give a sound map of all of them (the
-    same criterion as the eager map's), and ``sdf``/``query``/``reset`` see the stale scans."""
+    same criterion as the eager map's). Readers (``sdf``, ``query``, the surface points) see the
+    map as last built and change nothing; ``reset`` drops stale scans."""
     poses = path_poses(WORLD, TOUR, 1.0)[:12]
     scans = [make_scan(WORLD, p, noise_std=0.05, rng=np.random.default_rng(k)) for k, p in enumerate(poses)]
     ref, lazy = GPSDFMapper(GRID), GPSDFMapper(GRID)
@@ -270,24 +271,43 @@ def test_fuse_defers_the_surface_and_gps_but_keeps_every_scan():
     u = lazy.refresh()  # eleven scans at once
     assert u.n_beams == 11 * 360 and u.dirty is not None
     sdf = lazy.sdf
+    assert not lazy.stale
     assert np.mean(sdf > TRUE) <= 0.01 and np.mean(TRUE[sdf >= 0] < 0) <= 0.01
     # the lazy map certifies what the eager one does at the end (all the scans are in it)
     assert np.sum(sdf >= 0) >= 0.95 * eager_certified[-1], (np.sum(sdf >= 0), eager_certified[-1])
     assert np.sum(sdf >= 0) > 1.5 * first  # and more than the first scan's map: the later scans count
 
-    # readers fold stale scans in: sdf, query and the surface points
+    # readers see the map as last built and build nothing: sdf, query, surface points
     a, b = GPSDFMapper(GRID), GPSDFMapper(GRID)
-    for k in range(3):
+    a.update(scans[0], np.r_[poses[0], 0.0])
+    b.update(scans[0], np.r_[poses[0], 0.0])
+    built = a.sdf.copy()
+    for k in range(1, 4):
         a.fuse(scans[k], np.r_[poses[k], 0.0])
         b.fuse(scans[k], np.r_[poses[k], 0.0])
     P = GRID.points()[::9, ::9].reshape(-1, 2)
-    q = a.query(P)
+    np.testing.assert_allclose(a.query(P), built[::9, ::9].ravel(), atol=1e-9)
+    np.testing.assert_array_equal(a.sdf, built)
+    assert a.stale and len(a.surface_points) == len(b.surface_points) > 0
+    a.query_model(P)  # the current model: it builds the stale scans (a diagnostic)
     assert not a.stale
-    np.testing.assert_allclose(q, b.sdf[::9, ::9].ravel(), atol=1e-9)
-    assert not b.stale and len(a.surface_points) == len(b.surface_points) > 0
-    b.fuse(scans[3], np.r_[poses[3], 0.0])
+    assert b.refresh() is not None and not b.stale
+    np.testing.assert_array_equal(a.sdf, b.sdf)  # the same build as refresh()
+    b.fuse(scans[4], np.r_[poses[4], 0.0])
     b.reset()
     assert not b.stale and np.all(b.sdf < 0)
+
+    # a pending update completed by a reader is reported by the next flush, as if completed there
+    a, b = GPSDFMapper(GRID), GPSDFMapper(GRID)
+    for m in (a, b):
+        m.update(scans[0], np.r_[poses[0], 0.0])
+        m.begin_update(scans[1], np.r_[poses[1], 0.0])
+    _ = a.sdf  # completes scan 1 quietly
+    assert not a.pending
+    ua, ub = a.flush(), b.flush()
+    assert ua is not None and (ua.dirty, ua.n_beams, ua.n_refit) == (ub.dirty, ub.n_beams, ub.n_refit)
+    assert a.flush() is None
+    np.testing.assert_array_equal(a.sdf, b.sdf)
 
 
 def test_hits_bound_the_map_where_the_bhm_smooths_a_thin_pole_away():

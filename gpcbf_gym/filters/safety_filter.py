@@ -70,13 +70,15 @@ class SchedulerConfig:
     :param lazy_map: simulation-time mode, with a barrier that reads ℓ only when it refines
         (the refined CBVF) and a mapper that has ``fuse`` (GP-SDF): every scan still goes into
         the map at ``map_hz`` (its BHM update), but the rest of the update (surface, local GPs,
-        eq. (15): most of its cost) runs only for the scans whose ℓ a refine tick reads, once
-        for all the scans fused since. At the paper's SimpleNav rates (10 Hz map, 3 Hz refine)
-        that is 3 or 4 scans in 10; each refine reads the map of the same scans as without it,
-        except where a refine and a map tick fall in one env step (then the map one tick
-        older, as ``async_map`` has it anyway). No effect where ``refine_hz ≥ map_hz`` (every
-        map is read). The threaded mode and a barrier that is ℓ itself (GP-SDF, SDF-CBF)
-        always map fully.
+        eq. (15): most of its cost) runs only for the scans whose ℓ a refine reads, once for
+        all the scans fused since. Which ones is found by running the scheduler's tick
+        arithmetic ahead, so it needs calls at a fixed step (an env's dt); irregular calls (a
+        bag replay's scan times) map every scan. At the paper's SimpleNav rates (10 Hz map,
+        3 Hz refine) that is one scan per refine, 3 in 10, and each refine reads the map of the same scan as
+        without ``lazy_map`` (that map is built from the same scans, though not bit for bit
+        the same: see ``GPSDFMapper.fuse``). No effect where ``refine_hz ≥ map_hz`` (every map
+        is read). The threaded mode and a barrier that is ℓ itself (GP-SDF, SDF-CBF) always
+        map fully.
     """
 
     map_hz: float = 10.0
@@ -164,6 +166,8 @@ class SafetyFilter:
         self.refine_time_s = 0.0
         self.last_map_update = None
         self._next_map_t = 0.0
+        self._last_t = None  # the last observe's time and the step before it (see observe)
+        self._last_dt = None
         self._next_refine_t = 0.0
         self._safe_fraction = float("nan")
 
@@ -193,6 +197,7 @@ class SafetyFilter:
         self._safe_fraction = float(self.barrier.safe_fraction())
         self._next_map_t = t + 1.0 / self.schedule.map_hz
         self._next_refine_t = t + 1.0 / self.schedule.refine_hz
+        self._last_t, self._last_dt = t, None
 
     def _converge_initial(self, state: np.ndarray) -> None:
         """Refine the first value function to convergence where it matters.
@@ -220,23 +225,23 @@ class SafetyFilter:
         converge_region(box)
 
     def update_map(self, state: np.ndarray, scan: Optional[dict], pipelined: Optional[bool] = None,
-                   next_tick: Optional[float] = None) -> None:
+                   tick: Optional[tuple[float, float, float]] = None) -> None:
         """One mapper update, then hand the new ℓ_sdf to the barrier (not yet refined).
 
         :param pipelined: begin mapping the scan and hand the barrier the PREVIOUS scan's
             completed map (``async_map``, the default in simulation time; needs a mapper with
             ``begin_update``/``flush``), or map the scan and hand over its map now.
-        :param next_tick: the scheduler's next map tick (sim time), which lets ``lazy_map`` only
-            fuse a scan whose map no refine tick would read; None: map it fully.
+        :param tick: ``(t, dt, next map tick)`` from the scheduler when its calls come every
+            ``dt``: then ``lazy_map`` only fuses a scan whose map no refine would read. None:
+            map it fully.
         """
         if self.mapper is None or scan is None:
             return
         use_async = ((self.schedule.async_map if pipelined is None else pipelined)
                      and hasattr(self.mapper, "begin_update") and self.map_updates > 0)
-        fuse_only = (next_tick is not None and self.schedule.lazy_map and self.map_updates > 0
+        fuse_only = (tick is not None and self.schedule.lazy_map and self.map_updates > 0
                      and hasattr(self.mapper, "fuse") and getattr(self.barrier, "reads_map_at_refine", False)
-                     # async: this scan's map would reach the barrier at the next map tick
-                     and not self._map_read(next_tick if use_async else next_tick - 1.0 / self.schedule.map_hz))
+                     and not self._map_read(*tick, use_async))
         with self._model_lock:
             t0 = time.perf_counter()
             if use_async:
@@ -250,18 +255,32 @@ class SafetyFilter:
             self.map_time_s += time.perf_counter() - t0
             self.map_updates += 1
 
-    def _map_read(self, t_hand_over: float) -> bool:
-        """Whether a map handed to the barrier at the map tick ``t_hand_over`` is read by a refine
-        tick before the next map tick replaces it: a refine tick in [t, t + 1/map_hz). The ends
-        get a little slack (tick times are sums of periods): a doubt maps the scan."""
+    #: the most env steps :meth:`_map_read` looks ahead (a map period longer than that maps fully)
+    MAP_LOOKAHEAD_STEPS = 10_000
+
+    def _map_read(self, t: float, dt: float, next_map_t: float, use_async: bool) -> bool:
+        """Whether the map of the scan taken at ``t`` is read by a refine before the next map
+        replaces it, if calls go on every ``dt``: the scheduler's own tick arithmetic run ahead
+        (in one step the map comes before the refine). The map reaches the barrier now (sync) or
+        at the next map tick (``async_map``); it is replaced at the map tick after that."""
+        eps = 1e-9  # as in observe
         period_m, period_r = 1.0 / self.schedule.map_hz, 1.0 / self.schedule.refine_hz
-        if period_r <= period_m:
-            return True
-        slack = 1e-6
-        r = self._next_refine_t  # the next refine tick (perhaps due in this very step)
-        if r < t_hand_over - slack:
-            r += math.ceil((t_hand_over - slack - r) / period_r) * period_r
-        return r < t_hand_over + period_m + slack
+        next_m, next_r = next_map_t, self._next_refine_t  # next_r may be due in this very step
+        in_barrier = not use_async
+        for j in range(self.MAP_LOOKAHEAD_STEPS):
+            tj = t + j * dt
+            if j > 0 and tj + eps >= next_m:
+                if in_barrier:
+                    return False  # replaced before a refine read it
+                in_barrier = True
+                while next_m <= tj + eps:
+                    next_m += period_m
+            if tj + eps >= next_r:
+                if in_barrier:
+                    return True
+                while next_r <= tj + eps:
+                    next_r += period_r
+        return True  # a doubt maps the scan
 
     def _hand_over(self, upd, first: bool) -> None:
         """Give the barrier the mapper's ℓ_sdf after the update ``upd`` (None: none completed)
@@ -304,10 +323,16 @@ class SafetyFilter:
     def observe(self, t: float, state: np.ndarray, scan: Optional[dict]) -> None:
         """Scheduler tick after an env step at simulation time ``t`` (Algorithm 1, lines 4–13)."""
         eps = 1e-9
+        # lazy_map predicts the ticks ahead, so only while calls come at a fixed step dt
+        dt = None if self._last_t is None else t - self._last_t
+        regular = dt is not None and dt > 0 and self._last_dt is not None and abs(dt - self._last_dt) <= 1e-9
+        self._last_t, self._last_dt = t, dt
         if t + eps >= self._next_map_t:
-            while self._next_map_t <= t + eps:
-                self._next_map_t += 1.0 / self.schedule.map_hz
-            self.update_map(state, scan, next_tick=self._next_map_t)
+            next_m = self._next_map_t
+            while next_m <= t + eps:
+                next_m += 1.0 / self.schedule.map_hz
+            self.update_map(state, scan, tick=(t, dt, next_m) if regular else None)
+            self._next_map_t = next_m
         if t + eps >= self._next_refine_t:
             self.refine(state)
             while self._next_refine_t <= t + eps:

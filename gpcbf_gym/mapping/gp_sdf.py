@@ -304,15 +304,21 @@ class GPSDFMapper:
         # scans fused into the BHM (see fuse) whose steps 3–5 have not run yet: (touched hinges,
         # n_beams, n_dropped, noise std, seconds so far), or None
         self._stale = None
+        # what updates completed by a reader (sdf, query, ...) did: reported by the next call that
+        # returns a MapUpdate, so a caller handing maps on (the filter) loses none
+        self._unreported = None
         self.n_updates = 0
 
     @property
     def sdf(self) -> np.ndarray:
         """ℓ_sdf on ``grid`` (shape ``grid.shape``, float64): clearance lower bound of the robot disk.
 
-        Up to date with every scan given: completes a pending :meth:`begin_update` and folds in
-        the scans :meth:`fuse` took since (see :meth:`refresh`)."""
-        self.refresh()
+        The map as last built: a pending :meth:`begin_update` is completed first (what it did is
+        reported by the next :meth:`flush`/:meth:`update`, as if it had been completed there), but
+        scans only :meth:`fuse`-d since are not folded in (:meth:`refresh` does that). So reading
+        the map never changes what the mapper does next: an episode is the same with or without
+        a reader."""
+        self._complete_quietly()
         return self._sdf
 
     @property
@@ -322,14 +328,17 @@ class GPSDFMapper:
 
     @property
     def stale(self) -> bool:
-        """Whether scans taken by :meth:`fuse` are not in :attr:`sdf`'s array yet (reading
-        :attr:`sdf` or calling :meth:`refresh` folds them in)."""
+        """Whether scans taken by :meth:`fuse` are not in :attr:`sdf` yet (:meth:`refresh`,
+        :meth:`begin_update` or :meth:`update` folds them in)."""
         return self._stale is not None
 
     @property
     def surface_points(self) -> np.ndarray:
-        """All current surface points, (n, 2) (after folding in fused scans, see :meth:`refresh`)."""
-        self.refresh()
+        """The surface points of the map as last built, (n, 2) (see :attr:`sdf`)."""
+        self._complete_quietly()
+        return self._surface_points()
+
+    def _surface_points(self) -> np.ndarray:
         pts = [p for p, _ in self._gp.values() if len(p)]
         return np.concatenate(pts) if pts else np.zeros((0, 2))
 
@@ -361,9 +370,12 @@ class GPSDFMapper:
         left for later: the next :meth:`begin_update`/:meth:`update`/:meth:`refresh`, or a read
         of :attr:`sdf`, runs them once for all the scans fused since. For a caller that reads
         ℓ_sdf less often than it has scans (the filter's refine reads it at 3 Hz, scans come
-        at 10 Hz): every scan still counts in the posterior, in order, so the map built then is
-        the one a sequence of ``update`` calls builds, except that the monotone rule saw fewer
-        intermediate maps (it can only have lifted ℓ where an intermediate map was higher).
+        at 10 Hz). Every scan still counts in the posterior, in order, bit for bit as with
+        ``update``, and so does the hit cap. The map built then is not bit for bit the one a
+        sequence of ``update`` calls builds: a local GP is refitted when its cell's certified
+        mask changed since its last fit, so it is fitted on the newer posterior, and the monotone
+        rule compares with fewer intermediate maps. Both are sound lower bounds by the same
+        argument (eq. (15) of the current model, the hit cap over it).
 
         :returns: what a pending :meth:`begin_update`, completed first, did; else None.
         """
@@ -384,12 +396,24 @@ class GPSDFMapper:
 
     def flush(self) -> MapUpdate | None:
         """Complete a pending :meth:`begin_update` (waits for its GP kernels) and return what it
-        did; ``None`` if nothing is pending. Scans only fused stay as they are."""
+        did, with what updates completed by readers since did; ``None`` if nothing is pending
+        or unreported. Scans only fused stay as they are."""
+        done, self._unreported = self._unreported, None
+        upd = self._flush()
+        return done if upd is None else _merged(done, upd)
+
+    def _flush(self) -> MapUpdate | None:
         pending, self._pending = self._pending, None
         if pending is None:
             return None
         with _lg.single_thread_blas():
             return self._finish(*pending)
+
+    def _complete_quietly(self) -> None:
+        """For readers: complete a pending update and keep what it did for the next report."""
+        upd = self._flush()
+        if upd is not None:
+            self._unreported = _merged(self._unreported, upd)
 
     def _fuse(self, scan: dict, state: np.ndarray | None) -> None:
         """Steps 1–2 for one scan; what it touched is added to ``_stale`` for :meth:`_begin`."""
@@ -439,8 +463,8 @@ class GPSDFMapper:
         """Step 3 for the scans fused since the last one (``_stale``), kernels dispatched."""
         t0 = time.perf_counter()
         touched, n, n_drop, noise, seconds = self._stale
-        self._stale = None
         if len(touched) == 0:
+            self._stale = None
             return [], [], n, n_drop, seconds + time.perf_counter() - t0
         c = self.config
         # cells whose fine field depends on a touched hinge
@@ -484,6 +508,7 @@ class GPSDFMapper:
         # which own nodes q certifies, and the kernels for the ones a neighbouring field has not
         # been evaluated on yet: dispatched now too, so flush finds them done more often
         recompute = [(cell, self._prepare_nodes(cell)) for cell in sorted(recompute, key=lambda cl: (wait_key(cl), cl))]
+        self._stale = None  # only now: a failure above leaves the fused scans to the next build
         return recompute, refit, n, n_drop, seconds + time.perf_counter() - t0
 
     def _finish(self, recompute, refit, n, n_drop, seconds) -> MapUpdate:
@@ -500,7 +525,7 @@ class GPSDFMapper:
             if not np.array_equal(capped, sub):
                 sub[...] = capped
                 box = _union_box(box, (i0, i1, j0, j1))
-        return MapUpdate(box, n, n_drop, len(self.surface_points), seconds + time.perf_counter() - t0, len(refit))
+        return MapUpdate(box, n, n_drop, len(self._surface_points()), seconds + time.perf_counter() - t0, len(refit))
 
     def _stamp_hits(self, hits: np.ndarray, noise: float) -> None:
         """Record this scan's hits in the hit cap: ℓ_sdf(x) ≤ |x − hit| + 3σ + (snap) − radius.
@@ -775,7 +800,14 @@ class GPSDFMapper:
     def query_model(self, points: np.ndarray) -> np.ndarray:
         """Eq. (15) of the CURRENT model evaluated directly at points (float64 numpy; no monotone
         rule): the combination of the ≤ 4 local GPs whose domains reach each point."""
-        self.refresh()  # the local GPs of the scans fused since the last refresh
+        # the current model: the local GPs of the scans fused since the last build are built now
+        # (a diagnostic: mid-episode it changes when the filter's maps are built). What the
+        # build did is reported by the next flush/update, as for a reader.
+        self._complete_quietly()
+        if self._stale is not None:
+            with _lg.single_thread_blas():
+                self._pending = self._begin()
+            self._complete_quietly()
         c = self.config
         p = np.asarray(points, dtype=float)
         flat = p.reshape(-1, 2)
