@@ -94,7 +94,7 @@ class DStarLiteController(SafetyFilter):
         super().reset(state, scan, t)  # maps the first scan, which replans (update_map)
 
     def update_map(self, state: np.ndarray, scan: Optional[dict], pipelined: Optional[bool] = None,
-                   next_tick: Optional[float] = None) -> None:
+                   tick: Optional[tuple[float, float, float]] = None) -> None:
         # the plan is made from the map at once: no pipelined or lazy map (the planner reads it now)
         super().update_map(state, scan, pipelined=False)
         self.replan(np.asarray(state, dtype=float))
