@@ -169,8 +169,10 @@ def test_bag_replays_to_the_same_map(link_run):
     result = replay_bag(link_run["bag"])
     assert result.n_scans == len(live) == link_run["recorder_counts"]["scan"]
     assert len(result.commands) == link_run["recorder_counts"]["cmd"] and result.world.name == "ros2-test-room"
-    # the bag holds every command from node start (the probe joins the graph later): zero until reset
-    assert np.all(result.commands[:3, 1:] == 0.0) and np.any(result.commands[:, 1] > 0.05)
+    # the bag holds every command from node start (the probe joins the graph later): it opens with
+    # reset's zero (how many zeros precede the first PD command depends on how soon the bridge's
+    # first scan arrives: under load one, not three, was seen)
+    assert np.all(result.commands[0, 1:] == 0.0) and np.any(result.commands[:, 1] > 0.05)
     grid = Grid2D.from_bounds(result.world.bounds, 0.2)
     live_mapper, replay_mapper = GPSDFMapper(grid, GPSDFConfig.paper()), GPSDFMapper(grid, GPSDFConfig.paper())
     for scan, state in live:
