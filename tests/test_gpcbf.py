@@ -268,6 +268,63 @@ def test_lazy_map_changes_nothing_where_every_map_is_read_or_calls_are_irregular
     env.close()
 
 
+def _scan_reads(lazy, drop=(), none_at=(), async_map=True):
+    """Drive the filter's scheduler by hand at 10 Hz scan times (as a bag replay does), leaving
+    out the scans ``drop`` (a late call) and passing no scan at ``none_at``; returns, for each
+    refine, the index of the scan its ℓ was built from (0: the reset's)."""
+    env = make(lazy_map=lazy, async_map=async_map)
+    sf, base = env.safety_filter, env.unwrapped
+    m = sf.mapper
+    obs, info = env.reset(seed=3)
+    scans = [(info["state"], info["scan"])]
+    for _ in range(40):
+        for _ in range(4):
+            _, _, _, _, info = base.step(np.array([0.3, 0.0], np.float32))
+        scans.append((info["state"], info["scan"]))
+    sf.reset(*scans[0], t=0.0)
+    tag = dict(fused=0, built=[], done=0, held=0)
+    fuse_one, begin, finish, hand_over = m._fuse, m._begin, m._finish, sf._hand_over
+
+    def _fuse(*a):
+        tag["fused"] += 1
+        return fuse_one(*a)
+
+    def _begin():
+        tag["built"].append(tag["fused"])
+        return begin()
+
+    def _finish(*a):
+        tag["done"] = tag["built"].pop(0)
+        return finish(*a)
+
+    def _hand(upd, first):
+        if upd is not None:
+            tag["held"] = tag["done"]
+        return hand_over(upd, first)
+    m._fuse, m._begin, m._finish, sf._hand_over = _fuse, _begin, _finish, _hand
+    reads = []
+    refine = sf.barrier.refine_async
+    sf.barrier.refine_async = lambda *a, **k: (reads.append(tag["held"]), refine(*a, **k))[1]
+    for k in range(1, 41):
+        if k not in drop:
+            sf.observe(0.1 * k, scans[k][0], None if k in none_at else scans[k][1])
+    env.close()
+    return reads
+
+
+def test_lazy_map_never_reads_an_older_map_when_the_calls_break_its_prediction():
+    """lazy_map judges a scan unread by predicting the next calls. When they break that (a call
+    comes late, as when a bag lost a scan; a map tick comes without a scan), the fused scans are
+    built at once: the refines read the scan they read with every map built (late call), or a
+    newer one (no scan: eager keeps the older map pending), never an older one."""
+    for async_map in (True, False):
+        for drop in ((6,), (13, 27)):
+            lazy, eager = _scan_reads(True, drop=drop, async_map=async_map), _scan_reads(False, drop=drop, async_map=async_map)
+            assert len(lazy) == len(eager) > 8 and lazy == eager, (async_map, drop, lazy, eager)
+        lazy, eager = _scan_reads(True, none_at=(6, 24), async_map=async_map), _scan_reads(False, none_at=(6, 24), async_map=async_map)
+        assert len(lazy) == len(eager) > 8 and all(a >= b for a, b in zip(lazy, eager)), (async_map, lazy, eager)
+
+
 def test_reading_the_map_does_not_change_the_episode():
     """Reading the mapper mid-episode (sdf, query, surface points), as a dashboard would, leaves
     the episode as it is: a read completes a pending update quietly and its report reaches the

@@ -310,6 +310,36 @@ def test_fuse_defers_the_surface_and_gps_but_keeps_every_scan():
     np.testing.assert_array_equal(a.sdf, b.sdf)
 
 
+@pytest.mark.parametrize("fail_at", [1, 2, 3])
+def test_a_failed_build_keeps_the_fused_scans_and_the_retry_rebuilds_them(fail_at):
+    """A build that fails part-way (a transient error in one cell's refit) leaves the fused scans
+    stale, and the retry refits the cells in full: its map equals a build that never failed
+    (a cell whose new mask was stored before its refit failed used to be skipped)."""
+    grid = Grid2D.from_bounds(WORLD.bounds, 0.2)
+    poses = path_poses(WORLD, TOUR, 1.0)[:6]
+    scans = [make_scan(WORLD, p, noise_std=0.05, rng=np.random.default_rng(k)) for k, p in enumerate(poses)]
+    clean, failed = GPSDFMapper(grid), GPSDFMapper(grid)
+    for m in (clean, failed):
+        m.update(scans[0], np.r_[poses[0], 0.0])
+        for k in range(1, 5):
+            m.fuse(scans[k], np.r_[poses[k], 0.0])
+    clean.refresh()
+    calls, inner = [0], failed._eval_field
+
+    def flaky(*a):
+        calls[0] += 1
+        if calls[0] == fail_at:
+            raise RuntimeError("transient")
+        return inner(*a)
+    failed._eval_field = flaky
+    with pytest.raises(RuntimeError, match="transient"):
+        failed.refresh()
+    assert failed.stale
+    failed._eval_field = inner
+    assert failed.refresh().n_refit >= 1 and not failed.stale
+    np.testing.assert_array_equal(failed.sdf, clean.sdf)
+
+
 def test_hits_bound_the_map_where_the_bhm_smooths_a_thin_pole_away():
     """A 10 cm pole seen from 1.5 m is hit by 3 beams among ~4,700 free samples: the 0.5 m RBFs
     keep q ≥ τ over it, no contour forms, and its centre was certified +1.1 m clear. The measured

@@ -168,6 +168,7 @@ class SafetyFilter:
         self._next_map_t = 0.0
         self._last_t = None  # the last observe's time and the step before it (see observe)
         self._last_dt = None
+        self._lazy_expect = None  # when a fused-only scan's judgement expects the next map call
         self._next_refine_t = 0.0
         self._safe_fraction = float("nan")
 
@@ -225,28 +226,52 @@ class SafetyFilter:
         converge_region(box)
 
     def update_map(self, state: np.ndarray, scan: Optional[dict], pipelined: Optional[bool] = None,
-                   tick: Optional[tuple[float, float, float]] = None) -> None:
+                   tick: Optional[tuple[float, Optional[float], float]] = None) -> None:
         """One mapper update, then hand the new ℓ_sdf to the barrier (not yet refined).
 
         :param pipelined: begin mapping the scan and hand the barrier the PREVIOUS scan's
             completed map (``async_map``, the default in simulation time; needs a mapper with
             ``begin_update``/``flush``), or map the scan and hand over its map now.
-        :param tick: ``(t, dt, next map tick)`` from the scheduler when its calls come every
-            ``dt``: then ``lazy_map`` only fuses a scan whose map no refine would read. None:
-            map it fully.
+        :param tick: ``(t, dt, next map tick)`` from the scheduler, ``dt`` its fixed step or None
+            when its calls are irregular. With a step, ``lazy_map`` only fuses a scan whose map
+            no refine would read. None: map it fully.
         """
-        if self.mapper is None or scan is None:
+        if self.mapper is None:
+            return
+        # A scan only fused was judged unread on the prediction that the next map call comes at
+        # a known time with a scan. If it does not (a late call, no scan), a refine before the
+        # next build may be due that map: build the fused scans now (never an older map than
+        # with every map built).
+        expected, self._lazy_expect = self._lazy_expect, None
+        t_now = None if tick is None else tick[0]
+        missed = (expected is not None and getattr(self.mapper, "stale", False)
+                  and (scan is None or t_now is None or abs(t_now - expected) > 1e-9))
+        if scan is None:
+            # a map tick without a scan hands nothing over, where the judgements assumed it
+            # would (the last built scan's map, with async_map): lazily, hand over what there is
+            lazy = self.schedule.lazy_map and hasattr(self.mapper, "fuse") and self.map_updates > 0
+            if missed or (lazy and getattr(self.barrier, "reads_map_at_refine", False)
+                          and (getattr(self.mapper, "stale", False) or getattr(self.mapper, "pending", False))):
+                with self._model_lock:
+                    t0 = time.perf_counter()
+                    self._hand_over(self.mapper.refresh(), first=False)
+                    self.map_time_s += time.perf_counter() - t0
             return
         use_async = ((self.schedule.async_map if pipelined is None else pipelined)
                      and hasattr(self.mapper, "begin_update") and self.map_updates > 0)
-        fuse_only = (tick is not None and self.schedule.lazy_map and self.map_updates > 0
-                     and hasattr(self.mapper, "fuse") and getattr(self.barrier, "reads_map_at_refine", False)
-                     and not self._map_read(*tick, use_async))
+        fuse_only = False
+        if (tick is not None and tick[1] is not None and not missed and self.schedule.lazy_map
+                and self.map_updates > 0 and hasattr(self.mapper, "fuse")
+                and getattr(self.barrier, "reads_map_at_refine", False)):
+            read, next_call = self._map_read(tick[0], tick[1], tick[2], use_async)
+            if not read:
+                fuse_only, self._lazy_expect = True, next_call
         with self._model_lock:
             t0 = time.perf_counter()
             if use_async:
-                # the hand-over reads sdf, so it comes before the next scan is begun
-                self._hand_over(self.mapper.flush(), first=False)
+                # the hand-over reads sdf, so it comes before the next scan is begun; after a
+                # missed prediction it is the build of the scans fused since, as eager's flush
+                self._hand_over(self.mapper.refresh() if missed else self.mapper.flush(), first=False)
                 (self.mapper.fuse if fuse_only else self.mapper.begin_update)(scan, np.asarray(state))
             elif fuse_only:
                 self._hand_over(self.mapper.fuse(scan, np.asarray(state)), first=False)
@@ -258,29 +283,33 @@ class SafetyFilter:
     #: the most env steps :meth:`_map_read` looks ahead (a map period longer than that maps fully)
     MAP_LOOKAHEAD_STEPS = 10_000
 
-    def _map_read(self, t: float, dt: float, next_map_t: float, use_async: bool) -> bool:
+    def _map_read(self, t: float, dt: float, next_map_t: float, use_async: bool) -> tuple[bool, float]:
         """Whether the map of the scan taken at ``t`` is read by a refine before the next map
         replaces it, if calls go on every ``dt``: the scheduler's own tick arithmetic run ahead
         (in one step the map comes before the refine). The map reaches the barrier now (sync) or
-        at the next map tick (``async_map``); it is replaced at the map tick after that."""
+        at the next map tick (``async_map``); it is replaced at the map tick after that. Also
+        returns when the next map call is due (what a fused-only scan's judgement assumed)."""
         eps = 1e-9  # as in observe
         period_m, period_r = 1.0 / self.schedule.map_hz, 1.0 / self.schedule.refine_hz
         next_m, next_r = next_map_t, self._next_refine_t  # next_r may be due in this very step
         in_barrier = not use_async
+        next_call = None
         for j in range(self.MAP_LOOKAHEAD_STEPS):
             tj = t + j * dt
             if j > 0 and tj + eps >= next_m:
+                if next_call is None:
+                    next_call = tj
                 if in_barrier:
-                    return False  # replaced before a refine read it
+                    return False, next_call  # replaced before a refine read it
                 in_barrier = True
                 while next_m <= tj + eps:
                     next_m += period_m
             if tj + eps >= next_r:
                 if in_barrier:
-                    return True
+                    return True, next_call
                 while next_r <= tj + eps:
                     next_r += period_r
-        return True  # a doubt maps the scan
+        return True, next_call  # a doubt maps the scan
 
     def _hand_over(self, upd, first: bool) -> None:
         """Give the barrier the mapper's ℓ_sdf after the update ``upd`` (None: none completed)
@@ -331,7 +360,7 @@ class SafetyFilter:
             next_m = self._next_map_t
             while next_m <= t + eps:
                 next_m += 1.0 / self.schedule.map_hz
-            self.update_map(state, scan, tick=(t, dt, next_m) if regular else None)
+            self.update_map(state, scan, tick=(t, dt if regular else None, next_m))
             self._next_map_t = next_m
         if t + eps >= self._next_refine_t:
             self.refine(state)

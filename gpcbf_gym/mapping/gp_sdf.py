@@ -483,31 +483,41 @@ class GPSDFMapper:
         if cells:
             arr = np.array(sorted(cells))
             cells = set(map(tuple, arr.tolist()))
-        refit = []
-        for cell in cells:
-            if self._refresh_cell(cell, noise):
-                refit.append(cell)
-        # nodes to recompute: own boxes of touched cells and of the neighbours of refitted cells
-        recompute = set(cells)
-        for a, b in refit:
-            for da in (-1, 0, 1):
-                for db in (-1, 0, 1):
-                    if 0 <= a + da < self._ncell[0] and 0 <= b + db < self._ncell[1]:
-                        recompute.add((a + da, b + db))
-        # JAX runs the dispatched kernels asynchronously, in dispatch (= refit) order: combine
-        # first the cells that wait on no kernel, then by the latest kernel they wait on, so the
-        # CPU work overlaps the kernels instead of blocking on the first pending one. Each cell
-        # writes only its own nodes, so the order does not change the result.
-        order = {cell: k for k, cell in enumerate(refit)
-                 if self._field.get(cell) is not None and self._field[cell].pending}
+        try:
+            refit = []
+            for cell in cells:
+                if self._refresh_cell(cell, noise):
+                    refit.append(cell)
+            # nodes to recompute: own boxes of touched cells and of the neighbours of refitted cells
+            recompute = set(cells)
+            for a, b in refit:
+                for da in (-1, 0, 1):
+                    for db in (-1, 0, 1):
+                        if 0 <= a + da < self._ncell[0] and 0 <= b + db < self._ncell[1]:
+                            recompute.add((a + da, b + db))
+            # JAX runs the dispatched kernels asynchronously, in dispatch (= refit) order: combine
+            # first the cells that wait on no kernel, then by the latest kernel they wait on, so the
+            # CPU work overlaps the kernels instead of blocking on the first pending one. Each cell
+            # writes only its own nodes, so the order does not change the result.
+            order = {cell: k for k, cell in enumerate(refit)
+                     if self._field.get(cell) is not None and self._field[cell].pending}
 
-        def wait_key(cell):
-            a, b = cell
-            return max((order.get((a + da, b + db), -1) for da in (-1, 0, 1) for db in (-1, 0, 1)), default=-1)
+            def wait_key(cell):
+                a, b = cell
+                return max((order.get((a + da, b + db), -1) for da in (-1, 0, 1) for db in (-1, 0, 1)), default=-1)
 
-        # which own nodes q certifies, and the kernels for the ones a neighbouring field has not
-        # been evaluated on yet: dispatched now too, so flush finds them done more often
-        recompute = [(cell, self._prepare_nodes(cell)) for cell in sorted(recompute, key=lambda cl: (wait_key(cl), cl))]
+            # which own nodes q certifies, and the kernels for the ones a neighbouring field has not
+            # been evaluated on yet: dispatched now too, so flush finds them done more often
+            recompute = [(cell, self._prepare_nodes(cell)) for cell in sorted(recompute, key=lambda cl: (wait_key(cl), cl))]
+        except BaseException:
+            # a failed build leaves the fused scans stale for the next one, which must redo these
+            # cells in full: forget their masks (a cell whose mask was stored before its refit
+            # failed, or whose neighbours' nodes were not recomputed, would be skipped)
+            for a, b in cells:
+                for da in (-1, 0, 1):
+                    for db in (-1, 0, 1):
+                        self._mask.pop((a + da, b + db), None)
+            raise
         self._stale = None  # only now: a failure above leaves the fused scans to the next build
         return recompute, refit, n, n_drop, seconds + time.perf_counter() - t0
 
