@@ -73,7 +73,9 @@ class SchedulerConfig:
         eq. (15): most of its cost) runs only for the scans whose ℓ a refine reads, once for
         all the scans fused since. Which ones is found by running the scheduler's tick
         arithmetic ahead, so it needs calls at a fixed step (an env's dt); irregular calls (a
-        bag replay's scan times) map every scan. At the paper's SimpleNav rates (10 Hz map,
+        bag replay's scan times) map every scan, and a call that breaks the prediction (late,
+        or a map tick without a scan) builds the fused scans at once, so no refine reads an
+        older map than without ``lazy_map``. At the paper's SimpleNav rates (10 Hz map,
         3 Hz refine) that is one scan per refine, 3 in 10, and each refine reads the map of the same scan as
         without ``lazy_map`` (that map is built from the same scans, though not bit for bit
         the same: see ``GPSDFMapper.fuse``). No effect where ``refine_hz ≥ map_hz`` (every map
