@@ -340,6 +340,53 @@ def test_a_failed_build_keeps_the_fused_scans_and_the_retry_rebuilds_them(fail_a
     np.testing.assert_array_equal(failed.sdf, clean.sdf)
 
 
+def test_a_reader_on_another_thread_loses_no_update():
+    """A robot's dashboard reads the map from its own thread while the map loop updates it:
+    every update still reports what it did (it returned None when the reader completed it
+    between begin_update and flush: the filter then skipped the hand-over), and the map is the
+    one built without a reader."""
+    import threading
+    import time
+
+    grid = Grid2D.from_bounds(WORLD.bounds, 0.2)
+    poses = path_poses(WORLD, TOUR, 0.5)[:20]
+    scans = [make_scan(WORLD, p, noise_std=0.05, rng=np.random.default_rng(k)) for k, p in enumerate(poses)]
+    ref, m = GPSDFMapper(grid), GPSDFMapper(grid)
+    for p, scan in zip(poses, scans):
+        ref.update(scan, np.r_[p, 0.0])
+    errors, stop = [], threading.Event()
+    finish = m._finish
+
+    def slow_finish(*a):  # a reader completing an update takes its time: the writer meanwhile
+        if threading.current_thread() is t:  # found nothing pending and reported nothing
+            time.sleep(0.005)
+        return finish(*a)
+    m._finish = slow_finish
+    flush = m.flush
+
+    def slow_flush():  # and the writer pauses between begin_update and its flush
+        if m.pending and threading.current_thread() is not t:
+            time.sleep(0.005)
+        return flush()
+    m.flush = slow_flush
+
+    def reader():
+        try:
+            while not stop.is_set():
+                _ = m.sdf, len(m.surface_points), m.query(np.array([[5.0, 5.0]]))
+        except Exception as e:  # noqa: BLE001 (reported below)
+            errors.append(repr(e))
+    t = threading.Thread(target=reader)
+    t.start()
+    try:
+        reports = [m.update(scan, np.r_[p, 0.0]) for p, scan in zip(poses, scans)]
+    finally:
+        stop.set()
+        t.join()
+    assert not errors and all(u is not None and u.n_beams == 360 for u in reports)
+    np.testing.assert_array_equal(m.sdf, ref.sdf)
+
+
 def test_hits_bound_the_map_where_the_bhm_smooths_a_thin_pole_away():
     """A 10 cm pole seen from 1.5 m is hit by 3 beams among ~4,700 free samples: the 0.5 m RBFs
     keep q ≥ τ over it, no contour forms, and its centre was certified +1.1 m clear. The measured

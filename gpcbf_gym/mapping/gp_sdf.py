@@ -46,6 +46,7 @@ decreases on it.
 from __future__ import annotations
 
 import math
+import threading
 import time
 from dataclasses import dataclass, replace
 
@@ -281,11 +282,18 @@ class GPSDFMapper:
         keep = dd <= c.distance_cap + 0.5 * max(dx, dy)
         self._stencil = (di[keep], dj[keep], dd[keep], ri, rj)
         self._snap = 0.5 * float(np.hypot(dx, dy))  # a hit's distance to its nearest node, at most
+        # one caller at a time (reentrant): a reader on another thread (a robot's dashboard) could
+        # otherwise complete an update between begin_update and flush, and update() lost its report
+        self._lock = threading.RLock()
         self.reset()
 
     # ---------------------------------------------------------------- state
     def reset(self) -> None:
         """Forget everything: the prior BHM, no surface points, ℓ = −cap − radius everywhere."""
+        with self._lock:
+            self._reset()
+
+    def _reset(self) -> None:
         c = self.config
         self._state = _bhm.BHMState.prior(self._lattice, c.prior_var)
         self._mask: dict = {}
@@ -317,9 +325,10 @@ class GPSDFMapper:
         reported by the next :meth:`flush`/:meth:`update`, as if it had been completed there), but
         scans only :meth:`fuse`-d since are not folded in (:meth:`refresh` does that). So reading
         the map never changes what the mapper does next: an episode is the same with or without
-        a reader."""
-        self._complete_quietly()
-        return self._sdf
+        a reader. (The array is the mapper's own, written in place by later updates.)"""
+        with self._lock:
+            self._complete_quietly()
+            return self._sdf
 
     @property
     def pending(self) -> bool:
@@ -335,8 +344,9 @@ class GPSDFMapper:
     @property
     def surface_points(self) -> np.ndarray:
         """The surface points of the map as last built, (n, 2) (see :attr:`sdf`)."""
-        self._complete_quietly()
-        return self._surface_points()
+        with self._lock:
+            self._complete_quietly()
+            return self._surface_points()
 
     def _surface_points(self) -> np.ndarray:
         pts = [p for p, _ in self._gp.values() if len(p)]
@@ -346,8 +356,9 @@ class GPSDFMapper:
     def update(self, scan: dict, state: np.ndarray | None = None) -> MapUpdate:
         """Fold one scan into the map; see the module docstring for the steps. A pending
         :meth:`begin_update` is completed first, and what it changed is reported too."""
-        earlier = self.begin_update(scan, state)
-        return _merged(earlier, self.flush())
+        with self._lock:
+            earlier = self.begin_update(scan, state)
+            return _merged(earlier, self.flush())
 
     def begin_update(self, scan: dict, state: np.ndarray | None = None) -> MapUpdate | None:
         """The first half of :meth:`update`, steps 1–3: the BHM update and the refits, whose GP
@@ -358,17 +369,18 @@ class GPSDFMapper:
 
         :returns: what a pending update, completed first, did (see :meth:`flush`); else None.
         """
-        earlier = self.flush()
-        with _lg.single_thread_blas():
-            self._fuse(scan, state)
-            self._pending = self._begin()
-        return earlier
+        with self._lock:
+            earlier = self.flush()
+            with _lg.single_thread_blas():
+                self._fuse(scan, state)
+                self._pending = self._begin()
+            return earlier
 
     def fuse(self, scan: dict, state: np.ndarray | None = None) -> MapUpdate | None:
         """Steps 1–2 only: the scan's samples go into the BHM (and its hits into the hit cap),
         but the surface, the local GPs and eq. (15) (steps 3–5, most of an update's cost) are
-        left for later: the next :meth:`begin_update`/:meth:`update`/:meth:`refresh`, or a read
-        of :attr:`sdf`, runs them once for all the scans fused since. For a caller that reads
+        left for later: the next :meth:`begin_update`/:meth:`update`/:meth:`refresh` runs them
+        once for all the scans fused since (a read of :attr:`sdf` does not). For a caller that reads
         ℓ_sdf less often than it has scans (the filter's refine reads it at 3 Hz, scans come
         at 10 Hz). Every scan still counts in the posterior, in order, bit for bit as with
         ``update``, and so does the hit cap. The map built then is not bit for bit the one a
@@ -379,28 +391,31 @@ class GPSDFMapper:
 
         :returns: what a pending :meth:`begin_update`, completed first, did; else None.
         """
-        earlier = self.flush()
-        with _lg.single_thread_blas():
-            self._fuse(scan, state)
-        return earlier
+        with self._lock:
+            earlier = self.flush()
+            with _lg.single_thread_blas():
+                self._fuse(scan, state)
+            return earlier
 
     def refresh(self) -> MapUpdate | None:
         """Bring :attr:`sdf` up to date: complete a pending :meth:`begin_update` and run steps
         3–5 for the scans :meth:`fuse` took since. Returns what changed (None: nothing to do)."""
-        earlier = self.flush()
-        if self._stale is None:
-            return earlier
-        with _lg.single_thread_blas():
-            self._pending = self._begin()
-        return _merged(earlier, self.flush())
+        with self._lock:
+            earlier = self.flush()
+            if self._stale is None:
+                return earlier
+            with _lg.single_thread_blas():
+                self._pending = self._begin()
+            return _merged(earlier, self.flush())
 
     def flush(self) -> MapUpdate | None:
         """Complete a pending :meth:`begin_update` (waits for its GP kernels) and return what it
         did, with what updates completed by readers since did; ``None`` if nothing is pending
         or unreported. Scans only fused stay as they are."""
-        done, self._unreported = self._unreported, None
-        upd = self._flush()
-        return done if upd is None else _merged(done, upd)
+        with self._lock:
+            done, self._unreported = self._unreported, None
+            upd = self._flush()
+            return done if upd is None else _merged(done, upd)
 
     def _flush(self) -> MapUpdate | None:
         pending, self._pending = self._pending, None
@@ -805,36 +820,38 @@ class GPSDFMapper:
         """ℓ_sdf at arbitrary points: bilinear interpolation of :attr:`sdf` (what refinement sees).
 
         Points outside the grid get −cap − radius (unsafe)."""
-        return bilinear(self.grid, self.sdf, points, -self.config.distance_cap - self.robot_radius)
+        with self._lock:
+            return bilinear(self.grid, self.sdf, points, -self.config.distance_cap - self.robot_radius)
 
     def query_model(self, points: np.ndarray) -> np.ndarray:
         """Eq. (15) of the CURRENT model evaluated directly at points (float64 numpy; no monotone
         rule): the combination of the ≤ 4 local GPs whose domains reach each point."""
-        # the current model: the local GPs of the scans fused since the last build are built now
-        # (a diagnostic: mid-episode it changes when the filter's maps are built). What the
-        # build did is reported by the next flush/update, as for a reader.
-        self._complete_quietly()
-        if self._stale is not None:
-            with _lg.single_thread_blas():
-                self._pending = self._begin()
+        with self._lock:
+            # the current model: the local GPs of the scans fused since the last build are built now
+            # (a diagnostic: mid-episode it changes when the filter's maps are built). What the
+            # build did is reported by the next flush/update, as for a reader.
             self._complete_quietly()
-        c = self.config
-        p = np.asarray(points, dtype=float)
-        flat = p.reshape(-1, 2)
-        m, v = _bhm.predict_logit(self._lattice, self._state, flat)
-        q = _bhm.free_probability(m, v)
-        dist = np.full(len(flat), c.distance_cap)
-        C = c.cell_size
-        for (a, b), (P, pv) in self._gp.items():
-            x0 = self.grid.lo[0] + a * C - c.distance_cap
-            y0 = self.grid.lo[1] + b * C - c.distance_cap
-            sel = np.nonzero((flat[:, 0] >= x0) & (flat[:, 0] <= x0 + C + 2 * c.distance_cap)
-                             & (flat[:, 1] >= y0) & (flat[:, 1] <= y0 + C + 2 * c.distance_cap))[0]
-            if sel.size == 0:
-                continue
-            k = _lg.matern32(flat[sel], P, c.lam)
-            d = _lg.distance(np.sum(k * self._alpha_of((a, b))[None, :], axis=1), c.lam, c.distance_cap)
-            s = np.sqrt(_lg.softmin_variance(P, pv, flat[sel], c.softmin_temperature))
-            dist[sel] = np.minimum(dist[sel], np.minimum(d - c.beta * s, c.distance_cap))
-        out = np.where(q >= c.tau, dist, -c.distance_cap) - self.robot_radius
-        return out.reshape(p.shape[:-1])
+            if self._stale is not None:
+                with _lg.single_thread_blas():
+                    self._pending = self._begin()
+                self._complete_quietly()
+            c = self.config
+            p = np.asarray(points, dtype=float)
+            flat = p.reshape(-1, 2)
+            m, v = _bhm.predict_logit(self._lattice, self._state, flat)
+            q = _bhm.free_probability(m, v)
+            dist = np.full(len(flat), c.distance_cap)
+            C = c.cell_size
+            for (a, b), (P, pv) in self._gp.items():
+                x0 = self.grid.lo[0] + a * C - c.distance_cap
+                y0 = self.grid.lo[1] + b * C - c.distance_cap
+                sel = np.nonzero((flat[:, 0] >= x0) & (flat[:, 0] <= x0 + C + 2 * c.distance_cap)
+                                 & (flat[:, 1] >= y0) & (flat[:, 1] <= y0 + C + 2 * c.distance_cap))[0]
+                if sel.size == 0:
+                    continue
+                k = _lg.matern32(flat[sel], P, c.lam)
+                d = _lg.distance(np.sum(k * self._alpha_of((a, b))[None, :], axis=1), c.lam, c.distance_cap)
+                s = np.sqrt(_lg.softmin_variance(P, pv, flat[sel], c.softmin_temperature))
+                dist[sel] = np.minimum(dist[sel], np.minimum(d - c.beta * s, c.distance_cap))
+            out = np.where(q >= c.tau, dist, -c.distance_cap) - self.robot_radius
+            return out.reshape(p.shape[:-1])
