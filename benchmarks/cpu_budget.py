@@ -83,13 +83,7 @@ def run(env_id: str, seconds: float, resolution: float, seed: int, lazy_map: boo
     bhm_s, feat_s = [0.0], [0.0]  # the mapper calls these through the module
     saved = bhm.bhm_update, bhm.sparse_features
     bhm.bhm_update, bhm.sparse_features = _timed(saved[0], bhm_s), _timed(saved[1], feat_s)
-    full = [0]  # scans whose map was built (lazy_map builds only those a refine reads)
-    begin = mapper._begin
-
-    def counted():
-        full[0] += 1
-        return begin()
-    mapper._begin = counted
+    builds0 = mapper.n_builds  # maps built (lazy_map builds only those a refine reads)
     map0, refine0 = sf.map_time_s, sf.refine_time_s
     filt, steps = 0.0, 0
     t0 = time.perf_counter()
@@ -123,7 +117,7 @@ def run(env_id: str, seconds: float, resolution: float, seed: int, lazy_map: boo
         "lazy_map": sf.schedule.lazy_map,
         "sim_s": sim,
         "map_ticks": n_map,
-        "full_map_updates": full[0],
+        "full_map_updates": mapper.n_builds - builds0,
         **parts,
         "total_ms": total,
         "host_thread_ms": host,

@@ -241,8 +241,9 @@ def _unicycle_arc(px, py, th, v, a, w, t):
     term cancels catastrophically as w → 0: its error is ~ a t² ε/(wt)², so at w = 1e-9 rad/s a
     25 ms step moved the robot 27 m. Below |wt| = 1e-4 (error there ≤ 1e-11 m) the complex form
     ``Δx + iΔy = e^{iθ} (v t E₁(iwt) + a t² E₂(iwt))`` is used instead, with the Taylor series of
-    ``E₁(z) = (eᶻ − 1)/z`` and ``E₂(z) = ∫₀¹ s e^{zs} ds`` (truncation error < 1e-30); below
-    |w| = 1e-9 the straight step along the mid-step heading (error < 1e-11 m).
+    ``E₁(z) = (eᶻ − 1)/z`` and ``E₂(z) = ∫₀¹ s e^{zs} ds`` (six terms: relative truncation error
+    below |z|⁶/7! < 1e-27); below |w| = 1e-9 the straight step along the mid-step heading (error
+    < 1e-11 m).
     """
     if t <= 0:
         return px, py, th, v

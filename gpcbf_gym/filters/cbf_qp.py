@@ -29,6 +29,8 @@ from typing import NamedTuple, Optional
 import numpy as np
 import scipy.sparse as sp
 
+from .._checks import check_integer, check_number
+
 __all__ = ["FilterConfig", "QPResult", "CBFQP", "solve_box_halfspace_qp"]
 
 
@@ -55,17 +57,11 @@ class FilterConfig:
     nan_action: str = "raise"
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.gamma) and self.gamma >= 0):
-            raise ValueError(f"gamma must be a finite number >= 0, got {self.gamma}")
-        for name in ("eps_abs", "eps_rel", "cbf_tol"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be a finite number >= 0, got {value}")
+        for name in ("gamma", "eps_abs", "eps_rel", "cbf_tol"):
+            check_number(name, getattr(self, name))
         if self.eps_abs == 0 and self.eps_rel == 0:
             raise ValueError("eps_abs and eps_rel cannot both be 0")
-        if (isinstance(self.max_iter, bool) or not math.isfinite(self.max_iter) or int(self.max_iter) != self.max_iter
-                or self.max_iter < 1):
-            raise ValueError(f"max_iter must be a positive integer, got {self.max_iter}")
+        check_integer("max_iter", self.max_iter, 1)
         if self.nan_action not in ("raise", "fallback"):
             raise ValueError(f"nan_action must be 'raise' or 'fallback', got {self.nan_action!r}")
 

@@ -76,9 +76,9 @@ class SchedulerConfig:
         bag replay's scan times) map every scan, and a call that breaks the prediction (late,
         or a map tick without a scan) builds the fused scans at once, so no refine reads an
         older map than without ``lazy_map``. At the paper's SimpleNav rates (10 Hz map,
-        3 Hz refine) that is one scan per refine, 3 in 10, and each refine reads the map of the same scan as
-        without ``lazy_map`` (that map is built from the same scans, though not bit for bit
-        the same: see ``GPSDFMapper.fuse``). No effect where ``refine_hz ≥ map_hz`` (every map
+        3 Hz refine) that is one scan per refine, 3 in 10, and each refine reads the map of the
+        same scan as without ``lazy_map`` (that map is built from the same scans, though not
+        bit for bit the same: see ``GPSDFMapper.fuse``). No effect where ``refine_hz ≥ map_hz`` (every map
         is read). The threaded mode and a barrier that is ℓ itself (GP-SDF, SDF-CBF) always
         map fully.
     """
@@ -244,16 +244,17 @@ class SafetyFilter:
         # a known time with a scan. If it does not (a late call, no scan), a refine before the
         # next build may be due that map: build the fused scans now (never an older map than
         # with every map built).
-        expected, self._lazy_expect = self._lazy_expect, None
+        lazy = (self.schedule.lazy_map and self.map_updates > 0 and hasattr(self.mapper, "fuse")
+                and getattr(self.barrier, "reads_map_at_refine", False))
+        expected, self._lazy_expect = self._lazy_expect, None  # only set when lazy
         t_now = None if tick is None else tick[0]
         missed = (expected is not None and getattr(self.mapper, "stale", False)
                   and (scan is None or t_now is None or abs(t_now - expected) > 1e-9))
         if scan is None:
             # a map tick without a scan hands nothing over, where the judgements assumed it
             # would (the last built scan's map, with async_map): lazily, hand over what there is
-            lazy = self.schedule.lazy_map and hasattr(self.mapper, "fuse") and self.map_updates > 0
-            if missed or (lazy and getattr(self.barrier, "reads_map_at_refine", False)
-                          and (getattr(self.mapper, "stale", False) or getattr(self.mapper, "pending", False))):
+            # (this covers a missed prediction too: it implies fused scans)
+            if lazy and (getattr(self.mapper, "stale", False) or getattr(self.mapper, "pending", False)):
                 with self._model_lock:
                     t0 = time.perf_counter()
                     self._hand_over(self.mapper.refresh(), first=False)
@@ -262,9 +263,7 @@ class SafetyFilter:
         use_async = ((self.schedule.async_map if pipelined is None else pipelined)
                      and hasattr(self.mapper, "begin_update") and self.map_updates > 0)
         fuse_only = False
-        if (tick is not None and tick[1] is not None and not missed and self.schedule.lazy_map
-                and self.map_updates > 0 and hasattr(self.mapper, "fuse")
-                and getattr(self.barrier, "reads_map_at_refine", False)):
+        if lazy and tick is not None and tick[1] is not None and not missed:
             read, next_call = self._map_read(tick[0], tick[1], tick[2], use_async)
             if not read:
                 fuse_only, self._lazy_expect = True, next_call

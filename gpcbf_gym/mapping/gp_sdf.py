@@ -45,13 +45,13 @@ decreases on it.
 """
 from __future__ import annotations
 
-import math
 import threading
 import time
 from dataclasses import dataclass, replace
 
 import numpy as np
 
+from .._checks import check_integer, check_number
 from ..grid2d import Grid2D
 from ..worlds.world import JACKAL_RADIUS
 from . import bhm as _bhm
@@ -147,17 +147,11 @@ class GPSDFConfig:
         positive = ("cell_half_width", "rbf_scale", "prior_var", "surface_resolution", "lam", "noise_var",
                     "softmin_temperature", "invalid_position_var", "occupied_weight", "near_distance")
         for name in positive:  # a NaN, zero or negative one made the bound unsound or divided by zero
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+            check_number(name, getattr(self, name), positive=True)
         for name in ("beta", "free_gap", "position_std_floor"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+            check_number(name, getattr(self, name))
         for name in ("bhm_iterations", "free_samples_per_beam", "near_samples_per_beam"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not math.isfinite(value) or int(value) != value or value < 0:
-                raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
+            check_integer(name, getattr(self, name), 0)
 
     @classmethod
     def paper(cls, **overrides) -> "GPSDFConfig":
@@ -315,7 +309,8 @@ class GPSDFMapper:
         # what updates completed by a reader (sdf, query, ...) did: reported by the next call that
         # returns a MapUpdate, so a caller handing maps on (the filter) loses none
         self._unreported = None
-        self.n_updates = 0
+        self.n_updates = 0  # scans fused into the BHM
+        self.n_builds = 0  # steps 3–5 run (once per update; for fused scans, once per refresh)
 
     @property
     def sdf(self) -> np.ndarray:
@@ -426,9 +421,7 @@ class GPSDFMapper:
 
     def _complete_quietly(self) -> None:
         """For readers: complete a pending update and keep what it did for the next report."""
-        upd = self._flush()
-        if upd is not None:
-            self._unreported = _merged(self._unreported, upd)
+        self._unreported = self.flush()  # flush merges what was unreported already
 
     def _fuse(self, scan: dict, state: np.ndarray | None) -> None:
         """Steps 1–2 for one scan; what it touched is added to ``_stale`` for :meth:`_begin`."""
@@ -471,12 +464,12 @@ class GPSDFMapper:
             self._stale = (touched, n, n_drop, noise, seconds)
         else:  # several fused scans: their hinges together; the largest noise (wider variances)
             t_old, n_old, d_old, noise_old, s_old = self._stale
-            both = np.union1d(t_old, touched) if len(t_old) and len(touched) else (t_old if len(t_old) else touched)
-            self._stale = (both, n_old + n, d_old + n_drop, max(noise_old, noise), s_old + seconds)
+            self._stale = (np.union1d(t_old, touched), n_old + n, d_old + n_drop, max(noise_old, noise), s_old + seconds)
 
     def _begin(self):
         """Step 3 for the scans fused since the last one (``_stale``), kernels dispatched."""
         t0 = time.perf_counter()
+        self.n_builds += 1
         touched, n, n_drop, noise, seconds = self._stale
         if len(touched) == 0:
             self._stale = None
@@ -830,11 +823,7 @@ class GPSDFMapper:
             # the current model: the local GPs of the scans fused since the last build are built now
             # (a diagnostic: mid-episode it changes when the filter's maps are built). What the
             # build did is reported by the next flush/update, as for a reader.
-            self._complete_quietly()
-            if self._stale is not None:
-                with _lg.single_thread_blas():
-                    self._pending = self._begin()
-                self._complete_quietly()
+            self._unreported = self.refresh()
             c = self.config
             p = np.asarray(points, dtype=float)
             flat = p.reshape(-1, 2)

@@ -19,6 +19,7 @@ from typing import Optional, Sequence
 import jax.numpy as jnp
 import numpy as np
 
+from .._checks import check_integer, check_number
 from ..dynamics import ControlAffineDynamics, Jackal4D
 from ..grid2d import Grid2D
 from .grid import StateGrid
@@ -211,8 +212,7 @@ class RefinedBarrier:
         self._require_constraint()
         self.publish()
         if horizon is not None:
-            if not (math.isfinite(horizon) and horizon >= 0):
-                raise ValueError(f"horizon must be a finite number >= 0, got {horizon}")
+            check_number("horizon", horizon)
             schedule = self._kernel_full.schedule(horizon, self.config.cfl)
         else:
             schedule = [(self.dt, _substeps(n_steps, self.config.substeps_per_update))]
@@ -479,21 +479,13 @@ class RefinedBarrier:
 
 def _substeps(n_steps, default: int) -> int:
     """``n_steps`` (None: ``default``) as a substep count >= 0."""
-    if n_steps is None:
-        return int(default)
-    if isinstance(n_steps, bool) or not math.isfinite(n_steps) or int(n_steps) != n_steps or n_steps < 0:
-        raise ValueError(f"n_steps must be an integer >= 0, got {n_steps}")
-    return int(n_steps)
+    return int(default) if n_steps is None else check_integer("n_steps", n_steps, 0)
 
 
 def _convergence_args(config, eps, max_iterations) -> tuple[float, int]:
     eps = config.convergence_eps if eps is None else eps
     cap = config.max_iterations if max_iterations is None else max_iterations
-    if not (math.isfinite(eps) and eps > 0):
-        raise ValueError(f"eps must be a positive finite number, got {eps}")
-    if isinstance(cap, bool) or not math.isfinite(cap) or int(cap) != cap or cap < 1:
-        raise ValueError(f"max_iterations must be an integer >= 1, got {cap}")
-    return float(eps), int(cap)
+    return check_number("eps", eps, positive=True), check_integer("max_iterations", cap, 1)
 
 
 def _value_and_grad_4d(ws: list, spans: list, B: list) -> tuple[float, np.ndarray]:

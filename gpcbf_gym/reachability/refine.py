@@ -34,7 +34,6 @@ Speed (measured on the 2-core CPU box; see benchmarks/refine_speed.py) comes fro
 from __future__ import annotations
 
 import functools
-import math
 import threading
 from dataclasses import dataclass
 from typing import Optional
@@ -43,6 +42,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._checks import check_number
 from ..dynamics import ControlAffineDynamics
 from .grid import StateGrid
 
@@ -83,11 +83,8 @@ class RefineConfig:
         if not 0.0 < self.cfl <= 1.0:  # also rejects NaN
             raise ValueError(f"cfl must be in (0, 1], got {self.cfl}")
         for name in ("window_m", "xy_resolution", "convergence_eps"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a positive finite number, got {value!r}")
-        if not (math.isfinite(self.v_min) and self.v_min >= 0):
-            raise ValueError(f"v_min must be a finite number >= 0, got {self.v_min!r}")
+            check_number(name, getattr(self, name), positive=True)
+        check_number("v_min", self.v_min)
 
     @classmethod
     def paper(cls) -> "RefineConfig":
