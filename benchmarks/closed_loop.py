@@ -11,7 +11,10 @@ hands each scan's map to the barrier at once instead of at the next map tick (``
 Targets: ≥ 20× real time in SimpleNav, ≥ 10× in Warehouse (the paper ran at 1× on an i7 + GPU).
 Prints one JSON object as its last line.
 
-    python benchmarks/closed_loop.py [--seconds 60] [--resolution 0.1]
+    python benchmarks/closed_loop.py [--seconds 60] [--resolution 0.1] [--config KEY=VALUE ...]
+
+``--config`` sets any ``GPCBF`` config key for every env (as ``gpcbf-gym bench --config``; JSON
+values), e.g. ``window_m=5``; the run then measures that setting, not the paper's.
 """
 from __future__ import annotations
 
@@ -24,15 +27,16 @@ import numpy as np
 
 import gpcbf_gym  # noqa: F401
 from gpcbf_gym.baselines import PDController
-from gpcbf_gym.bench.bench_cli import ENV_PRESETS
+from gpcbf_gym.bench.bench_cli import ENV_PRESETS, parse_config
 from gpcbf_gym.wrappers import GPCBF
 
 
 def run(env_id: str, seconds: float, resolution: float, seed: int, map_hz: float | None = None,
-        async_refine: bool = True, async_map: bool = True, lazy_map: bool = True) -> dict:
+        async_refine: bool = True, async_map: bool = True, lazy_map: bool = True,
+        overrides: dict | None = None) -> dict:
     base = gym.make(env_id)
-    config = dict(ENV_PRESETS.get(base.unwrapped.world.name, {}), async_refine=async_refine, async_map=async_map,
-                  lazy_map=lazy_map)
+    config = {**ENV_PRESETS.get(base.unwrapped.world.name, {}), "async_refine": async_refine, "async_map": async_map,
+              "lazy_map": lazy_map, **(overrides or {})}
     if map_hz is not None:
         config["map_hz"] = map_hz
     env = GPCBF(base, map_resolution=resolution, **config)
@@ -69,6 +73,7 @@ def run(env_id: str, seconds: float, resolution: float, seed: int, map_hz: float
     return {
         "env": env_id,
         **rates,
+        "config": dict(overrides or {}),
         "sim_s": sim,
         "wall_s": wall,
         "realtime_factor": sim / wall,
@@ -100,9 +105,12 @@ def main() -> None:
                     help="hand each scan's map to the barrier at once (async_map=False) instead of at the next map tick")
     ap.add_argument("--eager-map", action="store_true",
                     help="build every scan's map (lazy_map=False), not only those a refine reads")
+    ap.add_argument("--config", nargs="+", default=[], metavar="KEY=VALUE",
+                    help="GPCBF config keys for every env (JSON values), e.g. window_m=5")
     args = ap.parse_args()
+    overrides = parse_config(args.config, ("gpcbf",))["gpcbf"]
     results = [run(e, args.seconds, args.resolution, args.seed, args.map_hz, not args.sync_refine, not args.sync_map,
-                   not args.eager_map) for e in args.envs]
+                   not args.eager_map, overrides) for e in args.envs]
     for r in results:
         print(f"{r['env']} (map {r['map_hz']:g} Hz, refine {r['refine_hz']:g} Hz): {r['realtime_factor']:.1f}x real time "
               f"(map {r['map_s']:.1f}s, refine {r['refine_s']:.1f}s, filter {r['filter_s']:.2f}s, "
@@ -113,7 +121,8 @@ def main() -> None:
         "resolution_m": args.resolution,
         "runs": results,
         "targets_realtime_factor": targets,
-        "meets_targets": all(r["realtime_factor"] >= targets.get(r["env"], 0.0) for r in results),
+        # the targets are for the paper's setting; another --config is measured, not judged
+        "meets_targets": None if overrides else all(r["realtime_factor"] >= targets.get(r["env"], 0.0) for r in results),
     }
     print(json.dumps(out))
 

@@ -23,7 +23,10 @@ thread's share (mapper host work + filter + env: one Python thread), so
 ``max_realtime_factor = 1000 / max(total / cores, host)``. Measured on an otherwise idle machine
 (a kernel waited for alone gets both cores), so the bound is optimistic.
 
-    python benchmarks/cpu_budget.py [--seconds 60] [--resolution 0.1] [--eager-map]
+    python benchmarks/cpu_budget.py [--seconds 60] [--resolution 0.1] [--eager-map] [--config KEY=VALUE ...]
+
+``--config`` sets any ``GPCBF`` config key for every env (as ``gpcbf-gym bench --config``), e.g.
+``window_m=5 substeps_per_update=5`` to see what a cheaper method setting would allow.
 
 Prints one JSON object as its last line.
 """
@@ -39,7 +42,7 @@ import gymnasium as gym
 import gpcbf_gym  # noqa: F401
 from gpcbf_gym.baselines import PDController
 from gpcbf_gym.mapping import bhm
-from gpcbf_gym.bench.bench_cli import ENV_PRESETS
+from gpcbf_gym.bench.bench_cli import ENV_PRESETS, parse_config
 from gpcbf_gym.wrappers import GPCBF
 
 
@@ -52,9 +55,11 @@ def _timed(fn, acc: list):
     return wrapped
 
 
-def run(env_id: str, seconds: float, resolution: float, seed: int, lazy_map: bool = True) -> dict:
+def run(env_id: str, seconds: float, resolution: float, seed: int, lazy_map: bool = True,
+        overrides: dict | None = None) -> dict:
     base = gym.make(env_id)
-    config = dict(ENV_PRESETS.get(base.unwrapped.world.name, {}), async_map=False, lazy_map=lazy_map)
+    config = {**ENV_PRESETS.get(base.unwrapped.world.name, {}), "lazy_map": lazy_map, **(overrides or {})}
+    config["async_map"] = False  # each part's own time (see the module docstring)
     env = GPCBF(base, map_resolution=resolution, **config)
     sf = env.safety_filter
     mapper = sf.mapper
@@ -115,6 +120,7 @@ def run(env_id: str, seconds: float, resolution: float, seed: int, lazy_map: boo
         "map_hz": sf.schedule.map_hz,
         "refine_hz": sf.schedule.refine_hz,
         "lazy_map": sf.schedule.lazy_map,
+        "config": dict(overrides or {}),
         "sim_s": sim,
         "map_ticks": n_map,
         "full_map_updates": mapper.n_builds - builds0,
@@ -140,8 +146,11 @@ def main() -> None:
     ap.add_argument("--envs", nargs="+", default=["gpcbf_gym/SimpleNav-v0", "gpcbf_gym/Warehouse-v0"])
     ap.add_argument("--eager-map", action="store_true",
                     help="build every scan's map (lazy_map=False), not only those a refine reads")
+    ap.add_argument("--config", nargs="+", default=[], metavar="KEY=VALUE",
+                    help="GPCBF config keys for every env (JSON values), e.g. window_m=5")
     args = ap.parse_args()
-    results = [run(e, args.seconds, args.resolution, args.seed, not args.eager_map) for e in args.envs]
+    overrides = parse_config(args.config, ("gpcbf",))["gpcbf"]
+    results = [run(e, args.seconds, args.resolution, args.seed, not args.eager_map, overrides) for e in args.envs]
     for r in results:
         print(f"{r['env']}: per simulated second, mapper host {r['mapper_host_ms']:.0f} ms + GP kernels "
               f"{r['gp_kernels_ms']:.0f} + refine {r['refine_ms']:.0f} + filter {r['filter_ms']:.0f} + env "
