@@ -22,10 +22,13 @@ __all__ = ["ControlAffineDynamics", "Jackal4D", "Unicycle3D", "wrap_angle"]
 
 
 def wrap_angle(theta, xp: Any = np):
-    """Wrap angles to [-π, π).
+    """Wrap angles to [-π, π): floats, numpy arrays and JAX arrays or tracers alike.
 
     ``(θ + π) mod 2π − π`` alone can round to +π for θ just below −π (the modulo of a tiny
     negative number is 2π in floating point); those are mapped to −π.
+
+    :param xp: not used (the arithmetic works on every array type); accepted so that calls
+        written ``wrap_angle(x, jnp)`` keep working.
     """
     r = (theta + np.pi) % (2.0 * np.pi) - np.pi
     return r - 2.0 * np.pi * (r >= np.pi)  # arithmetic, not a select: works on floats, arrays and JAX tracers
@@ -116,7 +119,7 @@ class ControlAffineDynamics:
             if xp is np:
                 x[..., d] = wrap_angle(x[..., d])  # np.clip returned a fresh float array
             else:
-                x = x.at[..., d].set(wrap_angle(x[..., d], xp))
+                x = x.at[..., d].set(wrap_angle(x[..., d]))
         return x
 
     def clip_control(self, u, xp: Any = np):

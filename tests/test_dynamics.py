@@ -95,7 +95,7 @@ def test_wrap_angle_stays_in_the_half_open_range():
     assert arr.shape == (3,) and np.all((arr >= -np.pi) & (arr < np.pi))
     import jax
 
-    out = jax.jit(lambda t: wrap_angle(t))(np.array([4.0, -4.0], np.float32))  # traceable with the default xp
+    out = jax.jit(lambda t: wrap_angle(t))(np.array([4.0, -4.0], np.float32))  # traceable under jit
     np.testing.assert_allclose(np.asarray(out), [4.0 - 2 * np.pi, -4.0 + 2 * np.pi], rtol=1e-6)
 
 
