@@ -1,0 +1,283 @@
+"""Seeded world generator: a registry of world kinds and the pipeline that makes every world solvable.
+
+A kind (``forest``, ``rooms``, ``maze``, ``warehouse``; ``WORLD_KINDS``) lays out obstacles in
+``(0, 0, W, H)`` so that the free space inflated by the robot is connected by construction: every
+gap it leaves is at least ``min_passage``, which must exceed the robot's diameter plus twice the
+margin. This module then picks the start (clearance ≥ ``start_clearance``) and the goals
+(clearance ≥ ``goal_clearance``, ``goal_spacing`` apart) in the start's connected component and
+checks the result with ``check_world``; a layout that fails is redrawn at most ``max_tries``
+times. All randomness comes from one ``numpy.random.Generator`` built from the seed.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+from types import MappingProxyType
+from typing import Callable, Mapping, Optional, Sequence
+
+import numpy as np
+from scipy import ndimage
+
+from .._checks import check_integer, check_number
+from .feasibility import check_world, clearance_grid
+from .world import JACKAL_RADIUS, Obstacle, World
+
+__all__ = [
+    "WorldGenConfig",
+    "WorldKind",
+    "Layout",
+    "WORLD_KINDS",
+    "WorldGenerationError",
+    "register_world_kind",
+    "world_config",
+    "generate_world",
+]
+
+
+class WorldGenerationError(ValueError):
+    """No feasible world within ``max_tries`` layouts (the setting is too tight to be sampled)."""
+
+
+@dataclass(frozen=True)
+class WorldGenConfig:
+    """What a generated world looks like. ``world_config(kind, difficulty)`` fills it in per kind.
+
+    :param size: ``(W, H)``, m; the world's bounds are ``(0, 0, W, H)``.
+    :param density: clutter in [0, 1]; what it scales is the kind's (see ``WORLD_KINDS[k].description``).
+    :param min_passage: narrowest gap the layout leaves (door, corridor, aisle, between trees), m.
+    :param n_goals: number of goals.
+    :param margin: clearance beyond ``JACKAL_RADIUS`` a cell needs to count as passable, m.
+    :param start_clearance: clearance of the start, m (room for the filter to certify it at reset).
+    :param goal_clearance: clearance of every goal, m.
+    :param goal_spacing: a goal is at least this far from the previous goal (or the start), m,
+        and half of it from every other goal.
+    :param goal_radius: the world's goal radius, m.
+    :param resolution: cell size of the feasibility grid, m.
+    :param max_tries: layouts drawn before ``WorldGenerationError``.
+    """
+
+    size: tuple[float, float] = (14.0, 14.0)
+    density: float = 0.5
+    min_passage: float = 1.8
+    n_goals: int = 4
+    margin: float = 0.15
+    start_clearance: float = 0.5
+    goal_clearance: float = 0.2
+    goal_spacing: float = 3.0
+    goal_radius: float = 0.3
+    resolution: float = 0.05
+    max_tries: int = 20
+
+    def __post_init__(self) -> None:
+        if len(self.size) != 2:
+            raise ValueError(f"size must be (W, H), got {self.size!r}")
+        object.__setattr__(self, "size", tuple(check_number("size", s, positive=True) for s in self.size))
+        for name in ("margin", "start_clearance", "goal_clearance", "goal_spacing"):
+            object.__setattr__(self, name, check_number(name, getattr(self, name)))
+        for name in ("min_passage", "goal_radius", "resolution"):
+            object.__setattr__(self, name, check_number(name, getattr(self, name), positive=True))
+        density = check_number("density", self.density)
+        if density > 1.0:
+            raise ValueError(f"density must be in [0, 1], got {self.density!r}")
+        object.__setattr__(self, "density", density)
+        object.__setattr__(self, "n_goals", check_integer("n_goals", self.n_goals, 1))
+        object.__setattr__(self, "max_tries", check_integer("max_tries", self.max_tries, 1))
+        if self.resolution > 0.2:
+            raise ValueError(f"resolution must be at most 0.2 m (the grid must resolve a passage), got {self.resolution}")
+        floor = 2.0 * (JACKAL_RADIUS + self.margin + self.resolution)
+        if self.min_passage < floor:
+            raise ValueError(
+                f"min_passage {self.min_passage} m is too narrow: the robot needs its diameter "
+                f"{2 * JACKAL_RADIUS:.3f} m + 2 × margin {self.margin} m + 2 grid cells of {self.resolution} m = {floor:.3f} m")
+        if self.start_clearance < self.margin:
+            raise ValueError(f"start_clearance {self.start_clearance} m must be at least margin {self.margin} m")
+        w, h = self.size
+        if 2.0 * (JACKAL_RADIUS + self.start_clearance) > min(w, h) / 2.0:
+            raise ValueError(f"start_clearance {self.start_clearance} m does not fit a {w} × {h} m world")
+        if self.n_goals * np.pi * (self.goal_spacing / 2.0) ** 2 > 0.5 * w * h:
+            raise ValueError(f"{self.n_goals} goals {self.goal_spacing} m apart do not fit a {w} × {h} m world; "
+                             "lower n_goals or goal_spacing")
+
+
+#: A kind's layout: the obstacles in ``(0, 0, W, H)`` and, if it reserves one, the start (x, y).
+Layout = tuple[tuple[Obstacle, ...], Optional[tuple[float, float]]]
+
+
+@dataclass(frozen=True)
+class WorldKind:
+    """One registered kind of world.
+
+    :param name: the ``kind`` argument that selects it.
+    :param build: ``build(config, rng) -> (obstacles, start_xy | None)``, gaps ≥ ``config.min_passage``.
+    :param size_range: allowed side lengths ``(lo, hi)``, m.
+    :param difficulty: ``difficulty(d) -> dict`` of ``WorldGenConfig`` fields for d ∈ [0, 1].
+    :param validate: raises ``ValueError`` for a config this kind cannot lay out.
+    :param description: one paragraph, including what ``density`` scales.
+    """
+
+    name: str
+    build: Callable[[WorldGenConfig, np.random.Generator], Layout]
+    size_range: tuple[float, float]
+    difficulty: Callable[[float], dict]
+    validate: Callable[[WorldGenConfig], None]
+    description: str
+
+
+_KINDS: dict[str, WorldKind] = {}
+#: The registered kinds by name (read-only; add one with ``register_world_kind``).
+WORLD_KINDS: Mapping[str, WorldKind] = MappingProxyType(_KINDS)
+
+
+def register_world_kind(kind: WorldKind) -> None:
+    """Add (or replace) a kind; ``generate_world(kind.name, ...)`` and RandomNav-v0 then find it."""
+    if not isinstance(kind, WorldKind):
+        raise TypeError(f"register_world_kind takes a WorldKind, got {type(kind).__name__}")
+    _KINDS[kind.name] = kind
+
+
+def _kind(name: str) -> WorldKind:
+    try:
+        return _KINDS[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown world kind {name!r}; registered kinds: {', '.join(sorted(_KINDS))}") from None
+
+
+def world_config(kind: str, difficulty: float = 0.5, **overrides) -> WorldGenConfig:
+    """The config of ``kind`` at ``difficulty`` ∈ [0, 1] (0: small, sparse, wide passages; 1: large,
+    cluttered, narrow), with any ``WorldGenConfig`` field overridden by keyword.
+
+    :param kind: a name in ``WORLD_KINDS``. :param difficulty: in [0, 1].
+    """
+    k = _kind(kind)
+    d = check_number("difficulty", difficulty)
+    if d > 1.0:
+        raise ValueError(f"difficulty must be in [0, 1], got {difficulty!r}")
+    names = {f.name for f in fields(WorldGenConfig)}
+    unknown = set(overrides) - names
+    if unknown:
+        raise TypeError(f"unknown WorldGenConfig field(s) {sorted(unknown)}; fields: {', '.join(sorted(names))}")
+    values = {**k.difficulty(d), **overrides}
+    if "size" in values and np.isscalar(values["size"]):
+        values["size"] = (values["size"], values["size"])
+    return WorldGenConfig(**values)
+
+
+def _check_for_kind(k: WorldKind, cfg: WorldGenConfig) -> None:
+    lo, hi = k.size_range
+    if not all(lo <= s <= hi for s in cfg.size):
+        raise ValueError(f"size {cfg.size} is outside the {k.name!r} range [{lo}, {hi}] m per side")
+    k.validate(cfg)
+
+
+def _heading(grid, start: np.ndarray, toward: np.ndarray) -> float:
+    """The heading whose next 1.5 m is most open, ties broken toward the first goal."""
+    angles = np.linspace(-np.pi, np.pi, 36, endpoint=False)
+    s = np.linspace(0.1, 1.5, 15)
+    pts = start + s[None, :, None] * np.stack([np.cos(angles), np.sin(angles)], -1)[:, None, :]
+    ij = np.floor((pts - np.asarray(grid.origin)) / grid.resolution).astype(int)
+    ij[..., 0] = np.clip(ij[..., 0], 0, grid.values.shape[0] - 1)
+    ij[..., 1] = np.clip(ij[..., 1], 0, grid.values.shape[1] - 1)
+    score = grid.values[ij[..., 0], ij[..., 1]].min(axis=1)
+    good = score >= 0.8 * score.max()
+    goal_dir = np.arctan2(*(toward - start)[::-1])
+    off = np.abs((angles - goal_dir + np.pi) % (2 * np.pi) - np.pi)
+    return float(angles[good][np.argmin(off[good])])
+
+
+def _place(cfg: WorldGenConfig, obstacles: tuple[Obstacle, ...], start_xy, rng: np.random.Generator, name: str):
+    """Start, goals and heading for a layout, or None when they cannot be placed."""
+    w, h = cfg.size
+    bounds = (0.0, 0.0, float(w), float(h))
+    grid = clearance_grid(_Geometry(bounds, obstacles), cfg.resolution,
+                          cutoff=max(cfg.start_clearance, cfg.goal_clearance, cfg.margin) + 0.5)
+    labels, _ = ndimage.label(grid.values >= cfg.margin)
+    slack = 0.01  # rounding the coordinates to the millimetre must not cost the clearance
+    if start_xy is None:
+        cand = np.argwhere((grid.values >= cfg.start_clearance + slack) & (labels > 0))
+        if len(cand) == 0:
+            return None
+        biggest = np.bincount(labels[labels > 0]).argmax()
+        cand = cand[labels[cand[:, 0], cand[:, 1]] == biggest]
+        if len(cand) == 0:
+            return None
+        start_xy = grid.centers(cand[rng.integers(len(cand))][None])[0]
+    start_xy = np.round(np.asarray(start_xy, float), 3)
+    lab = labels[grid.cell(start_xy)]
+    if lab == 0:
+        return None
+    cand = np.argwhere((labels == lab) & (grid.values >= cfg.goal_clearance + slack))
+    pts = np.round(grid.centers(cand), 3)
+    goals: list[np.ndarray] = []
+    prev = start_xy
+    for _ in range(cfg.n_goals):
+        ok = np.linalg.norm(pts - prev, axis=1) >= cfg.goal_spacing
+        ok &= np.linalg.norm(pts - start_xy, axis=1) >= cfg.goal_spacing / 2.0
+        for g in goals:
+            ok &= np.linalg.norm(pts - g, axis=1) >= cfg.goal_spacing / 2.0
+        idx = np.flatnonzero(ok)
+        if len(idx) == 0:
+            return None
+        prev = pts[idx[rng.integers(len(idx))]]
+        goals.append(prev)
+    theta = round(_heading(grid, start_xy, goals[0]), 4)
+    world = World(name=name, bounds=bounds, start=(float(start_xy[0]), float(start_xy[1]), theta),
+                  goals=tuple((float(g[0]), float(g[1])) for g in goals), obstacles=obstacles,
+                  goal_radius=cfg.goal_radius)
+    return world, grid
+
+
+@dataclass(frozen=True)
+class _Geometry:
+    """Bounds and obstacles without a start or goals, for the clearance grid before they exist."""
+
+    bounds: tuple[float, float, float, float]
+    obstacles: tuple[Obstacle, ...]
+
+    wall_distance = World.wall_distance
+
+
+def generate_world(kind: str, seed: int | np.random.Generator | None = None, difficulty: float = 0.5,
+                   config: WorldGenConfig | None = None, **overrides) -> World:
+    """A feasible world of ``kind``: the same seed (and settings) gives the same world.
+
+    :param kind: a name in ``WORLD_KINDS`` (``"forest"``, ``"rooms"``, ``"maze"``, ``"warehouse"``).
+    :param seed: an int, a ``numpy.random.Generator`` (consumed), or None (fresh entropy).
+    :param difficulty: in [0, 1], mapped to the config by ``world_config`` (ignored with ``config``).
+    :param config: a full ``WorldGenConfig``; ``overrides`` still replace its fields.
+    :param overrides: ``WorldGenConfig`` fields, e.g. ``size=(12, 12)``, ``min_passage=1.4``.
+    :raises ValueError: an infeasible or unknown setting (before anything is drawn).
+    :raises WorldGenerationError: no feasible world within ``max_tries`` layouts.
+    """
+    k = _kind(kind)
+    if config is None:
+        cfg = world_config(kind, difficulty, **overrides)
+        tag = f"-d{float(difficulty):.2f}"
+    else:
+        if not isinstance(config, WorldGenConfig):
+            raise TypeError(f"config must be a WorldGenConfig, got {type(config).__name__}")
+        cfg = replace(config, **overrides) if overrides else config
+        tag = ""
+    _check_for_kind(k, cfg)
+    if isinstance(seed, np.random.Generator):
+        rng, name = seed, f"{kind}{tag}"
+    else:
+        if seed is not None:
+            seed = check_integer("seed", seed, 0)
+        rng = np.random.default_rng(seed)
+        name = f"{kind}-s{seed}{tag}" if seed is not None else f"{kind}{tag}"
+    last: Sequence[str] = ("the start or goals could not be placed",)
+    for _ in range(cfg.max_tries):
+        obstacles, start_xy = k.build(cfg, rng)
+        placed = _place(cfg, tuple(obstacles), start_xy, rng, name)
+        if placed is None:
+            continue
+        world, grid = placed
+        report = check_world(world, margin=cfg.margin, start_clearance=cfg.start_clearance,
+                             goal_clearance=cfg.goal_clearance, grid=grid)
+        if report.feasible:
+            return world
+        last = report.problems
+    raise WorldGenerationError(f"no feasible {kind!r} world in {cfg.max_tries} layouts ({last[0]}); "
+                               "loosen density, min_passage, n_goals or goal_spacing")
+
+
+from . import kinds as _kinds  # noqa: E402,F401  (registers the built-in kinds)
