@@ -6,6 +6,7 @@ Importing the package registers the environments::
     gpcbf_gym/SimpleNavHW-v0  SimpleNav (hardware): five rectangles, 6 goals
     gpcbf_gym/Warehouse-v0    Warehouse: 30 × 50 m, shelving rows and pillars, 9 goals
     gpcbf_gym/Nav-v0          any world: gym.make("gpcbf_gym/Nav-v0", world=World | name | path)
+    gpcbf_gym/RandomNav-v0    a new generated world per reset: kind="forest" | "rooms" | "maze" | "warehouse" | [...]
 """
 from gymnasium.envs.registration import register, registry
 
@@ -35,14 +36,16 @@ _ENVS = {
     "gpcbf_gym/SimpleNavHW-v0": ({"world": "simple_nav_hw"}, 600),
     "gpcbf_gym/Warehouse-v0": ({"world": "warehouse"}, 3600),
     "gpcbf_gym/Nav-v0": ({}, 3600),
+    "gpcbf_gym/RandomNav-v0": ({}, 900),
 }
+_ENTRY_POINTS = {"gpcbf_gym/RandomNav-v0": "gpcbf_gym.envs.random_nav:RandomNavEnv"}
 ENV_IDS: tuple[str, ...] = tuple(_ENVS)
 
 for _id, (_kwargs, _seconds) in _ENVS.items():
     if _id not in registry:
         register(
             id=_id,
-            entry_point="gpcbf_gym.envs.nav_env:NavEnv",
+            entry_point=_ENTRY_POINTS.get(_id, "gpcbf_gym.envs.nav_env:NavEnv"),
             kwargs=_kwargs,
             max_episode_steps=_seconds * _STEPS_PER_S,
         )

@@ -181,19 +181,14 @@ class NavEnv(NormalisedActions, gym.Env):
         self.goal_bonus = float(goal_bonus)
         self.collision_penalty = float(collision_penalty)
         self.progress_weight = float(progress_weight)
-        self._goals = GoalSequence(self.world, self.progress_weight, self.goal_bonus)
-
         self._beam_angles = beam_angles(self.lidar)
-        self._caster = RayCaster(self.world)
-        self.space = build_space(self.world)
         self.robot_body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
         self.robot_shape = pymunk.Circle(self.robot_body, JACKAL_RADIUS)
         self.robot_shape.filter = pymunk.ShapeFilter(categories=_ROBOT_CATEGORY, mask=_OBSTACLE_CATEGORY)
         self.robot_shape.sensor = True
-        self.space.add(self.robot_body, self.robot_shape)
         self._query_filter = pymunk.ShapeFilter(mask=_OBSTACLE_CATEGORY)
-        xmin, ymin, xmax, ymax = self.world.bounds
-        self._query_range = float(np.hypot(xmax - xmin, ymax - ymin)) + 2.0 * _WALL_THICKNESS
+        self._renderer = None
+        self._load_world(self.world)
 
         self._u_lo = self.dynamics.u_lo
         self._u_hi = self.dynamics.u_hi
@@ -204,7 +199,21 @@ class NavEnv(NormalisedActions, gym.Env):
         self._steps = 0
         self._scan: dict[str, Any] = {}
         self._trajectory: list[tuple[float, float]] = []
-        self._renderer = None
+
+    def _load_world(self, world: World) -> None:
+        """Make ``world`` the simulated one: its goals, ray caster and pymunk space (the robot moves over)."""
+        if self.robot_body.space is not None:
+            self.robot_body.space.remove(self.robot_body, self.robot_shape)
+        self.world = world
+        self._goals = GoalSequence(world, self.progress_weight, self.goal_bonus)
+        self._caster = RayCaster(world)
+        self.space = build_space(world)
+        self.space.add(self.robot_body, self.robot_shape)
+        xmin, ymin, xmax, ymax = world.bounds
+        self._query_range = float(np.hypot(xmax - xmin, ymax - ymin)) + 2.0 * _WALL_THICKNESS
+        if self._renderer is not None:  # its figure is sized for the old world
+            self._renderer.close()
+            self._renderer = None
 
     # --- sensing -----------------------------------------------------------------------------
     def _clearance(self) -> float:
@@ -255,15 +264,24 @@ class NavEnv(NormalisedActions, gym.Env):
         self.robot_body.angle = float(x[2])
         self.space.reindex_shapes_for_body(self.robot_body)
 
+    #: The keys ``reset(options=...)`` accepts.
+    _reset_options: tuple[str, ...] = ("state",)
+
+    def _prepare_world(self, options: dict) -> None:
+        """Called by ``reset`` after seeding, before the start state: a subclass that changes the
+        world per episode loads it here (``_load_world``). The fixed-world env keeps its world."""
+
     # --- gymnasium API -----------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Start at ``world.start`` with v = 0. ``options={"state": [px, py, θ, v]}`` overrides it
         (finite, inside the world bounds; v is clipped to its box). Other option keys raise."""
         super().reset(seed=seed)
-        x0 = np.array([*self.world.start, 0.0], dtype=float)
-        unknown = set(options or {}) - {"state"}
+        unknown = set(options or {}) - set(self._reset_options)
         if unknown:
-            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; the env takes 'state'")
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; the env takes "
+                             f"{', '.join(repr(k) for k in self._reset_options)}")
+        self._prepare_world(options or {})
+        x0 = np.array([*self.world.start, 0.0], dtype=float)
         if options and "state" in options:
             x0 = np.asarray(options["state"], dtype=float).reshape(4)
             if not np.all(np.isfinite(x0)):
