@@ -19,7 +19,7 @@ from scipy import ndimage
 
 from .._checks import check_integer, check_number
 from .feasibility import check_world, clearance_grid
-from .world import JACKAL_RADIUS, Obstacle, World
+from .world import JACKAL_RADIUS, Box, Circle, Obstacle, Polygon, World
 
 __all__ = [
     "WorldGenConfig",
@@ -225,6 +225,15 @@ def _place(cfg: WorldGenConfig, obstacles: tuple[Obstacle, ...], start_xy, rng: 
     return world, grid
 
 
+def _plain(ob: Obstacle) -> Obstacle:
+    """``ob`` with Python floats (numpy scalars do not go into a YAML world file)."""
+    if isinstance(ob, Circle):
+        return Circle((float(ob.center[0]), float(ob.center[1])), float(ob.radius))
+    if isinstance(ob, Box):
+        return Box((float(ob.center[0]), float(ob.center[1])), (float(ob.size[0]), float(ob.size[1])), float(ob.angle))
+    return Polygon(tuple((float(x), float(y)) for x, y in ob.points))
+
+
 @dataclass(frozen=True)
 class _Geometry:
     """Bounds and obstacles without a start or goals, for the clearance grid before they exist."""
@@ -267,7 +276,7 @@ def generate_world(kind: str, seed: int | np.random.Generator | None = None, dif
     last: Sequence[str] = ("the start or goals could not be placed",)
     for _ in range(cfg.max_tries):
         obstacles, start_xy = k.build(cfg, rng)
-        placed = _place(cfg, tuple(obstacles), start_xy, rng, name)
+        placed = _place(cfg, tuple(_plain(ob) for ob in obstacles), start_xy, rng, name)
         if placed is None:
             continue
         world, grid = placed

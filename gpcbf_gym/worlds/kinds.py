@@ -50,6 +50,8 @@ def _radii(ob: Obstacle) -> tuple[np.ndarray, float, float]:
     """(centre, inner radius, outer radius): the shape holds the inner disk and lies in the outer one."""
     if isinstance(ob, Circle):
         return np.asarray(ob.center, float), ob.radius, ob.radius
+    if isinstance(ob, Box):
+        return np.asarray(ob.center, float), min(ob.size) / 2.0, float(np.hypot(*ob.size)) / 2.0
     v = ob.vertices()
     c = v.mean(axis=0)
     return c, max(0.0, -float(ob.signed_distance(c))), float(np.linalg.norm(v - c, axis=1).max())
@@ -68,6 +70,21 @@ class _Separated:
         self.obstacles: list[Obstacle] = []
         self._samples: list[np.ndarray] = []
         self._disks: list[tuple[np.ndarray, float, float]] = []
+        self._centers, self._inner = np.zeros((0, 2)), np.zeros(0)
+
+    def free(self, c: np.ndarray) -> bool:
+        """Whether a shape containing point ``c`` could still be added (a cheap necessary test)."""
+        g = self.gap
+        if not (g < c[0] < self.size[0] - g and g < c[1] < self.size[1] - g):
+            return False
+        if any(np.hypot(*(c - p)) < r for p, r in self.keep_clear):
+            return False
+        if not self._disks:
+            return True
+        if len(self._centers) != len(self._disks):
+            self._centers = np.array([d[0] for d in self._disks])
+            self._inner = np.array([d[1] for d in self._disks])
+        return bool(np.all(np.hypot(*(self._centers - c).T) >= self._inner + g))
 
     def add(self, ob: Obstacle) -> None:
         """Add ``ob`` unchecked (the caller spaced it)."""
@@ -135,6 +152,9 @@ def forest(cfg: WorldGenConfig, rng: np.random.Generator) -> Layout:
         c = np.array([rng.uniform(0, w), rng.uniform(0, h)])
         rho = rng.uniform(*_TREE_SIZE)
         shape = rng.integers(3)
+        if not field.free(c):
+            misses += 1
+            continue
         if shape == 0:
             ob, area = Circle((float(c[0]), float(c[1])), round(float(rho), 4)), np.pi * rho**2
         elif shape == 1:
@@ -239,7 +259,10 @@ def rooms(cfg: WorldGenConfig, rng: np.random.Generator) -> Layout:
         for j in range(ny):
             region = (xs[i] + t / 2, ys[j] + t / 2, xs[i + 1] - t / 2, ys[j + 1] - t / 2)
             room = _Separated((w, h), g, [(start, keep)])
-            for _ in range(int(rng.poisson(2.0 * cfg.density))):
+            n = int(rng.poisson(2.0 * cfg.density))
+            if min(region[2] - region[0], region[3] - region[1]) - 2 * g < 0.5:
+                continue  # no desk fits min_passage from the walls
+            for _ in range(n):
                 for _try in range(20):
                     c = (float(rng.uniform(region[0], region[2])), float(rng.uniform(region[1], region[3])))
                     size = (round(float(rng.uniform(0.5, 1.4)), 4), round(float(rng.uniform(0.4, 0.8)), 4))
