@@ -241,3 +241,22 @@ def test_random_rollout_on_new_worlds(kind):
             if term:
                 break
         assert "world" not in info  # only the reset info carries it
+
+
+def test_random_nav_renders_each_world():
+    env = _make(kind="maze", generator={"size": 10.0}, render_mode="rgb_array")
+    env.reset(seed=0)
+    a = env.render()
+    env.reset(options={"world": simple_nav()})
+    b = env.render()
+    assert a.ndim == 3 and b.ndim == 3 and a.shape[-1] == 3
+    env.close()
+
+
+def test_fixed_world_env_keeps_its_world():
+    env = gym.make("gpcbf_gym/SimpleNav-v0", lidar_beams=90)
+    with pytest.raises(ValueError, match="unknown reset option"):
+        env.reset(options={"world": simple_nav()})
+    w = env.unwrapped.world
+    env.reset(seed=1)
+    assert env.unwrapped.world is w

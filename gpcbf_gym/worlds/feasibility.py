@@ -12,14 +12,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import dijkstra
 
 from .._checks import check_number
 from .world import JACKAL_RADIUS, World
 
-__all__ = ["ClearanceGrid", "FeasibilityReport", "clearance_grid", "check_world", "shortest_path_lengths"]
+__all__ = ["ClearanceGrid", "FeasibilityReport", "clearance_grid", "check_world", "shortest_path_lengths", "passable_components"]
 
 
 @dataclass(frozen=True)
@@ -92,7 +89,10 @@ class FeasibilityReport:
     reachable: tuple[bool, ...]
 
 
-def _components(grid: ClearanceGrid, margin: float) -> np.ndarray:
+def passable_components(grid: ClearanceGrid, margin: float) -> np.ndarray:
+    """Labels of the 4-connected components of cells with clearance ≥ ``margin`` (0: not passable)."""
+    from scipy import ndimage  # here, not at the top: scipy.ndimage is slow to import for `import gpcbf_gym`
+
     labels, _ = ndimage.label(grid.values >= margin)  # 4-connected by default
     return labels
 
@@ -113,7 +113,7 @@ def check_world(world: World, margin: float = 0.15, start_clearance: float = 0.5
     goal_clearance = check_number("goal_clearance", goal_clearance)
     if grid is None:
         grid = clearance_grid(world, resolution, cutoff=max(2.0, start_clearance, goal_clearance) + 0.5)
-    labels = _components(grid, margin)
+    labels = passable_components(grid, margin)
     problems: list[str] = []
     c_start = float(world.clearance(np.asarray(world.start[:2], float)))
     if c_start < start_clearance:
@@ -142,6 +142,9 @@ def shortest_path_lengths(world: World, margin: float = 0.15, resolution: float 
 
     :param world: the world. :param margin: as in ``check_world``. :param resolution: cell size, m.
     """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
     grid = clearance_grid(world, resolution)
     free = grid.values >= check_number("margin", margin)
     nx, ny = free.shape

@@ -7,6 +7,13 @@ margin. This module then picks the start (clearance ≥ ``start_clearance``) and
 (clearance ≥ ``goal_clearance``, ``goal_spacing`` apart) in the start's connected component and
 checks the result with ``check_world``; a layout that fails is redrawn at most ``max_tries``
 times. All randomness comes from one ``numpy.random.Generator`` built from the seed.
+
+The start's clearance (``start_clearance``, default 0.5 m beyond ``JACKAL_RADIUS``) is what lets
+a safety filter certify the start at reset: the robot starts at rest, so it needs no braking
+distance, but its map of the obstacles is uncertain and v ≥ v_min makes it creep forward while it
+turns away from the nearest wall. Kinds that reserve a start (forest, rooms, warehouse) keep
+obstacles ``JACKAL_RADIUS + start_clearance + 0.3`` m from it; the maze widens the start's
+corridor to ``2 (JACKAL_RADIUS + start_clearance) + 0.1`` m.
 """
 from __future__ import annotations
 
@@ -15,10 +22,9 @@ from types import MappingProxyType
 from typing import Callable, Mapping, Optional, Sequence
 
 import numpy as np
-from scipy import ndimage
 
 from .._checks import check_integer, check_number
-from .feasibility import check_world, clearance_grid
+from .feasibility import check_world, clearance_grid, passable_components
 from .world import JACKAL_RADIUS, Box, Circle, Obstacle, Polygon, World
 
 __all__ = [
@@ -189,7 +195,7 @@ def _place(cfg: WorldGenConfig, obstacles: tuple[Obstacle, ...], start_xy, rng: 
     bounds = (0.0, 0.0, float(w), float(h))
     grid = clearance_grid(_Geometry(bounds, obstacles), cfg.resolution,
                           cutoff=max(cfg.start_clearance, cfg.goal_clearance, cfg.margin) + 0.5)
-    labels, _ = ndimage.label(grid.values >= cfg.margin)
+    labels = passable_components(grid, cfg.margin)
     slack = 0.01  # rounding the coordinates to the millimetre must not cost the clearance
     if start_xy is None:
         cand = np.argwhere((grid.values >= cfg.start_clearance + slack) & (labels > 0))

@@ -11,7 +11,6 @@ from __future__ import annotations
 from typing import Callable
 
 import numpy as np
-from scipy.spatial import ConvexHull
 
 from .generator import Layout, WorldGenConfig, WorldKind, register_world_kind
 from .world import JACKAL_RADIUS, Box, Circle, Obstacle, Polygon
@@ -123,6 +122,8 @@ class _Separated:
 
 
 def _convex_polygon(rng: np.random.Generator, center: np.ndarray, rho: float) -> Polygon:
+    from scipy.spatial import ConvexHull  # here: scipy.spatial is slow to import for `import gpcbf_gym`
+
     t = np.sort(rng.uniform(0, 2 * np.pi, rng.integers(5, 9)))
     r = rho * rng.uniform(0.6, 1.0, len(t))
     pts = center + np.stack([r * np.cos(t), r * np.sin(t)], -1)
@@ -163,7 +164,8 @@ def forest(cfg: WorldGenConfig, rng: np.random.Generator) -> Layout:
             ob, area = Box((float(c[0]), float(c[1])), (round(a, 4), round(b, 4)), round(float(rng.uniform(0, np.pi)), 4)), a * b
         else:
             ob = _convex_polygon(rng, c, rho)
-            area = ConvexHull(ob.vertices()).volume
+            v = ob.vertices()
+            area = 0.5 * abs(float(np.dot(v[:, 0], np.roll(v[:, 1], -1)) - np.dot(v[:, 1], np.roll(v[:, 0], -1))))
         if field.try_add(ob):
             cover += area
             misses = 0
