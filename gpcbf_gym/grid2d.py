@@ -69,6 +69,12 @@ class Grid2D:
         ij = np.rint((p - np.asarray(self.lo)) / np.asarray(self.spacing))
         return np.clip(ij, 0, np.asarray(self.shape) - 1).astype(int)
 
+    def node_box_bounds(self, i0: int, i1: int, j0: int, j1: int) -> tuple[float, float, float, float]:
+        """``(xmin, ymin, xmax, ymax)`` in m of the nodes ``[i0, i1) × [j0, j1)`` (a mapper's
+        ``MapUpdate.dirty`` as a barrier's dirty box); one node per axis is allowed."""
+        dx, dy = self.spacing
+        return (self.lo[0] + i0 * dx, self.lo[1] + j0 * dy, self.lo[0] + (i1 - 1) * dx, self.lo[1] + (j1 - 1) * dy)
+
     def subgrid(self, i0: int, i1: int, j0: int, j1: int) -> "Grid2D":
         """The nodes ``[i0, i1) × [j0, j1)`` as a grid of their own."""
         dx, dy = self.spacing

@@ -1,4 +1,4 @@
-"""The ``Mapper`` protocol every map source implements, and the ground-truth mapper.
+"""The ``Mapper`` contract every map source implements, and the ground-truth mapper.
 
 A mapper turns LiDAR scans into ``ℓ_sdf`` on a :class:`~gpcbf_gym.grid2d.Grid2D`: a lower bound
 on the clearance of the ROBOT DISK (distance to the nearest obstacle minus the robot radius),
@@ -7,9 +7,10 @@ re-solves only inside ``MapUpdate.dirty``.
 """
 from __future__ import annotations
 
+import abc
 import time
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import ClassVar, Optional
 
 import numpy as np
 
@@ -120,26 +121,126 @@ class MapUpdate:
     n_refit: int = 0
 
 
-@runtime_checkable
-class Mapper(Protocol):
+#: capability flag → the methods a mapper declaring it overrides
+_CAPABILITIES = {
+    "supports_pipelining": ("begin_update", "flush", "pending"),
+    "supports_lazy": ("fuse", "refresh", "stale"),
+}
+
+
+class Mapper(abc.ABC):
+    """What the safety filter needs of a map source: scans in, ``ℓ_sdf`` on ``grid`` out.
+
+    An abstract base class rather than a ``typing.Protocol``: the optional capabilities need
+    defaults that a mapper inherits (as stable-baselines3's ``BaseCallback`` gives its no-op
+    hooks), a mapper missing a required method fails when it is built rather than mid-episode,
+    and the filter reads a declared flag instead of asking ``hasattr``. Subclass it.
+
+    Required (abstract): the attribute ``grid`` (the :class:`~gpcbf_gym.grid2d.Grid2D` that
+    ``sdf`` lives on, set in ``__init__``), :meth:`reset`, :meth:`update`, :attr:`sdf` and
+    :meth:`query`.
+
+    Optional capabilities, each a class flag (``False`` here) with default methods:
+
+    * ``supports_pipelining``: :meth:`begin_update` starts mapping a scan and returns before
+      ``sdf`` changes, :meth:`flush` completes it, :attr:`pending` says one is begun. The filter
+      then lets the mapper's work overlap the env step (``SchedulerConfig.async_map``). Without
+      it every scan is mapped with :meth:`update`.
+    * ``supports_lazy``: :meth:`fuse` folds a scan into the model without rebuilding ``sdf``,
+      :meth:`refresh` rebuilds it for the scans fused since, :attr:`stale` says some are not in
+      ``sdf`` yet. The filter then builds only the maps a refine reads
+      (``SchedulerConfig.lazy_map``). Without it every scan is mapped fully.
+
+    A subclass that sets a flag must override that capability's methods (checked when the
+    class is defined). The defaults describe a mapper without the capability: nothing is ever
+    pending or stale, :meth:`flush` and :meth:`refresh` have nothing to complete, and
+    :meth:`begin_update` and :meth:`fuse` raise ``NotImplementedError``.
+    """
+
+    supports_pipelining: ClassVar[bool] = False
+    supports_lazy: ClassVar[bool] = False
     grid: Grid2D
 
-    def reset(self) -> None: ...
+    def __init_subclass__(cls, **kwargs) -> None:
+        super().__init_subclass__(**kwargs)
+        for flag, names in _CAPABILITIES.items():
+            missing = [n for n in names if getattr(cls, flag) and getattr(cls, n) is getattr(Mapper, n)]
+            if missing:
+                raise TypeError(f"{cls.__name__} declares {flag} but does not override {', '.join(missing)}")
 
-    def update(self, scan: dict, state: np.ndarray) -> MapUpdate: ...
+    # --- required ------------------------------------------------------------------------
+    @abc.abstractmethod
+    def reset(self) -> None:
+        """Forget every scan: the next episode starts unmapped."""
+
+    @abc.abstractmethod
+    def update(self, scan: dict, state: np.ndarray) -> MapUpdate:
+        """Fold one scan into the map and rebuild ``sdf``.
+
+        :param scan: the env's ``info["scan"]`` (see :func:`parse_scan`).
+        :param state: the robot state when the scan was taken.
+        :returns: what changed (``dirty`` None: nothing).
+        """
 
     @property
-    def sdf(self) -> np.ndarray: ...
+    @abc.abstractmethod
+    def sdf(self) -> np.ndarray:
+        """ℓ_sdf on ``grid`` nodes, shape ``grid.shape``: finite, negative where not certified free."""
 
-    def query(self, points: np.ndarray) -> np.ndarray: ...
+    @abc.abstractmethod
+    def query(self, points: np.ndarray) -> np.ndarray:
+        """ℓ_sdf at arbitrary ``points`` (..., 2), m; a point off the map gets a negative value.
+
+        :param points: world positions, last axis (x, y).
+        """
+
+    # --- pipelined updates (supports_pipelining) -------------------------------------------
+    def begin_update(self, scan: dict, state: np.ndarray) -> Optional[MapUpdate]:
+        """Start mapping ``scan``; ``sdf`` changes at the next :meth:`flush`.
+
+        :param scan: as for :meth:`update`. :param state: as for :meth:`update`.
+        :returns: what an earlier begun update, completed first, did; else None.
+        """
+        raise NotImplementedError(f"{type(self).__name__} does not pipeline its updates (supports_pipelining is False)")
+
+    def flush(self) -> Optional[MapUpdate]:
+        """Complete a begun update and return what it did; None when nothing is pending."""
+        return None
+
+    @property
+    def pending(self) -> bool:
+        """Whether a :meth:`begin_update` awaits its :meth:`flush`."""
+        return False
+
+    # --- lazy maps (supports_lazy) ---------------------------------------------------------
+    def fuse(self, scan: dict, state: np.ndarray) -> Optional[MapUpdate]:
+        """Fold ``scan`` into the model without rebuilding ``sdf`` (:meth:`refresh` does).
+
+        :param scan: as for :meth:`update`. :param state: as for :meth:`update`.
+        :returns: what a begun update, completed first, did; else None.
+        """
+        raise NotImplementedError(f"{type(self).__name__} has no lazy map (supports_lazy is False)")
+
+    def refresh(self) -> Optional[MapUpdate]:
+        """Rebuild ``sdf`` for the scans fused since it was built; None when nothing changed."""
+        return None
+
+    @property
+    def stale(self) -> bool:
+        """Whether fused scans are not in ``sdf`` yet."""
+        return False
 
 
-class GroundTruthMapper:
+class GroundTruthMapper(Mapper):
     """The exact world SDF minus the robot radius (the Oracle baseline's offline map).
 
     :param world: the world whose obstacles are known. :param grid: the output grid.
     :param robot_radius: radius of the robot disk.
     """
+
+    #: the map is known in advance: nothing to pipeline or defer
+    supports_pipelining = False
+    supports_lazy = False
 
     def __init__(self, world: World, grid: Grid2D, robot_radius: float = JACKAL_RADIUS) -> None:
         self.world = world
@@ -149,9 +250,14 @@ class GroundTruthMapper:
         self._fresh = True
 
     def reset(self) -> None:
+        """The next update hands the (fixed) map over again."""
         self._fresh = True
 
     def update(self, scan: dict, state: np.ndarray) -> MapUpdate:
+        """The whole grid is dirty on the first update after a reset, nothing after it.
+
+        :param scan: only its beam count is read. :param state: not read.
+        """
         t0 = time.perf_counter()
         dirty = (0, self.grid.shape[0], 0, self.grid.shape[1]) if self._fresh else None
         self._fresh = False
@@ -160,6 +266,7 @@ class GroundTruthMapper:
 
     @property
     def sdf(self) -> np.ndarray:
+        """The exact clearance on the grid nodes."""
         return self._sdf
 
     def query(self, points: np.ndarray) -> np.ndarray:

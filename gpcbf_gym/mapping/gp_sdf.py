@@ -56,7 +56,7 @@ from ..grid2d import Grid2D
 from ..worlds.world import JACKAL_RADIUS
 from . import bhm as _bhm
 from . import log_gpis as _lg
-from .base import MapUpdate, ScanError, bilinear, parse_scan
+from .base import Mapper, MapUpdate, ScanError, bilinear, parse_scan
 
 __all__ = ["GPSDFConfig", "GPSDFMapper", "ScanError"]
 
@@ -212,13 +212,18 @@ class _CellField:
         self.evaluated = np.zeros(size, bool)
 
 
-class GPSDFMapper:
+class GPSDFMapper(Mapper):
     """GP-SDF mapper (BHM + local Log-GPIS + eq. (15)) on ``grid``.
 
     :param grid: the output grid (usually ``Grid2D.from_bounds(world.bounds, resolution)``).
     :param config: see :class:`GPSDFConfig`.
     :param robot_radius: radius of the robot disk subtracted from the distance bound.
     """
+
+    #: begin_update / flush / pending: the GP kernels run while the caller steps the env
+    supports_pipelining = True
+    #: fuse / refresh / stale: a scan goes into the BHM at once, steps 3–5 when ℓ_sdf is read
+    supports_lazy = True
 
     def __init__(self, grid: Grid2D, config: GPSDFConfig | None = None, robot_radius: float = JACKAL_RADIUS) -> None:
         self.grid = grid

@@ -41,7 +41,7 @@ import numpy as np
 
 from ..grid2d import Grid2D
 from ..worlds.world import JACKAL_RADIUS
-from .base import MapUpdate, bilinear, changed_box
+from .base import Mapper, MapUpdate, bilinear, changed_box
 from .occupancy import observe_beams, trace_beams
 
 __all__ = ["ISDFConfig", "ISDFMapper"]
@@ -135,12 +135,16 @@ def _mlp(params, x):
     return (x @ w + b)[..., 0]
 
 
-class ISDFMapper:
-    """Online neural SDF → ℓ_sdf on ``grid`` (the ``Mapper`` protocol).
+class ISDFMapper(Mapper):
+    """Online neural SDF → ℓ_sdf on ``grid`` (a :class:`~gpcbf_gym.mapping.Mapper`).
 
     :param grid: the output grid. :param config: see :class:`ISDFConfig`.
     :param robot_radius: radius of the robot disk subtracted from the distance.
     """
+
+    #: each update trains the network and evaluates it on the grid at once
+    supports_pipelining = False
+    supports_lazy = False
 
     def __init__(self, grid: Grid2D, config: ISDFConfig | None = None, robot_radius: float = JACKAL_RADIUS) -> None:
         import optax

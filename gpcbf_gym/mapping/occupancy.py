@@ -27,7 +27,7 @@ from scipy import ndimage
 
 from ..grid2d import Grid2D
 from ..worlds.world import JACKAL_RADIUS
-from .base import MapUpdate, ScanError, bilinear, changed_box, parse_scan
+from .base import Mapper, MapUpdate, ScanError, bilinear, changed_box, parse_scan
 
 __all__ = ["OccupancyConfig", "OccupancyMapper", "trace_beams", "observed_nodes", "observe_beams", "bilinear"]
 
@@ -115,12 +115,16 @@ class OccupancyConfig:
         return replace(cls(), **overrides)
 
 
-class OccupancyMapper:
-    """Binary occupancy of raw hits + EDT → ℓ_sdf on ``grid`` (the ``Mapper`` protocol).
+class OccupancyMapper(Mapper):
+    """Binary occupancy of raw hits + EDT → ℓ_sdf on ``grid`` (a :class:`~gpcbf_gym.mapping.Mapper`).
 
     :param grid: the output grid. :param config: see :class:`OccupancyConfig`.
     :param robot_radius: radius of the robot disk subtracted from the distance.
     """
+
+    #: each update rebuilds the EDT at once: nothing to pipeline or defer
+    supports_pipelining = False
+    supports_lazy = False
 
     def __init__(self, grid: Grid2D, config: OccupancyConfig | None = None, robot_radius: float = JACKAL_RADIUS) -> None:
         self.grid = grid
