@@ -20,7 +20,8 @@ import numpy as np
 
 from gpcbf_gym.dynamics import Jackal4D
 from gpcbf_gym.grid2d import Grid2D
-from gpcbf_gym.reachability import RefineConfig, RefinedBarrier, constraint, get_kernel
+from gpcbf_gym.barriers import RefinedBarrier
+from gpcbf_gym.reachability import RefineConfig, constraint, get_kernel
 from gpcbf_gym.worlds.world import Box, Circle, World
 
 

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 import gpcbf_gym  # noqa: F401  (registers the envs)
+from gpcbf_gym.barriers import SDFBarrier
 from gpcbf_gym.baselines import GPSDF, ISDF, SDFCBF, DStarLite, Oracle, PDController
-from gpcbf_gym.filters.sdf_barrier import SDFBarrier
 from gpcbf_gym.grid2d import Grid2D
 
 FAST = dict(map_resolution=0.2, n_theta=16)

@@ -4,9 +4,10 @@ import time
 import numpy as np
 import pytest
 
+from gpcbf_gym.barriers import RefinedBarrier
 from gpcbf_gym.dynamics import Jackal4D, Unicycle3D
 from gpcbf_gym.grid2d import Grid2D
-from gpcbf_gym.reachability import RefineConfig, RefinedBarrier
+from gpcbf_gym.reachability import RefineConfig
 from gpcbf_gym.worlds.world import Box, Circle, World
 
 DYN = Jackal4D()

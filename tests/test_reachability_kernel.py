@@ -2,9 +2,10 @@
 import numpy as np
 import pytest
 
+from gpcbf_gym.barriers import RefinedBarrier
 from gpcbf_gym.dynamics import Jackal4D, Unicycle3D
 from gpcbf_gym.grid2d import Grid2D
-from gpcbf_gym.reachability import RefineConfig, RefinedBarrier, StateGrid, constraint, get_kernel
+from gpcbf_gym.reachability import RefineConfig, StateGrid, constraint, get_kernel
 from gpcbf_gym.worlds.world import Box, Circle, World
 
 hj = pytest.importorskip("hj_reachability")

@@ -1,8 +1,9 @@
 """Initial convergence on the certified region only equals full-grid convergence."""
 import numpy as np
 
+from gpcbf_gym.barriers import RefinedBarrier
 from gpcbf_gym.grid2d import Grid2D
-from gpcbf_gym.reachability import RefineConfig, RefinedBarrier
+from gpcbf_gym.reachability import RefineConfig
 from gpcbf_gym.worlds import Box, Circle, World
 
 

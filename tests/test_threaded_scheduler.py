@@ -49,9 +49,10 @@ def test_threaded_mode_updates_in_background_and_stays_safe():
 def test_lookup_is_consistent_during_concurrent_refine():
     """Every lookup taken while another thread refines equals h at one of the published
     versions' values in that block: with the publish lock, no value outside [old, new] appears."""
+    from gpcbf_gym.barriers import RefinedBarrier
     from gpcbf_gym.grid2d import Grid2D
     from gpcbf_gym.mapping import GroundTruthMapper
-    from gpcbf_gym.reachability import RefineConfig, RefinedBarrier
+    from gpcbf_gym.reachability import RefineConfig
     from gpcbf_gym.worlds import simple_nav
 
     world = simple_nav()

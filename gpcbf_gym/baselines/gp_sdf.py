@@ -1,6 +1,6 @@
 """The GP-SDF baseline (paper section V, baseline 2): the conservative GP-SDF ℓ used directly as
 h in the QP of eq. (20), with no reachability refinement
-(:class:`~gpcbf_gym.filters.sdf_barrier.SDFBarrier`)."""
+(:class:`~gpcbf_gym.barriers.SDFBarrier`)."""
 from __future__ import annotations
 
 from ..wrappers.safety_filter import ConfiguredFilterWrapper
@@ -9,7 +9,7 @@ __all__ = ["GPSDF"]
 
 
 def _raw_sdf_barrier(base_env, grid, refine_cfg):
-    from ..filters.sdf_barrier import SDFBarrier
+    from ..barriers import SDFBarrier
 
     return SDFBarrier(grid, base_env.dynamics, v_min=refine_cfg.v_min, n_v=refine_cfg.n_v)
 

@@ -175,7 +175,8 @@ def oracle_reference(world, grid2d, dynamics=None, config=None) -> OracleReferen
     """
     from ..dynamics import Jackal4D
     from ..mapping import GroundTruthMapper
-    from ..reachability import RefineConfig, RefinedBarrier
+    from ..barriers import RefinedBarrier
+    from ..reachability import RefineConfig
 
     dynamics = Jackal4D() if dynamics is None else dynamics
     config = RefineConfig.paper() if config is None else config

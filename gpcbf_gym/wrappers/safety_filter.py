@@ -203,7 +203,8 @@ def build_gpcbf_filter(
     ``make_barrier(base_env, grid, refine_config)`` another barrier. ``name`` labels errors.
     """
     from ..mapping import GPSDFConfig, GPSDFMapper
-    from ..reachability import RefineConfig, RefinedBarrier
+    from ..barriers import RefinedBarrier
+    from ..reachability import RefineConfig
 
     cfg = dict(config)
     refine_cfg = _split_config(RefineConfig, cfg, cfg.pop("refine_config", None))
