@@ -20,84 +20,20 @@ import math
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any, Optional, Protocol
+from typing import TYPE_CHECKING, Optional
 
 import numpy as np
 
+from ..barriers.base import Barrier
 from ..dynamics import ControlAffineDynamics
 from .cbf_qp import CBFQP, FilterConfig
+from .scheduler import Algorithm1Clock, Schedulable, SchedulerConfig, Tick
 
-__all__ = ["SchedulerConfig", "FilterInfo", "Barrier", "SafetyFilter", "ThreadedScheduler"]
+if TYPE_CHECKING:
+    from ..mapping.base import Mapper, MapUpdate
 
-
-class Barrier(Protocol):
-    """What the filter needs of a barrier (refined CBVF, or a raw SDF for the GP-SDF baseline)."""
-
-    def set_constraint(self, l_sdf: np.ndarray, dirty: Optional[tuple] = None) -> None: ...
-
-    def refine(self, center: Optional[np.ndarray] = None) -> Any: ...
-
-    def converge(self) -> Any: ...
-
-    def value_and_grad(self, state: np.ndarray) -> tuple[float, np.ndarray]: ...
-
-    def safe_fraction(self) -> float: ...
-
-
-@dataclass(frozen=True)
-class SchedulerConfig:
-    """Rates of Algorithm 1.
-
-    :param map_hz: mapper update rate f_map (sim time), Hz. The paper: 10 Hz (SimpleNav).
-    :param refine_hz: value-function refinement rate f_refine, Hz. The paper: ~3 Hz.
-    :param converge_at_reset: refine to convergence on the first scan before the first action.
-    :param converge_margin_m: that convergence covers the certified region's bounding box grown
-        by this margin (the rest of the grid has h = ℓ < 0, already a fixed point).
-    :param async_refine: simulation-time mode: a refine update started at tick t is used by the
-        filter from the next refine tick, t + 1/refine_hz, as on the robot, where an update
-        takes its whole period and the 40 Hz loop runs on the last finished CBVF (paper,
-        section V-A). Deterministic (publication is tied to sim time, not to when the kernel
-        finishes), and it lets the kernel run in the background (JAX async dispatch) while the
-        env steps and the mapper work. Both the old and the new h are valid CBVFs (Lemma 3), so
-        the lag costs conservatism, not safety. False: each update is used from the step it is
-        made in. The threaded (wall-clock) mode always waits for its updates.
-    :param async_map: the same for the map, with a mapper that has ``begin_update``/``flush``
-        (GP-SDF): a scan mapped at map tick t reaches the barrier at the next map tick,
-        t + 1/map_hz, so the mapper's GP kernels run in the background while the env steps.
-        Deterministic for the same reason; the older ℓ is a valid lower bound too (it is built
-        from less data), so this also costs conservatism, not safety. The reset's first scan
-        and the threaded mode are always mapped at once.
-    :param lazy_map: simulation-time mode, with a barrier that reads ℓ only when it refines
-        (the refined CBVF) and a mapper that has ``fuse`` (GP-SDF): every scan still goes into
-        the map at ``map_hz`` (its BHM update), but the rest of the update (surface, local GPs,
-        eq. (15): most of its cost) runs only for the scans whose ℓ a refine reads, once for
-        all the scans fused since. Which ones is found by running the scheduler's tick
-        arithmetic ahead, so it needs calls at a fixed step (an env's dt); irregular calls (a
-        bag replay's scan times) map every scan, and a call that breaks the prediction (late,
-        or a map tick without a scan) builds the fused scans at once, so no refine reads an
-        older map than without ``lazy_map``. At the paper's SimpleNav rates (10 Hz map,
-        3 Hz refine) that is one scan per refine, 3 in 10, and each refine reads the map of the
-        same scan as without ``lazy_map`` (that map is built from the same scans, though not
-        bit for bit the same: see ``GPSDFMapper.fuse``). No effect where ``refine_hz ≥ map_hz`` (every map
-        is read). The threaded mode and a barrier that is ℓ itself (GP-SDF, SDF-CBF) always
-        map fully.
-    """
-
-    map_hz: float = 10.0
-    refine_hz: float = 3.0
-    converge_at_reset: bool = True
-    converge_margin_m: float = 1.0
-    async_refine: bool = True
-    async_map: bool = True
-    lazy_map: bool = True
-
-    def __post_init__(self) -> None:
-        if not (self.map_hz > 0 and self.refine_hz > 0):
-            raise ValueError(f"map_hz and refine_hz must be > 0, got {self.map_hz}, {self.refine_hz}")
-
-    @classmethod
-    def paper(cls) -> "SchedulerConfig":
-        return cls(map_hz=10.0, refine_hz=3.0, converge_at_reset=True)
+__all__ = ["SchedulerConfig", "FilterInfo", "Barrier", "SafetyFilter", "ThreadedScheduler", "check_parts",
+           "hand_over_map"]
 
 
 @dataclass
@@ -131,30 +67,67 @@ class FilterInfo:
         return dict(vars(self))
 
 
+def hand_over_map(mapper: Mapper, barrier: Barrier, update: MapUpdate, first: bool) -> None:
+    """Give ``barrier`` the mapper's ℓ_sdf after ``update`` if it changed, or if it is the first
+    (the barrier needs one, changed or not).
+
+    :param mapper: the mapper. :param barrier: the barrier. :param update: what the mapper did.
+    :param first: this is the episode's first map.
+    """
+    if update.dirty is not None or first:
+        dirty = None if update.dirty is None else mapper.grid.node_box_bounds(*update.dirty)
+        barrier.set_constraint(mapper.sdf, dirty)
+
+
+def check_parts(mapper: Optional[Mapper], barrier: Barrier) -> None:
+    """Raise ``TypeError`` unless ``mapper`` (or None) and ``barrier`` implement their contracts.
+
+    :param mapper: a :class:`~gpcbf_gym.mapping.Mapper` or None. :param barrier: a :class:`Barrier`.
+    """
+    if mapper is not None:
+        # imported here: gpcbf_gym.mapping loads JAX, and whoever built a mapper has loaded it already
+        from ..mapping.base import Mapper
+
+        if not isinstance(mapper, Mapper):
+            raise TypeError(f"mapper must subclass gpcbf_gym.mapping.Mapper (its capabilities are declared there), "
+                            f"got {type(mapper).__name__}")
+    if not isinstance(barrier, Barrier):
+        raise TypeError(f"barrier must subclass gpcbf_gym.barriers.Barrier (its capabilities are declared there), "
+                        f"got {type(barrier).__name__}")
+
+
 class SafetyFilter:
     """``filter(state, u_nom) -> (u_safe, FilterInfo)`` with Algorithm 1's map/refine schedule.
 
+    The parts meet through their contracts: what the filter does with a part follows from the
+    capabilities the part declares (:class:`~gpcbf_gym.mapping.Mapper`,
+    :class:`~gpcbf_gym.barriers.Barrier`), and when it does it from :attr:`clock`
+    (:class:`~gpcbf_gym.filters.scheduler.Algorithm1Clock`).
+
     :param dynamics: the robot's control-affine model.
-    :param mapper: a ``gpcbf_gym.mapping.Mapper`` (LiDAR → ℓ_sdf on its grid), or None when the
-        barrier's constraint is fixed (e.g. a known map).
-    :param barrier: the value function to filter with (see ``Barrier``).
+    :param mapper: a :class:`~gpcbf_gym.mapping.Mapper` (LiDAR → ℓ_sdf on its grid), or None
+        when the barrier's constraint is fixed (e.g. a known map).
+    :param barrier: the value function to filter with, a :class:`~gpcbf_gym.barriers.Barrier`.
     :param filter_config: the QP's settings.
     :param scheduler_config: map/refine rates.
+    :raises TypeError: ``mapper`` or ``barrier`` does not implement its contract.
     """
 
     def __init__(
         self,
         dynamics: ControlAffineDynamics,
-        mapper: Any,
+        mapper: Optional[Mapper],
         barrier: Barrier,
         filter_config: FilterConfig = FilterConfig(),
         scheduler_config: SchedulerConfig = SchedulerConfig(),
     ) -> None:
+        check_parts(mapper, barrier)
         self.dynamics = dynamics
         self.mapper = mapper
         self.barrier = barrier
         self.config = filter_config
         self.schedule = scheduler_config
+        self.clock = Algorithm1Clock(scheduler_config)
         self.qp = CBFQP(dynamics.u_lo, dynamics.u_hi, filter_config)
         # Serializes map and refine updates when they run in background threads (the barrier's
         # own publish lock keeps lookups consistent with a concurrent refine).
@@ -166,12 +139,7 @@ class SafetyFilter:
         self.refine_updates = 0
         self.map_time_s = 0.0
         self.refine_time_s = 0.0
-        self.last_map_update = None
-        self._next_map_t = 0.0
-        self._last_t = None  # the last observe's time and the step before it (see observe)
-        self._last_dt = None
-        self._lazy_expect = None  # when a fused-only scan's judgement expects the next map call
-        self._next_refine_t = 0.0
+        self.last_map_update: Optional[MapUpdate] = None
         self._safe_fraction = float("nan")
 
     @property
@@ -181,26 +149,26 @@ class SafetyFilter:
 
     # --- Algorithm 1 -----------------------------------------------------------------------
     def reset(self, state: np.ndarray, scan: Optional[dict], t: float = 0.0) -> None:
-        """Map the first scan and (by default) refine to convergence (Algorithm 1, line 2)."""
+        """Map the first scan and (by default) refine to convergence (Algorithm 1, line 2).
+
+        :param state: the robot state at the reset. :param scan: its scan (None: none).
+        :param t: the reset's simulation time, s (the clock starts there).
+        """
         self._reset_counters()
+        self.clock.reset(t)
         if self.mapper is not None:
             self.mapper.reset()
-        if hasattr(self.barrier, "reset"):
-            self.barrier.reset()
+        self.barrier.reset()
         self.update_map(state, scan, pipelined=False)
         t0 = time.perf_counter()
         if self.schedule.converge_at_reset:
             self._converge_initial(state)
         else:
             self.barrier.refine(center=np.asarray(state))
-        if hasattr(self.barrier, "warm_up"):  # compile the scheduled refine now, not mid-episode
-            self.barrier.warm_up(lean=self.schedule.async_refine)
+        self.barrier.warm_up(lean=self.schedule.async_refine)  # compile the scheduled refine now, not mid-episode
         self.refine_time_s += time.perf_counter() - t0
         self.refine_updates += 1
         self._safe_fraction = float(self.barrier.safe_fraction())
-        self._next_map_t = t + 1.0 / self.schedule.map_hz
-        self._next_refine_t = t + 1.0 / self.schedule.refine_hz
-        self._last_t, self._last_dt = t, None
 
     def _converge_initial(self, state: np.ndarray) -> None:
         """Refine the first value function to convergence where it matters.
@@ -209,140 +177,92 @@ class SafetyFilter:
         point, so on large maps the convergence runs on the certified region's bounding box
         grown by a margin (the reach of the braking/turning dynamics), not on the whole grid.
         """
-        sdf = None
-        if self.mapper is not None:
-            sdf = self.mapper.sdf() if callable(self.mapper.sdf) else self.mapper.sdf
-        converge_region = getattr(self.barrier, "converge_region", None)
-        if sdf is None or converge_region is None or not hasattr(self.mapper, "grid"):
+        if self.mapper is None or not self.barrier.supports_region_convergence:
             self.barrier.converge()
             return
-        free = np.argwhere(np.asarray(sdf) >= 0.0)
+        free = np.argwhere(np.asarray(self.mapper.sdf) >= 0.0)
         if len(free) == 0:
             self.barrier.converge()
             return
-        g = self.mapper.grid
-        dx, dy = g.spacing
         (i0, j0), (i1, j1) = free.min(0), free.max(0)
+        x0, y0, x1, y1 = self.mapper.grid.node_box_bounds(i0, i1 + 1, j0, j1 + 1)
         margin = self.schedule.converge_margin_m
-        box = (g.lo[0] + i0 * dx - margin, g.lo[1] + j0 * dy - margin, g.lo[0] + i1 * dx + margin, g.lo[1] + j1 * dy + margin)
-        converge_region(box)
+        self.barrier.converge_region((x0 - margin, y0 - margin, x1 + margin, y1 + margin))
 
     def update_map(self, state: np.ndarray, scan: Optional[dict], pipelined: Optional[bool] = None,
-                   tick: Optional[tuple[float, Optional[float], float]] = None) -> None:
+                   tick: Optional[Tick] = None) -> None:
         """One mapper update, then hand the new ℓ_sdf to the barrier (not yet refined).
 
+        :param state: the robot state of the scan. :param scan: the scan (None: none this tick).
         :param pipelined: begin mapping the scan and hand the barrier the PREVIOUS scan's
-            completed map (``async_map``, the default in simulation time; needs a mapper with
-            ``begin_update``/``flush``), or map the scan and hand over its map now.
-        :param tick: ``(t, dt, next map tick)`` from the scheduler, ``dt`` its fixed step or None
-            when its calls are irregular. With a step, ``lazy_map`` only fuses a scan whose map
-            no refine would read. None: map it fully.
+            completed map (``async_map``, the default in simulation time; needs a mapper that
+            ``supports_pipelining``), or map the scan and hand over its map now.
+        :param tick: the clock's map tick. With a fixed step, ``lazy_map`` only fuses a scan
+            whose map no refine would read. None (or irregular calls): map it fully.
         """
-        if self.mapper is None:
+        mapper = self.mapper
+        if mapper is None:
             return
         # A scan only fused was judged unread on the prediction that the next map call comes at
         # a known time with a scan. If it does not (a late call, no scan), a refine before the
         # next build may be due that map: build the fused scans now (never an older map than
         # with every map built).
-        lazy = (self.schedule.lazy_map and self.map_updates > 0 and hasattr(self.mapper, "fuse")
-                and getattr(self.barrier, "reads_map_at_refine", False))
-        expected, self._lazy_expect = self._lazy_expect, None  # only set when lazy
-        t_now = None if tick is None else tick[0]
-        missed = (expected is not None and getattr(self.mapper, "stale", False)
-                  and (scan is None or t_now is None or abs(t_now - expected) > 1e-9))
+        lazy = (self.schedule.lazy_map and self.map_updates > 0 and mapper.supports_lazy
+                and self.barrier.reads_map_at_refine)
+        broken = self.clock.prediction_broken(None if scan is None or tick is None else tick.t)
+        missed = broken and mapper.stale
         if scan is None:
             # a map tick without a scan hands nothing over, where the judgements assumed it
             # would (the last built scan's map, with async_map): lazily, hand over what there is
             # (this covers a missed prediction too: it implies fused scans)
-            if lazy and (getattr(self.mapper, "stale", False) or getattr(self.mapper, "pending", False)):
+            if lazy and (mapper.stale or mapper.pending):
                 with self._model_lock:
                     t0 = time.perf_counter()
-                    self._hand_over(self.mapper.refresh(), first=False)
+                    self._hand_over(mapper.refresh(), first=False)
                     self.map_time_s += time.perf_counter() - t0
             return
         use_async = ((self.schedule.async_map if pipelined is None else pipelined)
-                     and hasattr(self.mapper, "begin_update") and self.map_updates > 0)
+                     and mapper.supports_pipelining and self.map_updates > 0)
         fuse_only = False
-        if lazy and tick is not None and tick[1] is not None and not missed:
-            read, next_call = self._map_read(tick[0], tick[1], tick[2], use_async)
+        if lazy and tick is not None and tick.step is not None and not missed:
+            read, next_call = self.clock.map_read(tick, use_async)
             if not read:
-                fuse_only, self._lazy_expect = True, next_call
+                fuse_only = True
+                self.clock.expect_map_call(next_call)
         with self._model_lock:
             t0 = time.perf_counter()
             if use_async:
                 # the hand-over reads sdf, so it comes before the next scan is begun; after a
                 # missed prediction it is the build of the scans fused since, as eager's flush
-                self._hand_over(self.mapper.refresh() if missed else self.mapper.flush(), first=False)
-                (self.mapper.fuse if fuse_only else self.mapper.begin_update)(scan, np.asarray(state))
+                self._hand_over(mapper.refresh() if missed else mapper.flush(), first=False)
+                (mapper.fuse if fuse_only else mapper.begin_update)(scan, np.asarray(state))
             elif fuse_only:
-                self._hand_over(self.mapper.fuse(scan, np.asarray(state)), first=False)
+                self._hand_over(mapper.fuse(scan, np.asarray(state)), first=False)
             else:
-                self._hand_over(self.mapper.update(scan, np.asarray(state)), first=self.map_updates == 0)
+                self._hand_over(mapper.update(scan, np.asarray(state)), first=self.map_updates == 0)
             self.map_time_s += time.perf_counter() - t0
             self.map_updates += 1
 
-    #: the most env steps :meth:`_map_read` looks ahead (a map period longer than that maps fully)
-    MAP_LOOKAHEAD_STEPS = 10_000
-
-    def _map_read(self, t: float, dt: float, next_map_t: float, use_async: bool) -> tuple[bool, float]:
-        """Whether the map of the scan taken at ``t`` is read by a refine before the next map
-        replaces it, if calls go on every ``dt``: the scheduler's own tick arithmetic run ahead
-        (in one step the map comes before the refine). The map reaches the barrier now (sync) or
-        at the next map tick (``async_map``); it is replaced at the map tick after that. Also
-        returns when the next map call is due (what a fused-only scan's judgement assumed)."""
-        eps = 1e-9  # as in observe
-        period_m, period_r = 1.0 / self.schedule.map_hz, 1.0 / self.schedule.refine_hz
-        next_m, next_r = next_map_t, self._next_refine_t  # next_r may be due in this very step
-        in_barrier = not use_async
-        next_call = None
-        for j in range(self.MAP_LOOKAHEAD_STEPS):
-            tj = t + j * dt
-            if j > 0 and tj + eps >= next_m:
-                if next_call is None:
-                    next_call = tj
-                if in_barrier:
-                    return False, next_call  # replaced before a refine read it
-                in_barrier = True
-                while next_m <= tj + eps:
-                    next_m += period_m
-            if tj + eps >= next_r:
-                if in_barrier:
-                    return True, next_call
-                while next_r <= tj + eps:
-                    next_r += period_r
-        return True, next_call  # a doubt maps the scan
-
-    def _hand_over(self, upd, first: bool) -> None:
-        """Give the barrier the mapper's ℓ_sdf after the update ``upd`` (None: none completed)
-        if it changed, or if it is the first (the barrier needs one, changed or not)."""
+    def _hand_over(self, upd: Optional[MapUpdate], first: bool) -> None:
+        """Give the barrier the mapper's ℓ_sdf after the update ``upd`` (None: none completed)."""
         if upd is None:
             return
         self.last_map_update = upd
-        dirty = getattr(upd, "dirty", None)
-        if dirty is not None or first:
-            sdf = self.mapper.sdf() if callable(self.mapper.sdf) else self.mapper.sdf
-            self.barrier.set_constraint(sdf, self._dirty_metres(dirty))
-
-    def _dirty_metres(self, dirty):
-        """Mapper node box (i0, i1, j0, j1), half-open → barrier box (xmin, ymin, xmax, ymax) in m."""
-        if dirty is None or not hasattr(self.mapper, "grid"):
-            return None
-        i0, i1, j0, j1 = dirty
-        g = self.mapper.grid
-        dx, dy = g.spacing
-        return (g.lo[0] + i0 * dx, g.lo[1] + j0 * dy, g.lo[0] + (i1 - 1) * dx, g.lo[1] + (j1 - 1) * dy)
+        hand_over_map(self.mapper, self.barrier, upd, first)
 
     def refine(self, state: np.ndarray, pipelined: Optional[bool] = None) -> None:
         """One scheduled refine update of eq. (18), in a window around the robot.
 
+        :param state: the robot state the window is centred on.
         :param pipelined: dispatch it and publish it at the next call (``async_refine``, the
-            default in simulation time; needs a barrier with ``refine_async``), or refine and
-            publish now. ``refine_time_s`` then counts the dispatch and the wait at publication.
+            default in simulation time; needs a barrier that ``supports_async_refine``), or
+            refine and publish now. ``refine_time_s`` then counts the dispatch and the wait at
+            publication.
         """
         use_async = self.schedule.async_refine if pipelined is None else pipelined
         with self._model_lock:
             t0 = time.perf_counter()
-            if use_async and hasattr(self.barrier, "refine_async"):
+            if use_async and self.barrier.supports_async_refine:
                 self.barrier.refine_async(center=np.asarray(state))
             else:
                 self.barrier.refine(center=np.asarray(state))
@@ -351,22 +271,16 @@ class SafetyFilter:
             self._safe_fraction = float(self.barrier.safe_fraction())
 
     def observe(self, t: float, state: np.ndarray, scan: Optional[dict]) -> None:
-        """Scheduler tick after an env step at simulation time ``t`` (Algorithm 1, lines 4–13)."""
-        eps = 1e-9
-        # lazy_map predicts the ticks ahead, so only while calls come at a fixed step dt
-        dt = None if self._last_t is None else t - self._last_t
-        regular = dt is not None and dt > 0 and self._last_dt is not None and abs(dt - self._last_dt) <= 1e-9
-        self._last_t, self._last_dt = t, dt
-        if t + eps >= self._next_map_t:
-            next_m = self._next_map_t
-            while next_m <= t + eps:
-                next_m += 1.0 / self.schedule.map_hz
-            self.update_map(state, scan, tick=(t, dt if regular else None, next_m))
-            self._next_map_t = next_m
-        if t + eps >= self._next_refine_t:
+        """Scheduler tick after an env step at simulation time ``t`` (Algorithm 1, lines 4–13).
+
+        :param t: the simulation time after the step, s. :param state: the robot state then.
+        :param scan: the scan then (None: none).
+        """
+        tick = self.clock.advance(t)
+        if tick.map_due:
+            self.update_map(state, scan, tick=tick)
+        if tick.refine_due:
             self.refine(state)
-            while self._next_refine_t <= t + eps:
-                self._next_refine_t += 1.0 / self.schedule.refine_hz
 
     # --- the control step --------------------------------------------------------------------
     def __call__(self, state: np.ndarray, u_nom: np.ndarray) -> tuple[np.ndarray, FilterInfo]:
@@ -432,7 +346,7 @@ class ThreadedScheduler:
     The barrier must publish h atomically (ours builds the new arrays, then swaps one reference).
     """
 
-    def __init__(self, safety_filter: SafetyFilter) -> None:
+    def __init__(self, safety_filter: Schedulable) -> None:
         self.filter = safety_filter
         self._latest: Optional[tuple[np.ndarray, dict]] = None
         self._lock = threading.Lock()  # the loops poll on their own clocks; nothing waits on data
@@ -468,8 +382,7 @@ class ThreadedScheduler:
             return
         self._stop.clear()
         f = self.filter
-        if hasattr(f.barrier, "warm_up"):
-            f.barrier.warm_up(lean=False)  # the refine loop waits for its updates: that variant
+        f.barrier.warm_up(lean=False)  # the refine loop waits for its updates: that variant
 
         def do_map(state, scan):
             f.update_map(state, scan, pipelined=False)
