@@ -15,7 +15,7 @@ at least ``lookahead`` m away; its speed target uses the remaining path length (
 down at the path's end, not at every waypoint). With no path, it brakes to a stop.
 
 ``info["safety_filter"]`` has the filters' schema: h = ℓ(x) = min(ℓ_sdf(px, py), v − v_min) from
-the GP-SDF at the robot (:class:`~gpcbf_gym.filters.sdf_barrier.SDFBarrier`), ``intervened``
+the GP-SDF at the robot (:class:`~gpcbf_gym.barriers.SDFBarrier`), ``intervened``
 when the planner's action differs from the nominal one, ``fallback`` False, ``safe_fraction``
 the share of the (px, py) × speed grid with ℓ ≥ 0, ``status`` ``planned`` / ``no_path``, plus
 ``replans``, ``path_cost_m`` and ``plan_goal``.
@@ -28,10 +28,12 @@ from typing import Optional
 
 import numpy as np
 
+from ..barriers import SDFBarrier
 from ..filters.cbf_qp import FilterConfig
-from ..filters.safety_filter import FilterInfo, SafetyFilter, SchedulerConfig
-from ..filters.sdf_barrier import SDFBarrier
+from ..filters.safety_filter import FilterInfo, check_parts, hand_over_map
+from ..filters.scheduler import Algorithm1Clock, SchedulerConfig, Tick
 from ..grid2d import Grid2D
+from ..mapping.base import Mapper, MapUpdate
 from ..planning import DStarLite as DStarLitePlanner
 from ..planning import nearest_reachable
 from ..wrappers.safety_filter import ConfiguredFilterWrapper, _split_config
@@ -40,13 +42,17 @@ from .pd import pd_control
 __all__ = ["DStarLite", "DStarLiteController"]
 
 
-class DStarLiteController(SafetyFilter):
+class DStarLiteController:
     """The planner in the place of a safety filter: ``controller(state, u_nom) -> (u, FilterInfo)``.
 
-    It reuses :class:`SafetyFilter`'s scheduler (map every 1/map_hz in sim time) and replans
-    after each map update; ``u_nom`` is only compared against, never used.
+    It keeps Algorithm 1's clock (:class:`~gpcbf_gym.filters.scheduler.Algorithm1Clock`: a map
+    update every 1/map_hz in sim time), maps every scan at once and replans after each map
+    update; ``u_nom`` is only compared against, never used. It answers the filter's calls
+    (``reset``, ``observe``, ``update_map``, ``refine``, the counters), so the wrappers and the
+    :class:`~gpcbf_gym.filters.ThreadedScheduler` drive it as they drive a ``SafetyFilter``.
 
-    :param dynamics: the robot model. :param mapper: the GP-SDF mapper.
+    :param dynamics: the robot model. :param mapper: the GP-SDF mapper (any
+        :class:`~gpcbf_gym.mapping.Mapper`; its map is read at once, so no pipelining or lazy map).
     :param plan_grid: the planner's grid (cells are its nodes).
     :param margin: cells with ℓ_sdf < margin are blocked, m.
     :param lookahead: waypoint distance along the path, m.
@@ -61,7 +67,15 @@ class DStarLiteController(SafetyFilter):
                  scheduler_config: SchedulerConfig = SchedulerConfig(), k_v: float = 1.0, k_omega: float = 2.0) -> None:
         if lookahead <= 0:
             raise ValueError(f"lookahead must be positive, got {lookahead}")
-        super().__init__(dynamics, mapper, SDFBarrier(mapper.grid, dynamics, v_min=v_min), filter_config, scheduler_config)
+        barrier = SDFBarrier(mapper.grid, dynamics, v_min=v_min)
+        check_parts(mapper, barrier)
+        self.dynamics = dynamics
+        self.mapper: Mapper = mapper
+        self.barrier = barrier
+        self.config = filter_config
+        self.schedule = scheduler_config
+        self.clock = Algorithm1Clock(scheduler_config)
+        self._reset_counters()
         self.plan_grid = plan_grid
         self.margin = float(margin)
         self.lookahead = float(lookahead)
@@ -89,19 +103,78 @@ class DStarLiteController(SafetyFilter):
             self._goal_cell = tuple(int(v) for v in self.plan_grid.index_of(goal))
             self.planner = None
 
+    def _reset_counters(self) -> None:
+        self.map_updates = 0
+        self.refine_updates = 0
+        self.map_time_s = 0.0
+        self.refine_time_s = 0.0
+        self.last_map_update: Optional[MapUpdate] = None
+        self._safe_fraction = float("nan")
+
+    @property
+    def safe_fraction(self) -> float:
+        """The share of the (px, py) × speed grid with ℓ ≥ 0 (NaN before reset)."""
+        return self._safe_fraction
+
+    # --- Algorithm 1's schedule, with a planner in place of the refine ---------------------
     def reset(self, state: np.ndarray, scan: Optional[dict], t: float = 0.0) -> None:
+        """Map the first scan and plan on it (as a filter's reset maps and converges).
+
+        :param state: the robot state. :param scan: its scan (None: none).
+        :param t: the reset's simulation time, s (the clock starts there).
+        """
         self._reset_plan()
-        super().reset(state, scan, t)  # maps the first scan, which replans (update_map)
+        self._reset_counters()
+        self.clock.reset(t)
+        self.mapper.reset()
+        self.barrier.reset()
+        self.update_map(state, scan)
+        # the raw SDF has nothing to converge (this checks a map arrived); counted as the
+        # filters count their initial convergence, so the records have the same schema
+        t0 = time.perf_counter()
+        if self.schedule.converge_at_reset:
+            self.barrier.converge()
+        else:
+            self.barrier.refine(center=np.asarray(state))
+        self.refine_time_s += time.perf_counter() - t0
+        self.refine_updates += 1
+        self._safe_fraction = float(self.barrier.safe_fraction())
+
+    def observe(self, t: float, state: np.ndarray, scan: Optional[dict]) -> None:
+        """The clock's tick after an env step at simulation time ``t``: map and replan on a map
+        tick, refresh the safe share on a refine tick.
+
+        :param t: the simulation time after the step, s. :param state: the robot state then.
+        :param scan: the scan then (None: none).
+        """
+        tick = self.clock.advance(t)
+        if tick.map_due:
+            self.update_map(state, scan)
+        if tick.refine_due:
+            self.refine(state)
 
     def update_map(self, state: np.ndarray, scan: Optional[dict], pipelined: Optional[bool] = None,
-                   tick: Optional[tuple[float, float, float]] = None) -> None:
-        # the plan is made from the map at once: no pipelined or lazy map (the planner reads it now)
-        super().update_map(state, scan, pipelined=False)
+                   tick: Optional[Tick] = None) -> None:
+        """Map the scan at once and replan on the new map (the planner reads it now, so no
+        pipelined or lazy map).
+
+        :param state: the robot state. :param scan: the scan (None: replan on the current map).
+        :param pipelined: the filter's argument, meaningless here. :param tick: likewise.
+        """
+        if scan is not None:
+            t0 = time.perf_counter()
+            upd = self.mapper.update(scan, np.asarray(state))
+            self.last_map_update = upd
+            hand_over_map(self.mapper, self.barrier, upd, first=self.map_updates == 0)
+            self.map_time_s += time.perf_counter() - t0
+            self.map_updates += 1
         self.replan(np.asarray(state, dtype=float))
 
     def refine(self, state: np.ndarray, pipelined: Optional[bool] = None) -> None:
-        """Nothing to refine; the safe share is that of the latest map. (``pipelined``: the
-        scheduler's argument, meaningless here.)"""
+        """Nothing to refine; the safe share is that of the latest map.
+
+        :param state: not read. :param pipelined: the filter's argument, meaningless here.
+        """
         self._safe_fraction = float(self.barrier.safe_fraction())
 
     # --- planning ----------------------------------------------------------------------------
