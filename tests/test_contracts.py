@@ -1,0 +1,199 @@
+"""The Mapper and Barrier contracts: what every part declares, the defaults a part inherits, and a
+mapper and barrier written only against the contracts, outside the package, in the filter."""
+import importlib
+import sys
+
+import numpy as np
+import pytest
+
+from gpcbf_gym.barriers import Barrier, RefinedBarrier, SDFBarrier
+from gpcbf_gym.baselines.dstar_lite import DStarLiteController
+from gpcbf_gym.dynamics import Jackal4D
+from gpcbf_gym.filters import Algorithm1Clock, SafetyFilter, SchedulerConfig
+from gpcbf_gym.grid2d import Grid2D
+from gpcbf_gym.mapping import GPSDFMapper, GroundTruthMapper, ISDFMapper, Mapper, MapUpdate, OccupancyMapper
+from gpcbf_gym.mapping.base import bilinear, changed_box, parse_scan
+
+GRID = Grid2D.from_bounds((0.0, 0.0, 6.0, 6.0), 0.2)
+RADIUS = 0.25
+
+
+class NearestHitMapper(Mapper):
+    """A third-party mapper: ℓ_sdf = distance to the nearest hit seen so far, minus the robot
+    radius, on the nodes some beam has swept; −1 elsewhere. No optional capability."""
+
+    def __init__(self, grid: Grid2D) -> None:
+        self.grid = grid
+        self.n_updates = 0
+        self.reset()
+
+    def reset(self) -> None:
+        self._hits = np.zeros((0, 2))
+        self._seen = np.zeros(self.grid.shape, bool)
+        self._sdf = np.full(self.grid.shape, -1.0)
+
+    def update(self, scan: dict, state: np.ndarray) -> MapUpdate:
+        n, origin, ang, r, hit = parse_scan(scan, state)
+        pts = origin[:2] + r[:, None] * np.stack([np.cos(ang), np.sin(ang)], -1)
+        self._hits = np.concatenate([self._hits, pts[hit]])
+        nodes = self.grid.points()
+        self._seen |= np.linalg.norm(nodes - origin[:2], axis=-1) < r.min()
+        d = np.min(np.linalg.norm(nodes[..., None, :] - self._hits, axis=-1), axis=-1)
+        new = np.where(self._seen, d - RADIUS, -1.0)
+        dirty = changed_box(self._sdf, new)
+        self._sdf = new
+        self.n_updates += 1
+        return MapUpdate(dirty, n, n - len(r), len(self._hits), 0.0)
+
+    @property
+    def sdf(self) -> np.ndarray:
+        return self._sdf
+
+    def query(self, points: np.ndarray) -> np.ndarray:
+        return bilinear(self.grid, self._sdf, points, -1.0)
+
+
+class ClearanceBarrier(Barrier):
+    """A third-party barrier: h(x) = ℓ_sdf(px, py), ∇h by central differences. Only the
+    required methods; it logs what the filter calls."""
+
+    def __init__(self, grid: Grid2D) -> None:
+        self.grid = grid
+        self.l_sdf = None
+        self.calls = []
+
+    def set_constraint(self, l_sdf, dirty=None):
+        self.l_sdf = np.array(l_sdf, dtype=float)
+        self.calls.append("set_constraint")
+
+    def refine(self, center=None):
+        self.calls.append("refine")
+        return 0.0
+
+    def converge(self):
+        self.calls.append("converge")
+        return 0, True
+
+    def value_and_grad(self, state):
+        p, e = np.asarray(state[:2], dtype=float), 1e-4
+        f = lambda q: float(bilinear(self.grid, self.l_sdf, np.asarray(q), -1.0))  # noqa: E731
+        grad = np.zeros(len(state))
+        grad[0] = (f(p + [e, 0]) - f(p - [e, 0])) / (2 * e)
+        grad[1] = (f(p + [0, e]) - f(p - [0, e])) / (2 * e)
+        return f(p), grad
+
+    def safe_fraction(self):
+        return float(np.mean(self.l_sdf >= 0.0))
+
+
+def ring_scan(x: float, y: float, r: float = 2.0, n: int = 72) -> dict:
+    """A scan from (x, y) that sees a circular wall of radius r around it."""
+    ang = np.linspace(-np.pi, np.pi, n, endpoint=False)
+    return {"ranges": np.full(n, r), "angles": ang, "origin": np.array([x, y, 0.0]), "range_max": 8.0}
+
+
+def test_capabilities_default_to_none():
+    assert not Mapper.supports_pipelining and not Mapper.supports_lazy
+    assert not (Barrier.reads_map_at_refine or Barrier.supports_async_refine or Barrier.supports_region_convergence)
+    m, b = NearestHitMapper(GRID), ClearanceBarrier(GRID)
+    assert not m.supports_pipelining and not m.supports_lazy and not b.reads_map_at_refine
+    assert m.flush() is None and m.refresh() is None and not m.pending and not m.stale
+    with pytest.raises(NotImplementedError, match="supports_pipelining"):
+        m.begin_update(ring_scan(3, 3), np.zeros(4))
+    with pytest.raises(NotImplementedError, match="supports_lazy"):
+        m.fuse(ring_scan(3, 3), np.zeros(4))
+    b.set_constraint(np.zeros(GRID.shape))
+    b.reset()
+    b.warm_up(lean=True)
+    b.refine_async(center=np.zeros(4))  # the eager thing: a refine, published at once
+    assert b.converge_region((0.0, 0.0, 1.0, 1.0)) == (0, True)  # converges everywhere
+    assert b.calls == ["set_constraint", "refine", "converge"] and not b.pending and not b.publish()
+
+
+def test_every_part_of_the_package_declares_its_capabilities():
+    assert GPSDFMapper.supports_pipelining and GPSDFMapper.supports_lazy
+    for eager in (OccupancyMapper, ISDFMapper, GroundTruthMapper):
+        assert issubclass(eager, Mapper) and not eager.supports_pipelining and not eager.supports_lazy
+    assert RefinedBarrier.reads_map_at_refine and RefinedBarrier.supports_async_refine
+    assert RefinedBarrier.supports_region_convergence
+    assert issubclass(SDFBarrier, Barrier)
+    assert not (SDFBarrier.reads_map_at_refine or SDFBarrier.supports_async_refine or SDFBarrier.supports_region_convergence)
+
+
+def test_a_declared_capability_must_be_implemented():
+    with pytest.raises(TypeError, match="supports_lazy but does not override fuse, refresh, stale"):
+        type("HalfLazy", (NearestHitMapper,), {"supports_lazy": True})
+    with pytest.raises(TypeError, match="supports_async_refine but does not override refine_async, publish"):
+        type("HalfAsync", (ClearanceBarrier,), {"supports_async_refine": True, "pending": property(lambda s: False)})
+    with pytest.raises(TypeError, match="abstract"):
+        type("NoQuery", (Mapper,), {"reset": lambda s: None, "update": lambda s, a, b: None,
+                                    "sdf": property(lambda s: None)})()
+
+
+def test_the_filter_refuses_parts_that_do_not_implement_the_contracts():
+    class DuckMapper:  # every method, but no declared capabilities
+        grid = GRID
+        reset = update = query = lambda *a: None
+        sdf = np.zeros(GRID.shape)
+
+    with pytest.raises(TypeError, match="mapper must subclass gpcbf_gym.mapping.Mapper"):
+        SafetyFilter(Jackal4D(), DuckMapper(), ClearanceBarrier(GRID))
+    with pytest.raises(TypeError, match="barrier must subclass gpcbf_gym.barriers.Barrier"):
+        SafetyFilter(Jackal4D(), NearestHitMapper(GRID), object())
+
+
+def test_third_party_parts_run_in_the_filter_and_are_mapped_eagerly():
+    """Under the default schedule (async_map, lazy_map, async_refine all on), a mapper that
+    declares no pipelining is mapped with update() at every map tick and its map reaches the
+    barrier in the same call; a barrier without async refine is refined with refine()."""
+    mapper, barrier = NearestHitMapper(GRID), ClearanceBarrier(GRID)
+    sf = SafetyFilter(Jackal4D(), mapper, barrier, scheduler_config=SchedulerConfig())
+    state = np.array([3.0, 3.0, 0.0, 0.3])
+    sf.reset(state, ring_scan(3.0, 3.0), t=0.0)
+    assert barrier.calls[:2] == ["set_constraint", "converge"]
+    assert mapper.n_updates == 1 and sf.refine_updates == 1
+    np.testing.assert_array_equal(barrier.l_sdf, mapper.sdf)
+    for k in range(1, 41):
+        state = state + np.array([0.3 * 0.025, 0.0, 0.0, 0.0])
+        n_before = mapper.n_updates
+        sf.observe(k * 0.025, state, ring_scan(*state[:2]))
+        if mapper.n_updates != n_before:  # this scan's map is in the barrier now, not a tick later
+            np.testing.assert_array_equal(barrier.l_sdf, mapper.sdf)
+        u, info = sf(state, np.array([0.5, 0.0]))
+        assert np.all(np.isfinite(u)) and info.h == pytest.approx(barrier.value_and_grad(state)[0])
+    assert mapper.n_updates == 1 + 10 and sf.map_updates == 11
+    assert barrier.calls.count("refine") == 3 and sf.refine_updates == 4  # 0.35, 0.675, 1.0 s
+    assert 0.0 < sf.safe_fraction < 1.0
+
+
+def test_the_dstar_lite_controller_composes_the_clock():
+    """The controller is no SafetyFilter subclass: it keeps Algorithm 1's clock and the parts."""
+    assert not issubclass(DStarLiteController, SafetyFilter)
+    mapper = NearestHitMapper(GRID)
+    c = DStarLiteController(Jackal4D(), mapper, Grid2D.from_bounds((0.0, 0.0, 6.0, 6.0), 0.4))
+    assert isinstance(c.clock, Algorithm1Clock) and isinstance(c.barrier, SDFBarrier)
+    c.set_goal(np.array([4.5, 3.0]))
+    state = np.array([3.0, 3.0, 0.0, 0.0])
+    c.reset(state, ring_scan(3.0, 3.0), t=0.0)
+    assert c.map_updates == 1 and c.replans == 1
+    for k in range(1, 9):
+        c.observe(k * 0.025, state, ring_scan(3.0, 3.0))
+    assert c.map_updates == 3 and c.replans == 3 and mapper.n_updates == 3  # map ticks 0.1, 0.2 s
+    u, info = c(state, np.zeros(2))
+    assert info.status == "planned" and np.all(np.isfinite(u))
+
+
+@pytest.mark.parametrize("module, name, new", [("gpcbf_gym.filters.sdf_barrier", "SDFBarrier", SDFBarrier),
+                                               ("gpcbf_gym.reachability.barrier", "RefinedBarrier", RefinedBarrier)])
+def test_old_module_paths_still_import_with_a_warning(module, name, new):
+    sys.modules.pop(module, None)
+    with pytest.warns(DeprecationWarning, match="gpcbf_gym.barriers"):
+        old = importlib.import_module(module)
+    assert getattr(old, name) is new
+
+
+def test_old_package_attribute_still_resolves_with_a_warning():
+    import gpcbf_gym.reachability as reachability
+
+    with pytest.warns(DeprecationWarning, match="gpcbf_gym.barriers"):
+        assert reachability.RefinedBarrier is RefinedBarrier
