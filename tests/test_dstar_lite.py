@@ -11,11 +11,12 @@ from scipy import ndimage
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from gpcbf_gym.planning import DStarLite, nearest_reachable
+from gpcbf_gym.planning import DStarLitePlanner, nearest_reachable
 
 
-def graph(blocked: np.ndarray, spacing: float) -> csr_matrix:
-    """The planner's graph built independently: 8 moves, no corner cutting, blocked = no edges."""
+def graph(blocked: np.ndarray, spacing: float, cell_cost: np.ndarray | None = None) -> csr_matrix:
+    """The planner's graph built independently: 8 moves, no corner cutting, blocked = no edges,
+    lengths scaled by 1 + (c[a] + c[b]) / 2 with a cell cost."""
     nx, ny = blocked.shape
     rows, cols, w = [], [], []
     idx = lambda i, j: i * ny + j  # noqa: E731
@@ -34,12 +35,13 @@ def graph(blocked: np.ndarray, spacing: float) -> csr_matrix:
                         continue
                     rows.append(idx(i, j))
                     cols.append(idx(a, b))
-                    w.append(spacing * (math.sqrt(2) if di and dj else 1.0))
+                    f = 1.0 if cell_cost is None else 1.0 + 0.5 * (cell_cost[i, j] + cell_cost[a, b])
+                    w.append(f * spacing * (math.sqrt(2) if di and dj else 1.0))
     return csr_matrix((w, (rows, cols)), shape=(nx * ny, nx * ny))
 
 
-def reference_cost(blocked, start, goal, spacing):
-    d = dijkstra(graph(blocked, spacing), indices=start[0] * blocked.shape[1] + start[1])
+def reference_cost(blocked, start, goal, spacing, cell_cost=None):
+    d = dijkstra(graph(blocked, spacing, cell_cost), indices=start[0] * blocked.shape[1] + start[1])
     return float(d[goal[0] * blocked.shape[1] + goal[1]])
 
 
@@ -62,7 +64,7 @@ def test_cost_equals_dijkstra(seed):
     rng = np.random.default_rng(seed)
     blocked = random_map(rng)
     s, g = free_cell(rng, blocked), free_cell(rng, blocked)
-    planner = DStarLite(blocked, s, g, spacing=0.2)
+    planner = DStarLitePlanner(blocked, s, g, spacing=0.2)
     cost = planner.plan()
     ref = reference_cost(blocked, s, g, 0.2)
     assert cost == pytest.approx(ref, abs=1e-9) or (math.isinf(cost) and math.isinf(ref))
@@ -80,7 +82,7 @@ def test_incremental_replan_equals_replan_from_scratch(seed):
     rng = np.random.default_rng(100 + seed)
     blocked = random_map(rng, (40, 40))
     s, g = free_cell(rng, blocked), free_cell(rng, blocked)
-    planner = DStarLite(blocked, s, g, spacing=0.1)
+    planner = DStarLitePlanner(blocked, s, g, spacing=0.1)
     first = planner.plan()
     incremental_expansions = 0
     current = blocked.copy()
@@ -100,7 +102,7 @@ def test_incremental_replan_equals_replan_from_scratch(seed):
         before = planner.expansions
         cost = planner.plan()
         incremental_expansions += planner.expansions - before
-        fresh = DStarLite(current, planner.start, g, spacing=0.1)
+        fresh = DStarLitePlanner(current, planner.start, g, spacing=0.1)
         cost_fresh = fresh.plan()
         ref = reference_cost(current, planner.start, g, 0.1)
         if math.isinf(ref):
@@ -114,12 +116,12 @@ def test_incremental_replan_equals_replan_from_scratch(seed):
 
 def test_update_cells_reports_changes_and_rejects_bad_cells():
     blocked = np.zeros((5, 5), bool)
-    p = DStarLite(blocked, (0, 0), (4, 4))
+    p = DStarLitePlanner(blocked, (0, 0), (4, 4))
     assert p.plan() == pytest.approx(4 * math.sqrt(2))
     assert p.update_cells([(2, 2), (1, 1)], [True, False]) == 1
     assert p.plan() == pytest.approx(reference_cost(p.blocked, (0, 0), (4, 4), 1.0))
     with pytest.raises(ValueError):
-        DStarLite(blocked, (5, 0), (4, 4))
+        DStarLitePlanner(blocked, (5, 0), (4, 4))
     with pytest.raises(ValueError):
         p.set_blocked(np.zeros((4, 4), bool))
 
@@ -127,7 +129,7 @@ def test_update_cells_reports_changes_and_rejects_bad_cells():
 def test_no_path_is_infinite_and_empty():
     blocked = np.zeros((6, 6), bool)
     blocked[3, :] = True
-    p = DStarLite(blocked, (0, 0), (5, 5))
+    p = DStarLitePlanner(blocked, (0, 0), (5, 5))
     assert math.isinf(p.plan()) and p.path() == []
 
 
@@ -144,3 +146,53 @@ def test_nearest_reachable_matches_components():
         assert np.isfinite(d[got[0] * 30 + got[1]])
         assert (got[0] - target[0]) ** 2 + (got[1] - target[1]) ** 2 == best
     assert nearest_reachable(np.ones((3, 3), bool), (1, 1), (0, 0)) is None
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_cell_costs_equal_weighted_dijkstra_incrementally(seed):
+    """With per-cell costs, the first plan and the incremental replans after cost and blocked
+    changes (set_blocked with cell_cost) equal Dijkstra on the weighted graph."""
+    rng = np.random.default_rng(200 + seed)
+    blocked = random_map(rng, (30, 30))
+    costs = rng.random((30, 30)) * 3.0
+    s, g = free_cell(rng, blocked), free_cell(rng, blocked)
+    planner = DStarLitePlanner(blocked, s, g, spacing=0.2, cell_cost=costs)
+    cost = planner.plan()
+    ref = reference_cost(blocked, s, g, 0.2, costs)
+    assert cost == pytest.approx(ref, abs=1e-9) or (math.isinf(cost) and math.isinf(ref))
+    for _ in range(3):
+        path = planner.path()
+        if len(path) > 3:
+            planner.move_start(path[2])
+        new_costs = costs.copy()
+        ahead = planner.path()[3:10]
+        for c in ahead:
+            new_costs[c] += 5.0  # the old path becomes expensive
+        new_blocked = blocked.copy()
+        for c in ahead[:2]:
+            if c not in (planner.start, planner.goal):
+                new_blocked[c] = True
+        planner.set_blocked(new_blocked, new_costs)
+        blocked, costs = new_blocked, new_costs
+        cost = planner.plan()
+        ref = reference_cost(blocked, planner.start, g, 0.2, costs)
+        if math.isinf(ref):
+            assert math.isinf(cost)
+        else:
+            assert cost == pytest.approx(ref, abs=1e-9)
+            assert planner.path()[-1] == g
+
+
+def test_bad_cell_costs_and_deprecated_alias():
+    blocked = np.zeros((5, 5), bool)
+    with pytest.raises(ValueError, match="non-negative"):
+        DStarLitePlanner(blocked, (0, 0), (4, 4), cell_cost=-np.ones((5, 5)))
+    with pytest.raises(ValueError, match="shape"):
+        DStarLitePlanner(blocked, (0, 0), (4, 4), cell_cost=np.ones((4, 5)))
+    import gpcbf_gym.planning as planning
+    from gpcbf_gym.planning import dstar_lite
+
+    with pytest.warns(DeprecationWarning, match="DStarLitePlanner"):
+        assert planning.DStarLite is DStarLitePlanner
+    with pytest.warns(DeprecationWarning):
+        assert dstar_lite.DStarLite is DStarLitePlanner

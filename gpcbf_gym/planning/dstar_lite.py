@@ -3,25 +3,31 @@ flood-fill goal substitution of the paper's D* Lite baseline (section V, baselin
 
 The search runs backward from the goal, so when the robot moves only the key modifier k_m grows
 (no re-keying of the queue), and when cells change only the affected vertices are updated
-(:meth:`DStarLite.update_cells`) before ``compute_shortest_path`` repairs g — the incremental
-replan of the paper's Fig. 3 ("D* Lite", the basic version), not a search from scratch.
+(:meth:`DStarLitePlanner.update_cells`) before ``compute_shortest_path`` repairs g — the
+incremental replan of the paper's Fig. 3 ("D* Lite", the basic version), not a search from scratch.
 
 Graph: nodes are the cells (i, j) of a boolean ``blocked`` array; a cell has up to 8 neighbours.
-A move costs ``spacing`` (straight) or ``spacing·√2`` (diagonal); any move into or out of a
-blocked cell costs ∞, and a diagonal move is ∞ unless both cells it cuts past are free (no
-corner cutting through an obstacle's corner). The heuristic is the octile distance, which is
-consistent for these costs. Ties in the path extraction go to the lowest neighbour index.
+A move costs ``spacing`` (straight) or ``spacing·√2`` (diagonal), times
+``1 + (c[a] + c[b]) / 2`` when a non-negative per-cell ``cell_cost`` c is given (an extra cost
+per metre, e.g. for clearance or unexplored space); any move into or out of a blocked cell costs
+∞, and a diagonal move is ∞ unless both cells it cuts past are free (no corner cutting through an
+obstacle's corner). The heuristic is the octile distance, consistent for these costs (the factor
+is ≥ 1). Ties in the path extraction go to the lowest neighbour index.
+
+``DStarLite`` is the planner's former name, kept as a deprecated alias: it collides with the
+baseline wrapper :class:`gpcbf_gym.baselines.DStarLite`.
 """
 from __future__ import annotations
 
 import heapq
 import math
+import warnings
 from collections import deque
 from typing import Iterable, Optional
 
 import numpy as np
 
-__all__ = ["DStarLite", "nearest_reachable", "NEIGHBOURS"]
+__all__ = ["DStarLitePlanner", "nearest_reachable", "NEIGHBOURS"]
 
 #: the 8 neighbour offsets (di, dj), straight moves first
 NEIGHBOURS: tuple[tuple[int, int], ...] = ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1))
@@ -29,16 +35,20 @@ _INF = math.inf
 _SQRT2 = math.sqrt(2.0)
 
 
-class DStarLite:
+class DStarLitePlanner:
     """Incremental shortest paths from a moving start to a fixed goal on an 8-connected grid.
 
     :param blocked: boolean array (nx, ny); True cells cannot be entered or left.
     :param start: start cell (i, j). :param goal: goal cell (i, j).
     :param spacing: side length of a cell, m (path costs are in metres).
-    :raises ValueError: a cell outside the grid, or a non-2-D ``blocked``.
+    :param cell_cost: optional finite, non-negative array (nx, ny): extra cost per metre of a
+        move touching the cell (the move's length is scaled by ``1 + (c[a] + c[b]) / 2``);
+        ``None`` means all zero.
+    :raises ValueError: a cell outside the grid, a non-2-D ``blocked``, or a bad ``cell_cost``.
     """
 
-    def __init__(self, blocked: np.ndarray, start: tuple[int, int], goal: tuple[int, int], spacing: float = 1.0) -> None:
+    def __init__(self, blocked: np.ndarray, start: tuple[int, int], goal: tuple[int, int], spacing: float = 1.0,
+                 cell_cost: Optional[np.ndarray] = None) -> None:
         blocked = np.asarray(blocked, dtype=bool)
         if blocked.ndim != 2:
             raise ValueError(f"blocked must be 2-D, got shape {blocked.shape}")
@@ -46,6 +56,7 @@ class DStarLite:
             raise ValueError(f"spacing must be positive, got {spacing}")
         self.blocked = blocked.copy()
         self.shape = blocked.shape
+        self.cell_cost: Optional[np.ndarray] = None if cell_cost is None else self._checked_costs(cell_cost)
         self.spacing = float(spacing)
         self.start = self._check(start)
         self.goal = self._check(goal)
@@ -65,6 +76,14 @@ class DStarLite:
             raise ValueError(f"cell {cell} outside the grid {self.shape}")
         return i, j
 
+    def _checked_costs(self, cell_cost) -> np.ndarray:
+        c = np.asarray(cell_cost, dtype=float)
+        if c.shape != self.shape:
+            raise ValueError(f"cell_cost has shape {c.shape}, the planner's grid is {self.shape}")
+        if not (np.all(np.isfinite(c)) and np.all(c >= 0)):
+            raise ValueError("cell_cost must be finite and non-negative (block a cell instead of an infinite cost)")
+        return c.copy()
+
     def cost(self, a: tuple[int, int], b: tuple[int, int]) -> float:
         """Cost of the move a → b between neighbouring cells (∞ if blocked or cutting a corner)."""
         if self.blocked[a] or self.blocked[b]:
@@ -73,8 +92,12 @@ class DStarLite:
         if di and dj:
             if self.blocked[a[0] + di, a[1]] or self.blocked[a[0], a[1] + dj]:
                 return _INF
-            return self.spacing * _SQRT2
-        return self.spacing
+            length = self.spacing * _SQRT2
+        else:
+            length = self.spacing
+        if self.cell_cost is not None:
+            return length * (1.0 + 0.5 * (float(self.cell_cost[a]) + float(self.cell_cost[b])))
+        return length
 
     def neighbours(self, s: tuple[int, int]) -> Iterable[tuple[int, int]]:
         nx, ny = self.shape
@@ -156,18 +179,34 @@ class DStarLite:
             self.k_m += self.heuristic(self.last, self.start)
             self.last = self.start
 
-    def update_cells(self, cells: Iterable[tuple[int, int]], blocked: Iterable[bool]) -> int:
-        """Change the blocked state of ``cells``; returns how many actually changed.
+    def update_cells(self, cells: Iterable[tuple[int, int]], blocked: Iterable[bool],
+                     costs: Optional[Iterable[float]] = None) -> int:
+        """Change the blocked state (and, with ``costs``, the cell cost) of ``cells``; returns how
+        many actually changed.
 
         Every edge incident to a changed cell (and, for the corner rule, the diagonals that cut
         past it) changes cost, so the cell and its 8 neighbours are updated. Call
         :meth:`compute_shortest_path` (or :meth:`plan`) afterwards.
         """
+        cells = list(cells)
+        blocked = list(blocked)
+        cost_list = None if costs is None else [float(c) for c in costs]
+        if cost_list is not None:
+            if len(cost_list) != len(cells):
+                raise ValueError(f"costs has {len(cost_list)} entries for {len(cells)} cells")
+            if not all(math.isfinite(c) and c >= 0 for c in cost_list):
+                raise ValueError("costs must be finite and non-negative")
+            if self.cell_cost is None:
+                self.cell_cost = np.zeros(self.shape)
         touched = set()
         n = 0
-        for cell, b in zip(cells, blocked):
+        for k, (cell, b) in enumerate(zip(cells, blocked)):
             cell = self._check(cell)
-            if bool(self.blocked[cell]) == bool(b):
+            same = bool(self.blocked[cell]) == bool(b)
+            if cost_list is not None and self.cell_cost[cell] != cost_list[k]:
+                self.cell_cost[cell] = cost_list[k]
+                same = False
+            if same:
                 continue
             self.blocked[cell] = bool(b)
             n += 1
@@ -177,13 +216,21 @@ class DStarLite:
             self._update_vertex(u)
         return n
 
-    def set_blocked(self, blocked: np.ndarray) -> int:
-        """Replace the whole map by ``blocked`` (same shape), updating only the changed cells."""
+    def set_blocked(self, blocked: np.ndarray, cell_cost: Optional[np.ndarray] = None) -> int:
+        """Replace the whole map by ``blocked`` (and ``cell_cost``; same shape), updating only the
+        changed cells."""
         blocked = np.asarray(blocked, dtype=bool)
         if blocked.shape != self.shape:
             raise ValueError(f"blocked has shape {blocked.shape}, the planner's grid is {self.shape}")
-        changed = np.argwhere(blocked != self.blocked)
-        return self.update_cells(map(tuple, changed), blocked[tuple(changed.T)] if len(changed) else [])
+        if cell_cost is None:
+            changed = np.argwhere(blocked != self.blocked)
+            return self.update_cells(map(tuple, changed), blocked[tuple(changed.T)] if len(changed) else [])
+        cell_cost = self._checked_costs(cell_cost)
+        old = self.cell_cost if self.cell_cost is not None else np.zeros(self.shape)
+        changed = np.argwhere((blocked != self.blocked) | (cell_cost != old))
+        idx = tuple(changed.T)
+        return self.update_cells(map(tuple, changed), blocked[idx] if len(changed) else [],
+                                 cell_cost[idx] if len(changed) else [])
 
     # --- results ---------------------------------------------------------------------------
     def plan(self, start: Optional[tuple[int, int]] = None) -> float:
@@ -221,7 +268,7 @@ class DStarLite:
 
 def nearest_reachable(blocked: np.ndarray, start: tuple[int, int], target: tuple[int, int]) -> Optional[tuple[int, int]]:
     """Flood fill from ``start`` over free cells (same 8-connectivity and corner rule as
-    :class:`DStarLite`); the reached cell nearest (Euclidean, ties: first reached) to ``target``.
+    :class:`DStarLitePlanner`); the reached cell nearest (Euclidean, ties: first reached) to ``target``.
 
     This is the baseline's goal substitution when the goal lies in unobserved (blocked) space.
     Returns ``None`` if ``start`` itself is blocked.
@@ -249,3 +296,12 @@ def nearest_reachable(blocked: np.ndarray, start: tuple[int, int], target: tuple
                 best, best_d = (i, j), d
             queue.append((i, j))
     return best
+
+
+def __getattr__(name: str):
+    if name == "DStarLite":
+        warnings.warn("gpcbf_gym.planning.DStarLite is deprecated: use DStarLitePlanner "
+                      "(DStarLite is also the name of the baseline wrapper gpcbf_gym.baselines.DStarLite)",
+                      DeprecationWarning, stacklevel=2)
+        return DStarLitePlanner
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
