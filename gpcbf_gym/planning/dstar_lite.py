@@ -57,6 +57,11 @@ class DStarLitePlanner:
         self.blocked = blocked.copy()
         self.shape = blocked.shape
         self.cell_cost: Optional[np.ndarray] = None if cell_cost is None else self._checked_costs(cell_cost)
+        # nested-list mirrors of the arrays: element access from Python is several times faster
+        # than numpy scalar indexing, and cost() runs for every neighbour of every update
+        self._blk: list[list[bool]] = self.blocked.tolist()
+        self._nb: dict[tuple[int, int], list[tuple[int, int]]] = {}
+        self._cc: Optional[list[list[float]]] = None if self.cell_cost is None else self.cell_cost.tolist()
         self.spacing = float(spacing)
         self.start = self._check(start)
         self.goal = self._check(goal)
@@ -86,25 +91,29 @@ class DStarLitePlanner:
 
     def cost(self, a: tuple[int, int], b: tuple[int, int]) -> float:
         """Cost of the move a → b between neighbouring cells (∞ if blocked or cutting a corner)."""
-        if self.blocked[a] or self.blocked[b]:
+        blk = self._blk
+        if blk[a[0]][a[1]] or blk[b[0]][b[1]]:
             return _INF
         di, dj = b[0] - a[0], b[1] - a[1]
         if di and dj:
-            if self.blocked[a[0] + di, a[1]] or self.blocked[a[0], a[1] + dj]:
+            if blk[a[0] + di][a[1]] or blk[a[0]][a[1] + dj]:
                 return _INF
             length = self.spacing * _SQRT2
         else:
             length = self.spacing
-        if self.cell_cost is not None:
-            return length * (1.0 + 0.5 * (float(self.cell_cost[a]) + float(self.cell_cost[b])))
+        cc = self._cc
+        if cc is not None:
+            return length * (1.0 + 0.5 * (cc[a[0]][a[1]] + cc[b[0]][b[1]]))
         return length
 
-    def neighbours(self, s: tuple[int, int]) -> Iterable[tuple[int, int]]:
-        nx, ny = self.shape
-        for di, dj in NEIGHBOURS:
-            i, j = s[0] + di, s[1] + dj
-            if 0 <= i < nx and 0 <= j < ny:
-                yield i, j
+    def neighbours(self, s: tuple[int, int]) -> list[tuple[int, int]]:
+        """The in-grid neighbours of ``s``, in ``NEIGHBOURS`` order (cached per cell)."""
+        out = self._nb.get(s)
+        if out is None:
+            nx, ny = self.shape
+            out = [(s[0] + di, s[1] + dj) for di, dj in NEIGHBOURS if 0 <= s[0] + di < nx and 0 <= s[1] + dj < ny]
+            self._nb[s] = out
+        return out
 
     def heuristic(self, a: tuple[int, int], b: tuple[int, int]) -> float:
         """Octile distance, m (admissible and consistent for the move costs)."""
@@ -137,10 +146,13 @@ class DStarLitePlanner:
     def _update_vertex(self, u) -> None:
         if u != self.goal:
             best = _INF
+            g = self.g
             for s in self.neighbours(u):
-                c = self.cost(u, s)
-                if c < _INF:
-                    best = min(best, c + self.g.get(s, _INF))
+                gs = g.get(s, _INF)
+                if gs < best:  # a move costs > 0, so only such a neighbour can improve best
+                    c = self.cost(u, s)
+                    if c + gs < best:
+                        best = c + gs
             self.rhs[u] = best
         self._in_queue.pop(u, None)
         if self.g.get(u, _INF) != self.rhs.get(u, _INF):
@@ -198,17 +210,20 @@ class DStarLitePlanner:
                 raise ValueError("costs must be finite and non-negative")
             if self.cell_cost is None:
                 self.cell_cost = np.zeros(self.shape)
+                self._cc = self.cell_cost.tolist()
         touched = set()
         n = 0
         for k, (cell, b) in enumerate(zip(cells, blocked)):
             cell = self._check(cell)
             same = bool(self.blocked[cell]) == bool(b)
-            if cost_list is not None and self.cell_cost[cell] != cost_list[k]:
+            if cost_list is not None and self._cc[cell[0]][cell[1]] != cost_list[k]:
                 self.cell_cost[cell] = cost_list[k]
+                self._cc[cell[0]][cell[1]] = cost_list[k]
                 same = False
             if same:
                 continue
             self.blocked[cell] = bool(b)
+            self._blk[cell[0]][cell[1]] = bool(b)
             n += 1
             touched.add(cell)
             touched.update(self.neighbours(cell))

@@ -1,0 +1,441 @@
+"""A planning nominal policy: its own occupancy map from the scans, D* Lite on a coarse grid,
+pure-pursuit-like tracking of the path, and stall recovery.
+
+It reads only the env's ``info`` (``state``, ``scan``, ``goal``, ``goal_index``,
+``goals_reached``, ``sim_time``), the contract that both ``NavEnv`` and the ROS 2 env provide,
+so it runs alone, in front of any safety filter, and on the robot. Safety is the filter's job:
+the planner keeps clearance only so that the filter has less to correct.
+
+Map: LiDAR hits are counted per cell of a grid over the world bounds (the bounds are walls);
+a cell is occupied once it has ``hit_threshold`` hits. Rays mark the cells they cross as seen.
+A Euclidean distance transform of the occupied cells gives each cell's clearance d; cells with
+d < ``robot_radius + block_margin`` are blocked, and the planner's per-metre extra cost is
+``clearance_weight · (1 − (d − d_block)/clearance_band)²`` inside the band, plus
+``unknown_cost`` on cells never seen (unseen space is traversable, so the robot heads for goals
+it cannot see yet, e.g. behind shelving).
+
+Planning: :class:`~gpcbf_gym.planning.DStarLitePlanner` from the goal's cell, restarted when
+the goal changes and repaired incrementally otherwise. A replan happens when a newly blocked
+cell lies on the remaining path, and at most every ``replan_period_s`` to take in the rest of
+the map (never more often than ``min_replan_interval_s``).
+
+Tracking: the robot heads for the path point ``lookahead`` m ahead of its nearest path point;
+the speed target is ``v_gain`` × the remaining path length, clipped to ``[v_floor, v_max]``,
+scaled by the cosine of the heading error, and zero (turn in place) beyond ``turn_in_place``
+rad; a = k_v (v_des − v), ω = k_ω · heading error (the PD law of the paper's controller).
+
+Stall: when the robot has moved less than ``stall_distance_m`` and the remaining path has not
+shortened by as much within ``stall_time_s``, the next ``stall_mark_length`` m of its path (and
+the spot just in front of it) are marked blocked for the current goal and the path is replanned (the tracker then turns in place toward the new
+path). The Jackal cannot reverse (v ≥ 0), so backing off is not available. If the marks leave
+no path, they are dropped.
+"""
+from __future__ import annotations
+
+import bisect
+import math
+import time
+from dataclasses import dataclass, fields
+from typing import Any, Optional
+
+import numpy as np
+from scipy import ndimage
+
+from .._checks import check_integer, check_number
+from ..grid2d import Grid2D
+from ..planning import DStarLitePlanner, nearest_reachable
+from ..worlds.world import JACKAL_RADIUS
+
+__all__ = ["PlannerConfig", "PlannerPolicy"]
+
+_MAY_BE_ZERO = ("block_margin", "clearance_weight", "unknown_cost")
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Settings of :class:`PlannerPolicy` (lengths in m, times in s of ``info["sim_time"]``).
+
+    :param resolution: planning grid spacing (coarse keeps D* Lite cheap).
+    :param robot_radius: the robot disk's radius.
+    :param block_margin: cells closer than ``robot_radius + block_margin`` to an occupied cell
+        are blocked.
+    :param clearance_band: width beyond the blocked distance over which the clearance cost
+        falls to zero.
+    :param clearance_weight: extra cost per metre right at the blocked distance.
+    :param unknown_cost: extra cost per metre through cells never seen by a ray.
+    :param hit_threshold: hits that make a cell occupied.
+    :param seen_range: rays mark cells as seen up to this range.
+    :param seen_beam_stride: every n-th beam marks seen cells (hits always count).
+    :param map_hz: map updates per second.
+    :param replan_period_s: the longest time between replans while the map changes.
+    :param min_replan_interval_s: the shortest time between replans for new obstacles on the path.
+    :param lookahead: distance along the path to the tracked point.
+    :param v_max: cruise speed, m/s. :param v_floor: smallest speed target while driving, m/s.
+    :param v_gain: speed target per metre of remaining path (slows down at the goal), 1/s.
+    :param k_v: speed gain, 1/s. :param k_omega: heading gain, 1/s.
+    :param turn_in_place: heading error beyond which the speed target is zero, rad.
+    :param stall_time_s: the window in which no progress means a stall (``inf``: never).
+    :param stall_distance_m: the least motion (and path shortening) counted as progress.
+    :param stall_mark_length: at a stall, the next this-many metres of the path are marked.
+    :param stall_mark_radius: cells within this distance of the marked path stretch (and of
+        the point just ahead of the robot) are blocked for the current goal.
+    :param new_episode_jump_m: a position jump beyond this between calls means a new episode.
+    """
+
+    resolution: float = 0.15
+    robot_radius: float = JACKAL_RADIUS
+    block_margin: float = 0.05
+    clearance_band: float = 0.6
+    clearance_weight: float = 3.0
+    unknown_cost: float = 0.5
+    hit_threshold: int = 2
+    seen_range: float = 8.0
+    seen_beam_stride: int = 4
+    map_hz: float = 4.0
+    replan_period_s: float = 3.0
+    min_replan_interval_s: float = 0.25
+    lookahead: float = 0.7
+    v_max: float = 1.0
+    v_floor: float = 0.1
+    v_gain: float = 0.4
+    k_v: float = 1.0
+    k_omega: float = 2.0
+    turn_in_place: float = 1.0
+    stall_time_s: float = 3.0
+    stall_distance_m: float = 0.25
+    stall_mark_length: float = 1.5
+    stall_mark_radius: float = 0.35
+    new_episode_jump_m: float = 1.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            name, value = f"PlannerConfig.{f.name}", getattr(self, f.name)
+            if f.name in ("hit_threshold", "seen_beam_stride"):
+                check_integer(name, value, 1)
+            elif f.name == "stall_time_s":
+                if not (isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0):
+                    raise ValueError(f"{name} must be a positive number (inf: never), got {value!r}")
+            else:
+                check_number(name, value, positive=f.name not in _MAY_BE_ZERO)
+        if self.v_floor > self.v_max:
+            raise ValueError(f"PlannerConfig.v_floor ({self.v_floor}) must not exceed v_max ({self.v_max})")
+
+
+class PlannerPolicy:
+    """``action = policy(obs, info)``: a nominal policy that plans around what it has seen.
+
+    :param env: the (possibly wrapped) env; its ``unwrapped`` gives the input box, the action
+        mapping, ``dt`` and, unless ``bounds`` is given, ``world.bounds``.
+    :param config: a :class:`PlannerConfig`; ``None`` takes the defaults.
+    :param bounds: ``(xmin, ymin, xmax, ymax)`` of the map, m (default: the env's world bounds).
+    :param overrides: fields of :class:`PlannerConfig` (e.g. ``resolution=0.2``).
+    :raises ValueError: no bounds available, or a bad config value.
+    """
+
+    def __init__(self, env: Any, config: Optional[PlannerConfig] = None,
+                 bounds: Optional[tuple[float, float, float, float]] = None, **overrides: Any) -> None:
+        cfg = config if config is not None else PlannerConfig()
+        if overrides:
+            unknown = set(overrides) - {f.name for f in fields(PlannerConfig)}
+            if unknown:
+                raise TypeError(f"PlannerPolicy got unknown config keys: {sorted(unknown)}")
+            cfg = PlannerConfig(**{**{f.name: getattr(cfg, f.name) for f in fields(cfg)}, **overrides})
+        self.config = cfg
+        self.env = env
+        base = env.unwrapped
+        self._u_lo = np.asarray(base.dynamics.u_lo, dtype=float)
+        self._u_hi = np.asarray(base.dynamics.u_hi, dtype=float)
+        self._to_action = base.control_to_action
+        self._dt = float(getattr(base, "dt", 0.025))
+        self._fixed_bounds = None if bounds is None else tuple(float(b) for b in bounds)
+        self._world = None
+        self.grid: Optional[Grid2D] = None
+        self.call_times_s: list[float] = []
+        self.reset()
+
+    # --- episode -------------------------------------------------------------------------------
+    def _bounds(self) -> tuple[float, float, float, float]:
+        if self._fixed_bounds is not None:
+            return self._fixed_bounds
+        world = getattr(self.env.unwrapped, "world", None)
+        if world is None:
+            raise ValueError("PlannerPolicy needs bounds=(xmin, ymin, xmax, ymax): the env has no world")
+        return tuple(float(b) for b in world.bounds)
+
+    def reset(self) -> None:
+        """Forget the map, the plan and the progress (call at episode start; a new episode is
+        also detected from ``info``: fewer goals reached, sim time going back, a jump in position)."""
+        self._world = getattr(self.env.unwrapped, "world", None)
+        bounds = self._bounds()
+        cfg = self.config
+        self.grid = Grid2D.from_bounds(bounds, cfg.resolution)
+        nx, ny = self.grid.shape
+        self._lo = np.asarray(self.grid.lo)
+        self._sp = np.asarray(self.grid.spacing)
+        self._hits = np.zeros(nx * ny, dtype=np.int32)
+        self._seen = np.zeros(nx * ny, dtype=bool)
+        border = np.zeros((nx, ny), bool)
+        border[0, :] = border[-1, :] = border[:, 0] = border[:, -1] = True  # the bounds are walls
+        self._border = border
+        self._occupied = border.copy()
+        self._n_occupied = -1
+        self.blocked = np.ones((nx, ny), bool)
+        self.cell_cost = np.zeros((nx, ny))
+        self._stall_marks = np.zeros((nx, ny), bool)
+        self.planner: Optional[DStarLitePlanner] = None
+        self._plan_goal: Optional[tuple[int, int]] = None
+        self._goal: Optional[np.ndarray] = None
+        self._goal_cell: Optional[tuple[int, int]] = None
+        self.path_xy: list[tuple[float, float]] = []
+        self._path_cells: list[tuple[int, int]] = []
+        self._s: list[float] = []
+        self._idx = 0
+        self._t_map = -math.inf
+        self._t_plan = -math.inf
+        self._map_changed = False
+        self._last: Optional[tuple[float, int, np.ndarray]] = None  # (sim time, goals reached, xy)
+        self._steps = 0
+        self._stall_ref: Optional[tuple[float, np.ndarray, float]] = None  # (t, xy, remaining)
+        self.replans = 0
+        self.restarts = 0
+        self.map_updates = 0
+        self.stalls = 0
+        self.status = "idle"
+
+    def _detect_new_episode(self, t: float, reached: int, xy: np.ndarray) -> None:
+        if self._last is not None:
+            t0, r0, xy0 = self._last
+            jump = float(np.hypot(*(xy - xy0)))
+            if reached < r0 or t < t0 or jump > self.config.new_episode_jump_m:
+                self.reset()
+        if getattr(self.env.unwrapped, "world", None) is not self._world:
+            self.reset()  # a new world (e.g. drawn at reset): new bounds, new map
+
+    # --- map -----------------------------------------------------------------------------------
+    def _flat(self, pts: np.ndarray) -> np.ndarray:
+        ij = np.rint((pts - self._lo) / self._sp).astype(np.int64)
+        nx, ny = self.grid.shape
+        ok = (ij[:, 0] >= 0) & (ij[:, 0] < nx) & (ij[:, 1] >= 0) & (ij[:, 1] < ny)
+        ij = ij[ok]
+        return ij[:, 0] * ny + ij[:, 1]
+
+    def _update_map(self, state: np.ndarray, scan: dict) -> bool:
+        """Fold a scan in; True when the occupied cells changed."""
+        cfg = self.config
+        hit = np.asarray(scan["hit"], bool)
+        points = np.asarray(scan["points"], dtype=float)
+        if np.any(hit):
+            self._hits += np.bincount(self._flat(points[hit]), minlength=self._hits.size).astype(np.int32)
+        origin = np.asarray(scan.get("origin", state[:3]), dtype=float)
+        k = slice(None, None, cfg.seen_beam_stride)
+        ranges = np.asarray(scan["ranges"], dtype=float)[k]
+        ang = origin[2] + np.asarray(scan["angles"], dtype=float)[k]
+        reach = np.minimum(np.where(hit[k], ranges - float(min(self._sp)), ranges), cfg.seen_range)
+        ts = np.arange(0.0, cfg.seen_range, 0.5 * float(min(self._sp)))
+        along = ts[None, :] <= reach[:, None]
+        r = np.broadcast_to(ts, along.shape)[along]
+        a = np.broadcast_to(ang[:, None], along.shape)[along]
+        self._seen[self._flat(np.stack([origin[0] + r * np.cos(a), origin[1] + r * np.sin(a)], -1))] = True
+        self.map_updates += 1
+        occupied = (self._hits >= cfg.hit_threshold).reshape(self.grid.shape) | self._border
+        n = int(occupied.sum())
+        if n == self._n_occupied:
+            return False
+        self._occupied = occupied
+        self._n_occupied = n
+        cfg = self.config
+        d = ndimage.distance_transform_edt(~occupied, sampling=self._sp)
+        d_block = cfg.robot_radius + cfg.block_margin
+        self._blocked_map = d < d_block
+        self._clear_cost = cfg.clearance_weight * np.clip(1.0 - (d - d_block) / cfg.clearance_band, 0.0, 1.0) ** 2
+        return True
+
+    def _costs(self) -> tuple[np.ndarray, np.ndarray]:
+        unseen = ~self._seen.reshape(self.grid.shape)
+        # quantized, so that small shifts of the distance field do not touch many planner cells
+        cost = np.round((self._clear_cost + self.config.unknown_cost * unseen) * 8.0) / 8.0
+        return self._blocked_map | self._stall_marks, cost
+
+    # --- planning ------------------------------------------------------------------------------
+    def _cell(self, xy: np.ndarray) -> tuple[int, int]:
+        ij = self.grid.index_of(xy)
+        return int(ij[0]), int(ij[1])
+
+    def _nearest_free(self, ij: tuple[int, int], blocked: np.ndarray) -> tuple[int, int]:
+        if not blocked[ij]:
+            return ij
+        # distance transform of the free cells: the nearest free cell's index, vectorized
+        if blocked.all():
+            return ij
+        _, inds = ndimage.distance_transform_edt(blocked, return_indices=True)
+        return int(inds[0][ij]), int(inds[1][ij])
+
+    def _replan(self, xy: np.ndarray, t: float) -> None:
+        blocked, cost = self._costs()
+        start = self._nearest_free(self._cell(xy), blocked)
+        goal = self._nearest_free(self._goal_cell, blocked)
+        if self.planner is None or goal != self._plan_goal:
+            self.planner = DStarLitePlanner(blocked, start, goal, spacing=float(min(self._sp)), cell_cost=cost)
+            self._plan_goal = goal
+            self.restarts += 1
+        else:
+            self.planner.move_start(start)
+            self.planner.set_blocked(blocked, cost)
+        if math.isinf(self.planner.plan()):
+            if self._stall_marks.any():
+                self._stall_marks[:] = False  # the marks cut the last way through: drop them
+                self.planner.set_blocked(*self._costs())
+            if math.isinf(self.planner.plan()):
+                sub = nearest_reachable(blocked, start, goal)
+                if sub is not None and sub != goal:
+                    self.planner = DStarLitePlanner(blocked, start, sub, spacing=float(min(self._sp)), cell_cost=cost)
+                    self._plan_goal = sub
+                    self.restarts += 1
+                    self.planner.plan()
+        cells = self.planner.path()
+        self._set_path(cells, xy)
+        self._t_plan = t
+        self._map_changed = False
+        self.replans += 1
+
+    def _set_path(self, cells: list[tuple[int, int]], xy: np.ndarray) -> None:
+        self._path_cells = cells
+        lo, sp = self.grid.lo, self.grid.spacing
+        pts = [(lo[0] + i * sp[0], lo[1] + j * sp[1]) for i, j in cells]
+        if pts and self._plan_goal == self._goal_cell:
+            pts[-1] = (float(self._goal[0]), float(self._goal[1]))  # the true goal, not its node
+        if pts:
+            pts[0] = (float(xy[0]), float(xy[1]))
+        s = [0.0]
+        for a, b in zip(pts, pts[1:]):
+            s.append(s[-1] + math.hypot(b[0] - a[0], b[1] - a[1]))
+        self.path_xy, self._s, self._idx = pts, s, 0
+
+    def _path_blocked(self) -> bool:
+        if not self._path_cells:
+            return True
+        cells = self._path_cells[self._idx:]
+        if not cells:
+            return False
+        ij = np.asarray(cells).T
+        return bool(np.any(self._blocked_map[ij[0], ij[1]]))
+
+    # --- tracking ------------------------------------------------------------------------------
+    def _track(self, state: np.ndarray) -> tuple[np.ndarray, float]:
+        """Physical input toward the lookahead point, and the remaining path length."""
+        cfg = self.config
+        px, py, th, v = (float(s) for s in state[:4])
+        pts, s = self.path_xy, self._s
+        if len(pts) < 2:
+            a = max(-cfg.k_v * v, float(self._u_lo[0]))
+            return np.array([a, 0.0]), (math.hypot(self._goal[0] - px, self._goal[1] - py) if len(pts) == 0 else 0.0)
+        # nearest path point, searched forward from the last one (monotone progress)
+        best, best_d = self._idx, math.inf
+        for k in range(self._idx, min(len(pts), self._idx + 12)):
+            d = math.hypot(pts[k][0] - px, pts[k][1] - py)
+            if d < best_d:
+                best, best_d = k, d
+        self._idx = best
+        remaining = s[-1] - s[best] + best_d
+        target_s = s[best] + cfg.lookahead
+        k = min(bisect.bisect_left(s, target_s), len(pts) - 1)
+        tx, ty = pts[k]
+        if math.hypot(tx - px, ty - py) < 1e-6:
+            tx, ty = pts[-1]
+        err = math.atan2(ty - py, tx - px) - th
+        err = (err + math.pi) % (2.0 * math.pi) - math.pi
+        if abs(err) > cfg.turn_in_place:
+            v_des = 0.0
+        else:
+            v_des = min(cfg.v_max, max(cfg.v_floor, cfg.v_gain * remaining)) * max(math.cos(err), 0.0)
+        a = min(max(cfg.k_v * (v_des - v), float(self._u_lo[0])), float(self._u_hi[0]))
+        omega = min(max(cfg.k_omega * err, float(self._u_lo[1])), float(self._u_hi[1]))
+        return np.array([a, omega]), remaining
+
+    def _check_stall(self, xy: np.ndarray, th: float, t: float, remaining: float) -> None:
+        cfg = self.config
+        ref = self._stall_ref
+        if ref is None:
+            self._stall_ref = (t, xy.copy(), remaining)
+            return
+        t0, xy0, rem0 = ref
+        moved = float(np.hypot(*(xy - xy0)))
+        if moved >= cfg.stall_distance_m or rem0 - remaining >= cfg.stall_distance_m:
+            self._stall_ref = (t, xy.copy(), remaining)
+            return
+        if t - t0 < cfg.stall_time_s:
+            return
+        self.stalls += 1
+        # the way ahead failed: the next stretch of the path and the spot just in front
+        ahead = [xy + (cfg.robot_radius + cfg.stall_mark_radius) * np.array([math.cos(th), math.sin(th)])]
+        s0 = self._s[self._idx] if self._s else 0.0
+        ahead += [np.asarray(p) for p, s in zip(self.path_xy[self._idx:], self._s[self._idx:])
+                  if s - s0 <= cfg.stall_mark_length]
+        pts = self.grid.points()
+        mark = np.zeros(self.grid.shape, bool)
+        for c in ahead:
+            mark |= np.sum((pts - c) ** 2, axis=-1) <= cfg.stall_mark_radius ** 2
+        mark[self._cell(xy)] = False
+        mark[self._goal_cell] = False
+        self._stall_marks |= mark
+        self._replan(xy, t)
+        self._stall_ref = (t, xy.copy(), self._remaining_now(xy))
+        self.status = "stall_recovery"
+
+    def _remaining_now(self, xy: np.ndarray) -> float:
+        if len(self.path_xy) < 2:
+            return math.inf
+        return self._s[-1]
+
+    # --- the call ------------------------------------------------------------------------------
+    def control(self, info: dict) -> np.ndarray:
+        """Physical input [a, ω] for the env's ``info``."""
+        cfg = self.config
+        state = np.asarray(info["state"], dtype=float)
+        xy = state[:2]
+        goal = np.asarray(info["goal"], dtype=float)[:2]
+        reached = int(info.get("goals_reached", 0))
+        t = float(info["sim_time"]) if "sim_time" in info else self._steps * self._dt
+        self._detect_new_episode(t, reached, xy)
+        self._last = (t, reached, xy.copy())
+        self._steps += 1
+        if self._goal is None or goal[0] != self._goal[0] or goal[1] != self._goal[1]:
+            self._goal = goal.copy()
+            self._goal_cell = self._cell(goal)
+            self._stall_marks[:] = False
+            self._stall_ref = None
+            self.planner = None
+        if t - self._t_map >= 1.0 / cfg.map_hz - 1e-9 and info.get("scan") is not None:
+            self._t_map = t
+            if self._update_map(state, info["scan"]):
+                self._map_changed = True
+        if self._n_occupied < 0:  # no scan yet: only the walls
+            self._update_map(state, {"hit": np.zeros(0, bool), "points": np.zeros((0, 2)), "ranges": np.zeros(0),
+                                     "angles": np.zeros(0), "origin": state[:3]})
+        since = t - self._t_plan
+        if self.planner is None or self._plan_goal is None:
+            self._replan(xy, t)
+        elif self._map_changed and since >= cfg.min_replan_interval_s and self._path_blocked():
+            self._replan(xy, t)
+        elif since >= cfg.replan_period_s and (self._map_changed or not self._path_cells):
+            self._replan(xy, t)  # obstacles off the path change the clearance costs near it
+        u, remaining = self._track(state)
+        self.status = "tracking" if self.path_xy else "no_path"
+        self._check_stall(xy, float(state[2]), t, remaining)
+        return u
+
+    def __call__(self, obs: Any, info: dict) -> np.ndarray:
+        """Normalised action in [−1, 1]² for the env's ``info`` (``obs`` is not used)."""
+        t0 = time.perf_counter()
+        u = self.control(info)
+        action = np.asarray(self._to_action(u), dtype=np.float32)
+        self.call_times_s.append(time.perf_counter() - t0)
+        return action
+
+    def call_time_stats(self) -> dict[str, float]:
+        """Median and 95th percentile of the per-call wall time, µs, and the number of calls."""
+        if not self.call_times_s:
+            return {"calls": 0, "median_us": math.nan, "p95_us": math.nan, "mean_us": math.nan}
+        a = np.asarray(self.call_times_s) * 1e6
+        return {"calls": int(a.size), "median_us": float(np.median(a)), "p95_us": float(np.percentile(a, 95)),
+                "mean_us": float(a.mean())}
