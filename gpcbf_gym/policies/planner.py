@@ -21,14 +21,19 @@ the map (never more often than ``min_replan_interval_s``).
 
 Tracking: the robot heads for the path point ``lookahead`` m ahead of its nearest path point;
 the speed target is ``v_gain`` × the remaining path length, clipped to ``[v_floor, v_max]``,
-scaled by the cosine of the heading error, and zero (turn in place) beyond ``turn_in_place``
-rad; a = k_v (v_des − v), ω = k_ω · heading error (the PD law of the paper's controller).
+scaled by the cosine of the heading error, at most ``v_max`` × the cosine of the bearing of the
+path point ``preview`` m ahead (but not below ``v_turn``: it slows before a sharp turn), and zero
+(turn in place) beyond ``turn_in_place`` rad, and slower within ``slow_clearance`` of an
+obstacle; a = k_v (v_des − v), ω = k_ω · heading error (the PD law of the paper's controller).
 
-Stall: when the robot has moved less than ``stall_distance_m`` and the remaining path has not
-shortened by as much within ``stall_time_s``, the next ``stall_mark_length`` m of its path (and
-the spot just in front of it) are marked blocked for the current goal and the path is replanned (the tracker then turns in place toward the new
-path). The Jackal cannot reverse (v ≥ 0), so backing off is not available. If the marks leave
-no path, they are dropped.
+Stall: when the remaining path has not shortened by ``stall_distance_m`` within
+``stall_time_s`` (held still, or circling in front of a door), the policy replans and drives
+carefully for ``careful_time_s``: it turns in place until aligned with the path, then goes at
+``v_turn`` (a filter lets a slow, aligned robot through where it steers a fast one away). At a
+second stall for the same goal the next ``stall_mark_length`` m of the path (and the spot just
+in front of the robot) are marked blocked for that goal and the path is replanned around them;
+if the marks leave no path, they are dropped. The Jackal cannot reverse (v ≥ 0), so backing off
+is not available.
 """
 from __future__ import annotations
 
@@ -74,9 +79,19 @@ class PlannerConfig:
     :param v_gain: speed target per metre of remaining path (slows down at the goal), 1/s.
     :param k_v: speed gain, 1/s. :param k_omega: heading gain, 1/s.
     :param turn_in_place: heading error beyond which the speed target is zero, rad.
+    :param preview: distance along the path to the point whose bearing sets the turn speed, m.
+    :param v_turn: speed target when that bearing is 90° or more off the heading, and at an
+        obstacle, m/s.
+    :param slow_clearance: below this clearance (robot disk to the nearest occupied cell, at the
+        robot, the tracked point or the preview point) the speed target falls linearly to
+        ``v_turn``, m.
     :param stall_time_s: the window in which no progress means a stall (``inf``: never).
-    :param stall_distance_m: the least motion (and path shortening) counted as progress.
-    :param stall_mark_length: at a stall, the next this-many metres of the path are marked.
+    :param stall_distance_m: the least shortening of the remaining path counted as progress.
+    :param careful_time_s: after a stall, drive carefully this long: align with the path
+        within ``careful_align`` rad before moving, at most ``v_turn``.
+    :param careful_align: the heading error allowed before moving in careful mode, rad.
+    :param stall_mark_length: at a second stall for the same goal, the next this-many metres of
+        the path are marked.
     :param stall_mark_radius: cells within this distance of the marked path stretch (and of
         the point just ahead of the robot) are blocked for the current goal.
     :param new_episode_jump_m: a position jump beyond this between calls means a new episode.
@@ -101,8 +116,13 @@ class PlannerConfig:
     k_v: float = 1.0
     k_omega: float = 2.0
     turn_in_place: float = 1.0
-    stall_time_s: float = 3.0
+    preview: float = 2.0
+    v_turn: float = 0.3
+    slow_clearance: float = 1.0
+    stall_time_s: float = 4.0
     stall_distance_m: float = 0.25
+    careful_time_s: float = 6.0
+    careful_align: float = 0.3
     stall_mark_length: float = 1.5
     stall_mark_radius: float = 0.35
     new_episode_jump_m: float = 1.0
@@ -195,7 +215,9 @@ class PlannerPolicy:
         self._map_changed = False
         self._last: Optional[tuple[float, int, np.ndarray]] = None  # (sim time, goals reached, xy)
         self._steps = 0
-        self._stall_ref: Optional[tuple[float, np.ndarray, float]] = None  # (t, xy, remaining)
+        self._stall_ref: Optional[tuple[float, float]] = None  # (since when, remaining path there)
+        self._goal_stalls = 0
+        self._careful_until = -math.inf
         self.replans = 0
         self.restarts = 0
         self.map_updates = 0
@@ -247,6 +269,7 @@ class PlannerPolicy:
         d = ndimage.distance_transform_edt(~occupied, sampling=self._sp)
         d_block = cfg.robot_radius + cfg.block_margin
         self._blocked_map = d < d_block
+        self._dist = d.tolist()  # nested lists: read three cells per call from Python
         self._clear_cost = cfg.clearance_weight * np.clip(1.0 - (d - d_block) / cfg.clearance_band, 0.0, 1.0) ** 2
         return True
 
@@ -294,6 +317,8 @@ class PlannerPolicy:
                     self.planner.plan()
         cells = self.planner.path()
         self._set_path(cells, xy)
+        if self._stall_ref is not None:  # progress counts along the new path, in the same window
+            self._stall_ref = (self._stall_ref[0], self._s[-1] if self._s else math.inf)
         self._t_plan = t
         self._map_changed = False
         self.replans += 1
@@ -321,8 +346,9 @@ class PlannerPolicy:
         return bool(np.any(self._blocked_map[ij[0], ij[1]]))
 
     # --- tracking ------------------------------------------------------------------------------
-    def _track(self, state: np.ndarray) -> tuple[np.ndarray, float]:
-        """Physical input toward the lookahead point, and the remaining path length."""
+    def _track(self, state: np.ndarray, careful: bool) -> tuple[np.ndarray, float]:
+        """Physical input toward the lookahead point, and the remaining path length; ``careful``
+        (after a stall): align with the path first, then drive at ``v_turn``."""
         cfg = self.config
         px, py, th, v = (float(s) for s in state[:4])
         pts, s = self.path_xy, self._s
@@ -344,10 +370,28 @@ class PlannerPolicy:
             tx, ty = pts[-1]
         err = math.atan2(ty - py, tx - px) - th
         err = (err + math.pi) % (2.0 * math.pi) - math.pi
-        if abs(err) > cfg.turn_in_place:
+        # the turn ahead: bearing of the path point ``preview`` m on, relative to the heading
+        k2 = min(bisect.bisect_left(s, s[best] + cfg.preview), len(pts) - 1)
+        fx, fy = pts[k2]
+        err_far = math.atan2(fy - py, fx - px) - th
+        err_far = (err_far + math.pi) % (2.0 * math.pi) - math.pi
+        if abs(err) > (cfg.careful_align if careful else cfg.turn_in_place):
             v_des = 0.0
         else:
             v_des = min(cfg.v_max, max(cfg.v_floor, cfg.v_gain * remaining)) * max(math.cos(err), 0.0)
+            v_des = min(v_des, max(cfg.v_turn, cfg.v_max * math.cos(min(abs(err_far), 0.5 * math.pi))))
+            # near obstacles (here, at the tracked point, at the preview point) slower: a filter
+            # lets a slow robot turn close to a wall, a fast one it steers away
+            dist, lo, sp = self._dist, self.grid.lo, self.grid.spacing
+            clear = math.inf
+            nx, ny = self.grid.shape
+            for qx, qy in ((px, py), (tx, ty), (fx, fy)):
+                i = min(max(int(round((qx - lo[0]) / sp[0])), 0), nx - 1)
+                j = min(max(int(round((qy - lo[1]) / sp[1])), 0), ny - 1)
+                clear = min(clear, dist[i][j] - cfg.robot_radius)
+            v_des = min(v_des, cfg.v_turn + (cfg.v_max - cfg.v_turn) * min(max(clear / cfg.slow_clearance, 0.0), 1.0) ** 2)
+            if careful:
+                v_des = min(v_des, cfg.v_turn)
         a = min(max(cfg.k_v * (v_des - v), float(self._u_lo[0])), float(self._u_hi[0]))
         omega = min(max(cfg.k_omega * err, float(self._u_lo[1])), float(self._u_hi[1]))
         return np.array([a, omega]), remaining
@@ -355,37 +399,32 @@ class PlannerPolicy:
     def _check_stall(self, xy: np.ndarray, th: float, t: float, remaining: float) -> None:
         cfg = self.config
         ref = self._stall_ref
-        if ref is None:
-            self._stall_ref = (t, xy.copy(), remaining)
+        if ref is None or remaining <= ref[1] - cfg.stall_distance_m:
+            self._stall_ref = (t, remaining)
             return
-        t0, xy0, rem0 = ref
-        moved = float(np.hypot(*(xy - xy0)))
-        if moved >= cfg.stall_distance_m or rem0 - remaining >= cfg.stall_distance_m:
-            self._stall_ref = (t, xy.copy(), remaining)
-            return
-        if t - t0 < cfg.stall_time_s:
+        if t - ref[0] < cfg.stall_time_s:
             return
         self.stalls += 1
-        # the way ahead failed: the next stretch of the path and the spot just in front
-        ahead = [xy + (cfg.robot_radius + cfg.stall_mark_radius) * np.array([math.cos(th), math.sin(th)])]
-        s0 = self._s[self._idx] if self._s else 0.0
-        ahead += [np.asarray(p) for p, s in zip(self.path_xy[self._idx:], self._s[self._idx:])
-                  if s - s0 <= cfg.stall_mark_length]
-        pts = self.grid.points()
-        mark = np.zeros(self.grid.shape, bool)
-        for c in ahead:
-            mark |= np.sum((pts - c) ** 2, axis=-1) <= cfg.stall_mark_radius ** 2
-        mark[self._cell(xy)] = False
-        mark[self._goal_cell] = False
-        self._stall_marks |= mark
-        self._replan(xy, t)
-        self._stall_ref = (t, xy.copy(), self._remaining_now(xy))
+        self._goal_stalls += 1
+        self._careful_until = t + cfg.careful_time_s
         self.status = "stall_recovery"
-
-    def _remaining_now(self, xy: np.ndarray) -> float:
-        if len(self.path_xy) < 2:
-            return math.inf
-        return self._s[-1]
+        if self._goal_stalls >= 2:
+            # careful driving did not get through: the way ahead is blocked, mark it
+            # (not the robot's own surroundings: it must still be able to turn and leave)
+            gap = cfg.robot_radius + cfg.stall_mark_radius
+            ahead = [xy + gap * np.array([math.cos(th), math.sin(th)])]
+            s0 = self._s[self._idx] if self._s else 0.0
+            ahead += [np.asarray(p) for p, s in zip(self.path_xy[self._idx:], self._s[self._idx:])
+                      if gap <= s - s0 <= gap + cfg.stall_mark_length]
+            pts = self.grid.points()
+            mark = np.zeros(self.grid.shape, bool)
+            for c in ahead:
+                mark |= np.sum((pts - c) ** 2, axis=-1) <= cfg.stall_mark_radius ** 2
+            mark &= np.sum((pts - xy) ** 2, axis=-1) > cfg.robot_radius ** 2
+            mark[self._goal_cell] = False
+            self._stall_marks |= mark
+        self._replan(xy, t)
+        self._stall_ref = (t, self._s[-1] if self._s else math.inf)
 
     # --- the call ------------------------------------------------------------------------------
     def control(self, info: dict) -> np.ndarray:
@@ -404,6 +443,8 @@ class PlannerPolicy:
             self._goal_cell = self._cell(goal)
             self._stall_marks[:] = False
             self._stall_ref = None
+            self._goal_stalls = 0
+            self._careful_until = -math.inf
             self.planner = None
         if t - self._t_map >= 1.0 / cfg.map_hz - 1e-9 and info.get("scan") is not None:
             self._t_map = t
@@ -419,7 +460,7 @@ class PlannerPolicy:
             self._replan(xy, t)
         elif since >= cfg.replan_period_s and (self._map_changed or not self._path_cells):
             self._replan(xy, t)  # obstacles off the path change the clearance costs near it
-        u, remaining = self._track(state)
+        u, remaining = self._track(state, t < self._careful_until)
         self.status = "tracking" if self.path_xy else "no_path"
         self._check_stall(xy, float(state[2]), t, remaining)
         return u
