@@ -6,8 +6,9 @@ It reads only the env's ``info`` (``state``, ``scan``, ``goal``, ``goal_index``,
 so it runs alone, in front of any safety filter, and on the robot. Safety is the filter's job:
 the planner keeps clearance only so that the filter has less to correct.
 
-Map: LiDAR hits are counted per cell of a grid over the world bounds (the bounds are walls);
-a cell is occupied once it has ``hit_threshold`` hits. Rays mark the cells they cross as seen.
+Map: a grid over the world bounds (the bounds are walls) counts, per cell, the map updates with
+a LiDAR return in it; a cell is occupied once it has ``hit_threshold`` of them (once occupied it
+stays so: the worlds are static, and a filter covers what the map misses). Rays mark the cells they cross as seen.
 A Euclidean distance transform of the occupied cells gives each cell's clearance d; cells with
 d < ``robot_radius + block_margin`` are blocked, and the planner's per-metre extra cost is
 ``clearance_weight · (1 − (d − d_block)/clearance_band)²`` inside the band, plus
@@ -68,12 +69,14 @@ class PlannerConfig:
         falls to zero.
     :param clearance_weight: extra cost per metre right at the blocked distance.
     :param unknown_cost: extra cost per metre through cells never seen by a ray.
-    :param hit_threshold: hits that make a cell occupied.
+    :param hit_threshold: map updates with a LiDAR return in a cell that make it occupied.
     :param seen_range: rays mark cells as seen up to this range.
     :param seen_beam_stride: every n-th beam marks seen cells (hits always count).
     :param map_hz: map updates per second.
     :param replan_period_s: the longest time between replans while the map changes.
     :param min_replan_interval_s: the shortest time between replans for new obstacles on the path.
+    :param replan_new_cells: newly occupied cells (off the path) that call for a periodic replan
+        (fewer are LiDAR noise on known surfaces).
     :param lookahead: distance along the path to the tracked point.
     :param v_max: cruise speed, m/s. :param v_floor: smallest speed target while driving, m/s.
     :param v_gain: speed target per metre of remaining path (slows down at the goal), 1/s.
@@ -97,7 +100,7 @@ class PlannerConfig:
     :param new_episode_jump_m: a position jump beyond this between calls means a new episode.
     """
 
-    resolution: float = 0.15
+    resolution: float = 0.2
     robot_radius: float = JACKAL_RADIUS
     block_margin: float = 0.05
     clearance_band: float = 0.6
@@ -105,9 +108,10 @@ class PlannerConfig:
     unknown_cost: float = 0.5
     hit_threshold: int = 2
     seen_range: float = 8.0
-    seen_beam_stride: int = 4
+    seen_beam_stride: int = 8
     map_hz: float = 4.0
     replan_period_s: float = 3.0
+    replan_new_cells: int = 10
     min_replan_interval_s: float = 0.25
     lookahead: float = 0.7
     v_max: float = 1.0
@@ -130,7 +134,7 @@ class PlannerConfig:
     def __post_init__(self) -> None:
         for f in fields(self):
             name, value = f"PlannerConfig.{f.name}", getattr(self, f.name)
-            if f.name in ("hit_threshold", "seen_beam_stride"):
+            if f.name in ("hit_threshold", "seen_beam_stride", "replan_new_cells"):
                 check_integer(name, value, 1)
             elif f.name == "stall_time_s":
                 if not (isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0):
@@ -194,6 +198,7 @@ class PlannerPolicy:
         self._sp = np.asarray(self.grid.spacing)
         self._hits = np.zeros(nx * ny, dtype=np.int32)
         self._seen = np.zeros(nx * ny, dtype=bool)
+        self._ray_ts = np.arange(0.0, cfg.seen_range, float(min(self._sp)))
         border = np.zeros((nx, ny), bool)
         border[0, :] = border[-1, :] = border[:, 0] = border[:, -1] = True  # the bounds are walls
         self._border = border
@@ -212,8 +217,9 @@ class PlannerPolicy:
         self._idx = 0
         self._t_map = -math.inf
         self._t_plan = -math.inf
-        self._map_changed = False
-        self._last: Optional[tuple[float, int, np.ndarray]] = None  # (sim time, goals reached, xy)
+        self._path_hit = False
+        self._new_occupied = 0
+        self._last: Optional[tuple[float, int, float, float]] = None  # (sim time, goals reached, x, y)
         self._steps = 0
         self._stall_ref: Optional[tuple[float, float]] = None  # (since when, remaining path there)
         self._goal_stalls = 0
@@ -224,52 +230,57 @@ class PlannerPolicy:
         self.stalls = 0
         self.status = "idle"
 
-    def _detect_new_episode(self, t: float, reached: int, xy: np.ndarray) -> None:
+    def _detect_new_episode(self, t: float, reached: int, x: float, y: float) -> None:
         if self._last is not None:
-            t0, r0, xy0 = self._last
-            jump = float(np.hypot(*(xy - xy0)))
-            if reached < r0 or t < t0 or jump > self.config.new_episode_jump_m:
+            t0, r0, x0, y0 = self._last
+            if reached < r0 or t < t0 or math.hypot(x - x0, y - y0) > self.config.new_episode_jump_m:
                 self.reset()
         if getattr(self.env.unwrapped, "world", None) is not self._world:
             self.reset()  # a new world (e.g. drawn at reset): new bounds, new map
 
     # --- map -----------------------------------------------------------------------------------
-    def _flat(self, pts: np.ndarray) -> np.ndarray:
-        ij = np.rint((pts - self._lo) / self._sp).astype(np.int64)
+    def _flat(self, px: np.ndarray, py: np.ndarray) -> np.ndarray:
+        """Flat indices of the nearest cells to points (px, py), clamped to the grid (a point
+        beyond the bounds lands on the border, which is occupied anyway)."""
         nx, ny = self.grid.shape
-        ok = (ij[:, 0] >= 0) & (ij[:, 0] < nx) & (ij[:, 1] >= 0) & (ij[:, 1] < ny)
-        ij = ij[ok]
-        return ij[:, 0] * ny + ij[:, 1]
+        i = ((px - self._lo[0]) * (1.0 / self._sp[0]) + 0.5).astype(np.intp)
+        j = ((py - self._lo[1]) * (1.0 / self._sp[1]) + 0.5).astype(np.intp)
+        np.clip(i, 0, nx - 1, out=i)
+        np.clip(j, 0, ny - 1, out=j)
+        return i * ny + j
 
     def _update_map(self, state: np.ndarray, scan: dict) -> bool:
         """Fold a scan in; True when the occupied cells changed."""
         cfg = self.config
         hit = np.asarray(scan["hit"], bool)
         points = np.asarray(scan["points"], dtype=float)
+        hit_cells = np.zeros(0, np.int64)
         if np.any(hit):
-            self._hits += np.bincount(self._flat(points[hit]), minlength=self._hits.size).astype(np.int32)
+            hit_cells = self._flat(points[hit, 0], points[hit, 1])
+            self._hits[hit_cells] += 1  # once per scan however many beams hit the cell
         origin = np.asarray(scan.get("origin", state[:3]), dtype=float)
         k = slice(None, None, cfg.seen_beam_stride)
         ranges = np.asarray(scan["ranges"], dtype=float)[k]
         ang = origin[2] + np.asarray(scan["angles"], dtype=float)[k]
         reach = np.minimum(np.where(hit[k], ranges - float(min(self._sp)), ranges), cfg.seen_range)
-        ts = np.arange(0.0, cfg.seen_range, 0.5 * float(min(self._sp)))
-        along = ts[None, :] <= reach[:, None]
-        r = np.broadcast_to(ts, along.shape)[along]
-        a = np.broadcast_to(ang[:, None], along.shape)[along]
-        self._seen[self._flat(np.stack([origin[0] + r * np.cos(a), origin[1] + r * np.sin(a)], -1))] = True
+        # samples past a beam's reach collapse onto its end point (seen anyway): no masking
+        r = np.minimum(self._ray_ts[None, :], reach[:, None])
+        self._seen[self._flat(origin[0] + r * np.cos(ang)[:, None], origin[1] + r * np.sin(ang)[:, None])] = True
         self.map_updates += 1
-        occupied = (self._hits >= cfg.hit_threshold).reshape(self.grid.shape) | self._border
-        n = int(occupied.sum())
-        if n == self._n_occupied:
+        # only the cells hit now can turn occupied (cells never turn free again: no clearing)
+        flat_occ = self._occupied.reshape(-1)
+        new = hit_cells[(self._hits[hit_cells] >= cfg.hit_threshold) & ~flat_occ[hit_cells]]
+        if self._n_occupied >= 0 and new.size == 0:
             return False
-        self._occupied = occupied
+        flat_occ[new] = True
+        occupied = self._occupied
+        n = int(occupied.sum())
+        self._new_occupied += max(n - self._n_occupied, 0) if self._n_occupied >= 0 else 0
         self._n_occupied = n
-        cfg = self.config
         d = ndimage.distance_transform_edt(~occupied, sampling=self._sp)
         d_block = cfg.robot_radius + cfg.block_margin
         self._blocked_map = d < d_block
-        self._dist = d.tolist()  # nested lists: read three cells per call from Python
+        self._dist = d
         self._clear_cost = cfg.clearance_weight * np.clip(1.0 - (d - d_block) / cfg.clearance_band, 0.0, 1.0) ** 2
         return True
 
@@ -320,7 +331,8 @@ class PlannerPolicy:
         if self._stall_ref is not None:  # progress counts along the new path, in the same window
             self._stall_ref = (self._stall_ref[0], self._s[-1] if self._s else math.inf)
         self._t_plan = t
-        self._map_changed = False
+        self._path_hit = False
+        self._new_occupied = 0
         self.replans += 1
 
     def _set_path(self, cells: list[tuple[int, int]], xy: np.ndarray) -> None:
@@ -388,7 +400,7 @@ class PlannerPolicy:
             for qx, qy in ((px, py), (tx, ty), (fx, fy)):
                 i = min(max(int(round((qx - lo[0]) / sp[0])), 0), nx - 1)
                 j = min(max(int(round((qy - lo[1]) / sp[1])), 0), ny - 1)
-                clear = min(clear, dist[i][j] - cfg.robot_radius)
+                clear = min(clear, float(dist[i, j]) - cfg.robot_radius)
             v_des = min(v_des, cfg.v_turn + (cfg.v_max - cfg.v_turn) * min(max(clear / cfg.slow_clearance, 0.0), 1.0) ** 2)
             if careful:
                 v_des = min(v_des, cfg.v_turn)
@@ -432,14 +444,16 @@ class PlannerPolicy:
         cfg = self.config
         state = np.asarray(info["state"], dtype=float)
         xy = state[:2]
-        goal = np.asarray(info["goal"], dtype=float)[:2]
+        goal = info["goal"]
+        gx, gy = float(goal[0]), float(goal[1])
         reached = int(info.get("goals_reached", 0))
         t = float(info["sim_time"]) if "sim_time" in info else self._steps * self._dt
-        self._detect_new_episode(t, reached, xy)
-        self._last = (t, reached, xy.copy())
+        x, y = float(state[0]), float(state[1])
+        self._detect_new_episode(t, reached, x, y)
+        self._last = (t, reached, x, y)
         self._steps += 1
-        if self._goal is None or goal[0] != self._goal[0] or goal[1] != self._goal[1]:
-            self._goal = goal.copy()
+        if self._goal is None or gx != self._goal[0] or gy != self._goal[1]:
+            self._goal = np.array([gx, gy])
             self._goal_cell = self._cell(goal)
             self._stall_marks[:] = False
             self._stall_ref = None
@@ -448,17 +462,17 @@ class PlannerPolicy:
             self.planner = None
         if t - self._t_map >= 1.0 / cfg.map_hz - 1e-9 and info.get("scan") is not None:
             self._t_map = t
-            if self._update_map(state, info["scan"]):
-                self._map_changed = True
+            if self._update_map(state, info["scan"]) and self._path_blocked():
+                self._path_hit = True
         if self._n_occupied < 0:  # no scan yet: only the walls
             self._update_map(state, {"hit": np.zeros(0, bool), "points": np.zeros((0, 2)), "ranges": np.zeros(0),
                                      "angles": np.zeros(0), "origin": state[:3]})
         since = t - self._t_plan
         if self.planner is None or self._plan_goal is None:
             self._replan(xy, t)
-        elif self._map_changed and since >= cfg.min_replan_interval_s and self._path_blocked():
+        elif self._path_hit and since >= cfg.min_replan_interval_s:
             self._replan(xy, t)
-        elif since >= cfg.replan_period_s and (self._map_changed or not self._path_cells):
+        elif since >= cfg.replan_period_s and (self._new_occupied >= cfg.replan_new_cells or not self._path_cells):
             self._replan(xy, t)  # obstacles off the path change the clearance costs near it
         u, remaining = self._track(state, t < self._careful_until)
         self.status = "tracking" if self.path_xy else "no_path"
