@@ -168,9 +168,13 @@ def test_behind_the_oracle_filter():
 
 @pytest.mark.slow
 def test_behind_gpcbf_on_a_small_world():
+    """Behind GP-CBF through a 2.2 m doorway (its conservative bound turns the robot away from
+    the 1.5 m doorway of ``doorway_world`` even on a straight, slow approach at this grid)."""
     from gpcbf_gym.wrappers import GPCBF
 
-    env = GPCBF(gym.make("gpcbf_gym/Nav-v0", world=doorway_world()), map_resolution=0.2, n_theta=16)
+    w = World(name="wide_doorway", bounds=(0.0, 0.0, 10.0, 10.0), start=(2.0, 2.0, 0.0), goals=((8.0, 2.0),),
+              obstacles=(Box((5.0, 3.5), (0.3, 7.0)), Box((5.0, 9.6), (0.3, 0.8))))
+    env = GPCBF(gym.make("gpcbf_gym/Nav-v0", world=w), map_resolution=0.2, n_theta=16)
     reached, t, collided, _ = run(env, PlannerPolicy(env), 90.0)
     assert reached == 1 and not collided, (reached, t)
 

@@ -8,8 +8,8 @@ the planner keeps clearance only so that the filter has less to correct.
 
 Map: a grid over the world bounds (the bounds are walls) counts, per cell, the map updates with
 a LiDAR return in it; a cell is occupied once it has ``hit_threshold`` of them (once occupied it
-stays so: the worlds are static, and a filter covers what the map misses). Rays mark the cells they cross as seen.
-A Euclidean distance transform of the occupied cells gives each cell's clearance d; cells with
+stays so: the worlds are static, and a filter covers what the map misses). Rays mark the cells
+they cross as seen. A Euclidean distance transform of the occupied cells gives each cell's clearance d; cells with
 d < ``robot_radius + block_margin`` are blocked, and the planner's per-metre extra cost is
 ``clearance_weight · (1 − (d − d_block)/clearance_band)²`` inside the band, plus
 ``unknown_cost`` on cells never seen (unseen space is traversable, so the robot heads for goals
@@ -204,8 +204,6 @@ class PlannerPolicy:
         self._border = border
         self._occupied = border.copy()
         self._n_occupied = -1
-        self.blocked = np.ones((nx, ny), bool)
-        self.cell_cost = np.zeros((nx, ny))
         self._stall_marks = np.zeros((nx, ny), bool)
         self.planner: Optional[DStarLitePlanner] = None
         self._plan_goal: Optional[tuple[int, int]] = None
@@ -283,6 +281,16 @@ class PlannerPolicy:
         self._dist = d
         self._clear_cost = cfg.clearance_weight * np.clip(1.0 - (d - d_block) / cfg.clearance_band, 0.0, 1.0) ** 2
         return True
+
+    @property
+    def occupied(self) -> np.ndarray:
+        """The occupancy grid (nx, ny) on :attr:`grid`'s nodes (a copy)."""
+        return self._occupied.copy()
+
+    @property
+    def blocked(self) -> np.ndarray:
+        """The cells the planner may not enter: inflated obstacles and stall marks (a copy)."""
+        return self._blocked_map | self._stall_marks
 
     def _costs(self) -> tuple[np.ndarray, np.ndarray]:
         unseen = ~self._seen.reshape(self.grid.shape)
