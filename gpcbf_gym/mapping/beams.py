@@ -1,0 +1,71 @@
+"""Step 1 of the GP-SDF mapper: a LiDAR scan → the labelled samples its BHM learns from.
+
+Section IV-A of the paper aggregates the boundary measurements in a Bayesian Hilbert map; this
+module makes its training data, and implements no numbered equation. Every valid hit is an
+occupied sample (weight ``occupied_weight``); free samples lie along each beam, stratified over
+its length plus a few in its last ``near_distance`` m, and stop short of the hit by
+``max(free_gap, 3·noise_std)``, so the noise cannot put a free sample behind the surface. Beams
+are used up to ``max_range_used``. Bad beams (NaN/inf/negative range, no return) are dropped and
+counted (:func:`~gpcbf_gym.mapping.base.parse_scan`).
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .base import parse_scan
+from .gp_sdf_config import GPSDFConfig
+
+__all__ = ["BeamSamples", "beam_samples"]
+
+
+class BeamSamples(NamedTuple):
+    """The samples of one scan: ``points`` ``(S, 2)``, the first ``len(hits)`` of them the hits."""
+
+    n_beams: int  # beams in the scan
+    n_dropped: int  # beams without a usable return
+    noise_std: float  # the scan's range noise std (0 when missing or not a positive number)
+    hits: np.ndarray  # (H, 2) occupied samples
+    points: np.ndarray  # (S, 2) all samples
+    occupied: np.ndarray  # (S,) bool labels
+    weight: np.ndarray  # (S,) sample weights
+
+
+def beam_samples(config: GPSDFConfig, scan: dict, state: np.ndarray | None, rng: np.random.Generator) -> BeamSamples:
+    """The BHM samples of ``scan`` (see the module docstring).
+
+    :param config: the mapper's settings (sample counts, gaps, weights, ``max_range_used``).
+    :param scan: the env's ``info["scan"]`` dict (see :func:`~gpcbf_gym.mapping.base.parse_scan`).
+    :param state: fallback pose [px, py, θ, ...] for a scan without ``origin``.
+    :param rng: draws the free-sample positions (advanced only when the scan has a usable hit).
+    :raises ScanError: the scan cannot be read at all.
+    """
+    c = config
+    n, origin, world_ang, r, hit = parse_scan(scan, state)
+    world_ang, r = world_ang[hit], r[hit]  # a beam without a return gives no surface point here
+    dirs = np.stack([np.cos(world_ang), np.sin(world_ang)], -1)
+    noise = float(scan.get("noise_std", 0.0) or 0.0)
+    noise = noise if np.isfinite(noise) and noise > 0 else 0.0
+    if not len(r):
+        empty = np.zeros((0, 2))
+        return BeamSamples(n, n, noise, empty, empty, np.zeros(0, bool), np.zeros(0))
+    o = origin[:2]
+    # a hit up to near_distance beyond max_range_used is kept (with its free samples up to the
+    # usual gap), so free evidence without a hit always ends ≥ near_distance short of the
+    # obstacle: a bare free sample just before a wall would pull the certified set onto it
+    far = np.zeros(len(r), bool) if c.max_range_used is None else r > c.max_range_used + c.near_distance
+    hits = o + r[~far, None] * dirs[~far]
+    free_end = np.maximum(r - max(c.free_gap, 3.0 * noise), 0.0)
+    free_end = np.where(far, np.minimum(free_end, c.max_range_used or np.inf), free_end)
+    kf, kn = c.free_samples_per_beam, c.near_samples_per_beam
+    u = (np.arange(kf)[None, :] + rng.random((len(r), kf))) / kf
+    t_far = u * free_end[:, None]
+    nd = np.minimum(c.near_distance, free_end)[:, None]
+    t_near = free_end[:, None] - nd * rng.random((len(r), kn))
+    t = np.concatenate([t_far, t_near], 1)
+    free = o + t[..., None] * dirs[:, None, :]
+    pts = np.concatenate([hits, free.reshape(-1, 2)])
+    occ = np.zeros(len(pts), bool)
+    occ[: len(hits)] = True
+    return BeamSamples(n, n - len(r), noise, hits, pts, occ, np.where(occ, c.occupied_weight, 1.0))
