@@ -453,3 +453,34 @@ def test_bad_range_max_and_ground_truth_queries():
     out = gt.query(np.array([[np.nan, 1.0], [1.0, np.inf], [2.0, 2.0]]))
     assert np.all(np.isfinite(out)) and out[0] < 0 and out[1] < 0
     assert out[2] == pytest.approx(WORLD.clearance(np.array([2.0, 2.0])))
+
+
+def test_an_update_revisits_every_cell_a_changed_hinge_reaches_when_a_reach_spans_three_cells():
+    """With 4 hinges per cell a hinge's RBF reach (3 hinge spacings each way) spans 1.5 cells, so
+    the cells of its reach's four corners leave out the middle row or column of the box they span.
+    A single hit at (6.746, 6.422) changes hinges whose boxes have such a middle cell that no
+    changed hinge has as a corner: the update must still revisit it. On a fresh mapper every
+    revisited cell is refitted (it has no mask yet), so ``n_refit`` counts the revisited cells;
+    the cells that must be revisited are computed here from the changed hinges, cell by cell."""
+    config = GPSDFConfig.paper(hinges_per_cell=4, cell_half_width=1.0, distance_cap=1.0,
+                               free_samples_per_beam=0, near_samples_per_beam=0)
+    grid = Grid2D.from_bounds((0.0, 0.0, 12.0, 12.0), 0.25)
+    m = GPSDFMapper(grid, config)
+    origin, hit = np.array([5.5, 6.422]), np.array([6.746, 6.422])
+    scan = {"ranges": np.array([hit[0] - origin[0]]), "angles": np.zeros(1), "hit": np.ones(1, bool),
+            "origin": np.r_[origin, 0.0], "range_max": 30.0, "noise_std": 0.0}
+    upd = m.update(scan)
+    lat, C, n = m._lattice, config.cell_size, 6
+    changed = np.argwhere(m._state.var != config.prior_var)  # the hinges the hit touched
+    assert len(changed)
+    hinges = np.asarray(lat.lo) + changed * lat.spacing
+    reach = (lat.support // 2) * lat.spacing
+
+    def cells_met(lo, hi):  # cells [a·C, (a+1)·C) that [lo, hi] meets (the outer ones unbounded)
+        return [a for a in range(n) if (a == n - 1 or lo < (a + 1) * C) and (a == 0 or hi >= a * C)]
+
+    boxes = [(cells_met(x - reach, x + reach), cells_met(y - reach, y + reach)) for x, y in hinges]
+    expected = {(a, b) for xs, ys in boxes for a in xs for b in ys}
+    corners = {(xs[i], ys[j]) for xs, ys in boxes for i in (0, -1) for j in (0, -1)}
+    assert max(len(xs) for xs, _ in boxes) == 3 and expected - corners  # the case: a middle cell
+    assert upd.n_refit == len(expected)

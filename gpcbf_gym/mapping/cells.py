@@ -10,7 +10,7 @@ the other stages work on, and decides which cells an update revisits.
   cell_half_width`` makes that exact: a surface in any other cell is farther than the cap.
 * Its **fine grid** (step ``surface_resolution``), on which q = P(free) is contoured.
 * The **cells reached** by the BHM hinges an update changed: those whose fine grid lies within
-  a hinge's RBF reach (``support/2`` hinges per axis).
+  a hinge's RBF reach (``support/2`` hinges per axis), a box of cells per hinge.
 """
 from __future__ import annotations
 
@@ -94,19 +94,28 @@ class CellTiling:
         return out
 
     def reached(self, hinges: np.ndarray) -> list:
-        """The cells whose fine field depends on one of ``hinges`` (flat lattice indices), sorted:
-        the cells of the corners of each hinge's RBF reach (``support/2`` hinge spacings)."""
+        """The cells whose fine field depends on one of ``hinges`` (flat lattice indices), sorted.
+
+        A hinge reaches ``support/2`` hinge spacings along each axis; the cells of its reach's
+        corners span a box of cells, and every cell of that box is reached. With fewer than
+        ``support`` hinges per cell a reach is wider than a cell, and the box has a middle row or
+        column that no corner lies in."""
         lat, C = self.lattice, self.cell_size
         hi_, hj_ = np.unravel_index(hinges, lat.shape)
         hx = lat.lo[0] + hi_ * lat.spacing
         hy = lat.lo[1] + hj_ * lat.spacing
         reach = (lat.support // 2) * lat.spacing
+
+        def index(v, lo, n):
+            return np.clip(np.floor((v - lo) / C).astype(int), 0, n - 1)
+
+        boxes = np.unique(np.stack([index(hx - reach, self.grid.lo[0], self.shape[0]),
+                                    index(hx + reach, self.grid.lo[0], self.shape[0]),
+                                    index(hy - reach, self.grid.lo[1], self.shape[1]),
+                                    index(hy + reach, self.grid.lo[1], self.shape[1])], -1), axis=0)
         cells = set()
-        for sx in (-reach, reach):
-            for sy in (-reach, reach):
-                ca = np.clip(np.floor((hx + sx - self.grid.lo[0]) / C).astype(int), 0, self.shape[0] - 1)
-                cb = np.clip(np.floor((hy + sy - self.grid.lo[1]) / C).astype(int), 0, self.shape[1] - 1)
-                cells.update(zip(ca.tolist(), cb.tolist()))
+        for a0, a1, b0, b1 in boxes.tolist():
+            cells.update(product(range(a0, a1 + 1), range(b0, b1 + 1)))
         return sorted(cells)
 
     def fine_geometry(self, cell):
