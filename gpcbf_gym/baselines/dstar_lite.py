@@ -4,7 +4,7 @@ on an 8-connected grid derived from the GP-SDF, whose path the PD controller tra
 Each scheduled map update (``map_hz``, simulation time, as for the filters) folds the scan into
 the GP-SDF mapper; the planning grid (``plan_resolution``) is blocked where the interpolated
 clearance lower bound ℓ_sdf is below ``margin`` (unobserved space is negative, so blocked), and
-only the cells whose state changed go to :meth:`DStarLite.update_cells` before the replan (the
+only the cells whose state changed go to :meth:`DStarLitePlanner.update_cells` before the replan (the
 key modifier k_m absorbs the robot's motion). When the goal cell is blocked (typically:
 unobserved), a flood fill from the robot picks the nearest reachable free cell to it
 (:func:`~gpcbf_gym.planning.nearest_reachable`) as the planner's goal; the search restarts only
@@ -34,7 +34,7 @@ from ..filters.safety_filter import FilterInfo, check_parts, hand_over_map
 from ..filters.scheduler import Algorithm1Clock, SchedulerConfig, Tick
 from ..grid2d import Grid2D
 from ..mapping.base import Mapper, MapUpdate
-from ..planning import DStarLite as DStarLitePlanner
+from ..planning import DStarLitePlanner
 from ..planning import nearest_reachable
 from ..wrappers.safety_filter import ConfiguredFilterWrapper, _split_config
 from .pd import pd_control
