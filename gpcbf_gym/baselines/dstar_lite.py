@@ -34,7 +34,8 @@ from ..filters.sdf_barrier import SDFBarrier
 from ..grid2d import Grid2D
 from ..planning import DStarLite as DStarLitePlanner
 from ..planning import nearest_reachable
-from ..wrappers.safety_filter import ConfiguredFilterWrapper, _split_config
+from ..filters.compose import split_config
+from ..wrappers.safety_filter import ConfiguredFilterWrapper
 from .pd import pd_control
 
 __all__ = ["DStarLite", "DStarLiteController"]
@@ -226,8 +227,8 @@ def build_dstar_controller(base_env, config: dict) -> DStarLiteController:
     from ..mapping import GPSDFConfig, GPSDFMapper
 
     cfg = dict(config)
-    gp_cfg = _split_config(GPSDFConfig, cfg, cfg.pop("gp_config", None))
-    sched_cfg = _split_config(SchedulerConfig, cfg, cfg.pop("scheduler_config", None))
+    gp_cfg = split_config(GPSDFConfig, cfg, cfg.pop("gp_config", None))
+    sched_cfg = split_config(SchedulerConfig, cfg, cfg.pop("scheduler_config", None))
     filter_cfg = FilterConfig(nan_action=cfg.pop("nan_action", "raise"))
     resolution = float(cfg.pop("map_resolution", 0.1))
     plan_resolution = float(cfg.pop("plan_resolution", 0.2))

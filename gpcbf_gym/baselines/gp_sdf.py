@@ -3,12 +3,19 @@ h in the QP of eq. (20), with no reachability refinement
 (:class:`~gpcbf_gym.filters.sdf_barrier.SDFBarrier`)."""
 from __future__ import annotations
 
+from typing import Any
+
 from ..wrappers.safety_filter import ConfiguredFilterWrapper
 
-__all__ = ["GPSDF"]
+__all__ = ["GPSDF", "raw_sdf_barrier"]
 
 
-def _raw_sdf_barrier(base_env, grid, refine_cfg):
+def raw_sdf_barrier(base_env: Any, grid: Any, refine_cfg: Any) -> Any:
+    """h = min(ℓ_sdf, v − v_min) on ``grid``, no refinement.
+
+    :param base_env: the env (its ``dynamics``). :param grid: the map grid.
+    :param refine_cfg: the ``RefineConfig`` (its ``v_min`` and ``n_v``).
+    """
     from ..filters.sdf_barrier import SDFBarrier
 
     return SDFBarrier(grid, base_env.dynamics, v_min=refine_cfg.v_min, n_v=refine_cfg.n_v)
@@ -41,4 +48,4 @@ class GPSDF(ConfiguredFilterWrapper):
         Unknown keys raise ``TypeError``.
     """
 
-    _parts = {"make_barrier": _raw_sdf_barrier}
+    _parts = {"make_barrier": raw_sdf_barrier}

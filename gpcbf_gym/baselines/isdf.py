@@ -3,15 +3,23 @@ continually learned neural SDF (:class:`~gpcbf_gym.mapping.isdf.ISDFMapper`, aft
 al. 2022), refined by the same engine (eq. 18) and filtered by the same QP (eq. 20)."""
 from __future__ import annotations
 
-from ..wrappers.safety_filter import ConfiguredFilterWrapper, _split_config
+from typing import Any
 
-__all__ = ["ISDF"]
+from ..filters.compose import split_config
+from ..wrappers.safety_filter import ConfiguredFilterWrapper
+
+__all__ = ["ISDF", "isdf_mapper"]
 
 
-def _isdf(base_env, grid, cfg: dict):
+def isdf_mapper(base_env: Any, grid: Any, cfg: dict) -> Any:
+    """The iSDF mapper on ``grid``; pops the ``ISDFConfig`` keys (or ``isdf_config``) from ``cfg``.
+
+    :param base_env: the env (unused; the part signature of ``build_gpcbf_filter``).
+    :param grid: the map grid. :param cfg: the remaining config keys.
+    """
     from ..mapping.isdf import ISDFConfig, ISDFMapper
 
-    return ISDFMapper(grid, _split_config(ISDFConfig, cfg, cfg.pop("isdf_config", None)))
+    return ISDFMapper(grid, split_config(ISDFConfig, cfg, cfg.pop("isdf_config", None)))
 
 
 class ISDF(ConfiguredFilterWrapper):
@@ -27,4 +35,4 @@ class ISDF(ConfiguredFilterWrapper):
         ``TypeError``.
     """
 
-    _parts = {"make_mapper": _isdf}
+    _parts = {"make_mapper": isdf_mapper}

@@ -3,12 +3,18 @@ true SDF — the offline map of a known environment — with the same refine eng
 filter QP (eq. 20) as GP-CBF. The upper bound on achievable performance."""
 from __future__ import annotations
 
+from typing import Any
+
 from ..wrappers.safety_filter import ConfiguredFilterWrapper
 
-__all__ = ["Oracle"]
+__all__ = ["Oracle", "ground_truth_mapper"]
 
 
-def _ground_truth(base_env, grid, cfg: dict):
+def ground_truth_mapper(base_env: Any, grid: Any, cfg: dict) -> Any:
+    """The world's exact SDF on ``grid`` (takes no config keys).
+
+    :param base_env: the env (its ``world``). :param grid: the map grid. :param cfg: unused.
+    """
     from ..mapping import GroundTruthMapper
 
     return GroundTruthMapper(base_env.world, grid)
@@ -23,4 +29,4 @@ class Oracle(ConfiguredFilterWrapper):
         ``map_resolution`` (m). Unknown keys raise ``TypeError``.
     """
 
-    _parts = {"make_mapper": _ground_truth}
+    _parts = {"make_mapper": ground_truth_mapper}

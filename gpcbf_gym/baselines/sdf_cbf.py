@@ -4,15 +4,24 @@ by a Euclidean distance transform of a binary occupancy grid of the raw noisy hi
 and filtered by the same QP (eq. 20). No confidence bounds."""
 from __future__ import annotations
 
-from ..wrappers.safety_filter import ConfiguredFilterWrapper, _split_config
+from typing import Any
 
-__all__ = ["SDFCBF"]
+from ..filters.compose import split_config
+from ..wrappers.safety_filter import ConfiguredFilterWrapper
+
+__all__ = ["SDFCBF", "occupancy_mapper"]
 
 
-def _occupancy(base_env, grid, cfg: dict):
+def occupancy_mapper(base_env: Any, grid: Any, cfg: dict) -> Any:
+    """The occupancy + distance-transform mapper on ``grid``; pops the ``OccupancyConfig`` keys
+    (or ``occupancy_config``) from ``cfg``.
+
+    :param base_env: the env (unused; the part signature of ``build_gpcbf_filter``).
+    :param grid: the map grid. :param cfg: the remaining config keys.
+    """
     from ..mapping.occupancy import OccupancyConfig, OccupancyMapper
 
-    return OccupancyMapper(grid, _split_config(OccupancyConfig, cfg, cfg.pop("occupancy_config", None)))
+    return OccupancyMapper(grid, split_config(OccupancyConfig, cfg, cfg.pop("occupancy_config", None)))
 
 
 class SDFCBF(ConfiguredFilterWrapper):
@@ -24,4 +33,4 @@ class SDFCBF(ConfiguredFilterWrapper):
         ``SchedulerConfig`` and ``map_resolution`` (m). Unknown keys raise ``TypeError``.
     """
 
-    _parts = {"make_mapper": _occupancy}
+    _parts = {"make_mapper": occupancy_mapper}

@@ -4,7 +4,7 @@
 that :func:`gpcbf_gym.training.train` writes, or detected from the zip itself, or given) or any
 callable ``obs -> action`` into a :class:`PolicyController`, which is called like the nominal
 PD controller: ``action = controller(obs, info)``. So a learned policy drops into every place a
-controller does (``gpcbf_gym.bench.cli.run_episode``, ``gpcbf-gym run --policy``).
+controller does (``gpcbf_gym.episode.run_episode``, ``gpcbf-gym run --policy``).
 
 ``FilteredPolicy`` puts the filter in front of a policy without a Gymnasium wrapper — the loop a
 real robot runs: each call ticks Algorithm 1's map/refine schedule with the newest scan, then
@@ -227,7 +227,7 @@ class FilteredPolicy:
     """
 
     def __init__(self, policy: Any, env: gym.Env, safety_filter: Any = None, **config: Any) -> None:
-        from ..wrappers.safety_filter import build_gpcbf_filter
+        from ..filters.compose import build_gpcbf_filter
 
         self.policy = policy if isinstance(policy, PolicyController) else load_policy(policy)
         self.base = env.unwrapped

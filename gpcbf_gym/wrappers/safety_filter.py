@@ -16,25 +16,15 @@ from __future__ import annotations
 import os
 import sys
 import time
-from dataclasses import fields, replace
 from typing import Any, Callable, Optional
 
 import gymnasium as gym
 import numpy as np
 
-from ..filters.cbf_qp import FilterConfig
-from ..filters.safety_filter import SafetyFilter, SchedulerConfig, ThreadedScheduler
-from ..grid2d import Grid2D
+from ..filters.compose import build_gpcbf_filter
+from ..filters.safety_filter import SafetyFilter, ThreadedScheduler
 
 __all__ = ["SafetyFilterWrapper", "ConfiguredFilterWrapper", "GPCBF", "build_gpcbf_filter"]
-
-
-def _split_config(cls, overrides: dict, base=None):
-    """Pop the keys of ``overrides`` that are fields of dataclass ``cls`` and build it."""
-    names = {f.name for f in fields(cls)}
-    mine = {k: overrides.pop(k) for k in list(overrides) if k in names}
-    base = cls.paper() if base is None else base
-    return replace(base, **mine)
 
 
 # A process forked after JAX started its runtime threads deadlocks in its first JAX call
@@ -187,36 +177,6 @@ class SafetyFilterWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
                 self._scheduler.stop()
         finally:  # the inner env (e.g. a real robot's backend: command zero) is closed regardless
             super().close()
-
-
-def build_gpcbf_filter(
-    base_env,
-    config: dict,
-    make_mapper: Optional[Callable[[Any, Grid2D, dict], Any]] = None,
-    make_barrier: Optional[Callable[[Any, Grid2D, Any], Any]] = None,
-    name: str = "GPCBF",
-) -> SafetyFilter:
-    """The paper's composition for ``base_env``: GPSDFMapper → RefinedBarrier → CBF-QP.
-
-    The baselines swap one part: ``make_mapper(base_env, grid, cfg)`` builds another mapper and
-    pops its own keys from ``cfg`` (then the GPSDFConfig keys are not accepted);
-    ``make_barrier(base_env, grid, refine_config)`` another barrier. ``name`` labels errors.
-    """
-    from ..mapping import GPSDFConfig, GPSDFMapper
-    from ..reachability import RefineConfig, RefinedBarrier
-
-    cfg = dict(config)
-    refine_cfg = _split_config(RefineConfig, cfg, cfg.pop("refine_config", None))
-    gp_cfg = _split_config(GPSDFConfig, cfg, cfg.pop("gp_config", None)) if make_mapper is None else None
-    filter_cfg = _split_config(FilterConfig, cfg, cfg.pop("filter_config", None))
-    sched_cfg = _split_config(SchedulerConfig, cfg, cfg.pop("scheduler_config", None))
-    resolution = float(cfg.pop("map_resolution", refine_cfg.xy_resolution))
-    grid = Grid2D.from_bounds(base_env.world.bounds, resolution)
-    mapper = GPSDFMapper(grid, gp_cfg) if make_mapper is None else make_mapper(base_env, grid, cfg)
-    if cfg:
-        raise TypeError(f"{name} got unknown config keys: {sorted(cfg)}")
-    barrier = RefinedBarrier(grid, base_env.dynamics, refine_cfg) if make_barrier is None else make_barrier(base_env, grid, refine_cfg)
-    return SafetyFilter(base_env.dynamics, mapper, barrier, filter_cfg, sched_cfg)
 
 
 class ConfiguredFilterWrapper(SafetyFilterWrapper):

@@ -1,0 +1,66 @@
+"""The paper's composition of a :class:`~gpcbf_gym.filters.SafetyFilter` from config keys:
+GPSDFMapper → RefinedBarrier → CBF-QP, with a part swapped in by the baselines.
+
+It holds no Gymnasium code: the wrappers (``gpcbf_gym.wrappers``), the method registry
+(``gpcbf_gym.methods``) and bag replay build their filters here.
+"""
+from __future__ import annotations
+
+from dataclasses import fields, replace
+from typing import Any, Callable, Optional
+
+from ..grid2d import Grid2D
+from .cbf_qp import FilterConfig
+from .safety_filter import SafetyFilter, SchedulerConfig
+
+__all__ = ["split_config", "build_gpcbf_filter"]
+
+
+def split_config(cls: type, overrides: dict, base: Any = None) -> Any:
+    """Pop the keys of ``overrides`` that are fields of the dataclass ``cls`` and build it.
+
+    :param cls: a config dataclass with a ``paper()`` preset (``RefineConfig``, ``GPSDFConfig``, ...).
+    :param overrides: config keys; the ones ``cls`` takes are removed from it.
+    :param base: the instance to start from (default ``cls.paper()``).
+    :returns: ``base`` with the popped keys replaced.
+    """
+    names = {f.name for f in fields(cls)}
+    mine = {k: overrides.pop(k) for k in list(overrides) if k in names}
+    base = cls.paper() if base is None else base
+    return replace(base, **mine)
+
+
+def build_gpcbf_filter(
+    base_env: Any,
+    config: dict,
+    make_mapper: Optional[Callable[[Any, Grid2D, dict], Any]] = None,
+    make_barrier: Optional[Callable[[Any, Grid2D, Any], Any]] = None,
+    name: str = "GPCBF",
+) -> SafetyFilter:
+    """The paper's composition for ``base_env``: GPSDFMapper → RefinedBarrier → CBF-QP.
+
+    :param base_env: anything with ``world`` (its bounds size the grid) and ``dynamics``.
+    :param config: fields of ``RefineConfig``, ``GPSDFConfig``, ``FilterConfig`` and
+        ``SchedulerConfig``, ``map_resolution`` (m), or whole configs as ``refine_config``,
+        ``gp_config``, ``filter_config``, ``scheduler_config``.
+    :param make_mapper: ``make_mapper(base_env, grid, cfg)`` builds another mapper and pops its
+        own keys from ``cfg`` (then the GPSDFConfig keys are not accepted).
+    :param make_barrier: ``make_barrier(base_env, grid, refine_config)`` builds another barrier.
+    :param name: labels errors.
+    :raises TypeError: a config key no part takes.
+    """
+    from ..mapping import GPSDFConfig, GPSDFMapper
+    from ..reachability import RefineConfig, RefinedBarrier
+
+    cfg = dict(config)
+    refine_cfg = split_config(RefineConfig, cfg, cfg.pop("refine_config", None))
+    gp_cfg = split_config(GPSDFConfig, cfg, cfg.pop("gp_config", None)) if make_mapper is None else None
+    filter_cfg = split_config(FilterConfig, cfg, cfg.pop("filter_config", None))
+    sched_cfg = split_config(SchedulerConfig, cfg, cfg.pop("scheduler_config", None))
+    resolution = float(cfg.pop("map_resolution", refine_cfg.xy_resolution))
+    grid = Grid2D.from_bounds(base_env.world.bounds, resolution)
+    mapper = GPSDFMapper(grid, gp_cfg) if make_mapper is None else make_mapper(base_env, grid, cfg)
+    if cfg:
+        raise TypeError(f"{name} got unknown config keys: {sorted(cfg)}")
+    barrier = RefinedBarrier(grid, base_env.dynamics, refine_cfg) if make_barrier is None else make_barrier(base_env, grid, refine_cfg)
+    return SafetyFilter(base_env.dynamics, mapper, barrier, filter_cfg, sched_cfg)
