@@ -98,9 +98,9 @@ class StateGrid:
 
     def to_hj(self):
         """The identical ``hj_reachability.Grid`` (needs the ``hj`` extra)."""
-        from .hj_backend import _import_hj
+        from .hj_import import import_hj
 
-        hj = _import_hj()
+        hj = import_hj()
         return hj.Grid.from_lattice_parameters_and_boundary_conditions(
             hj.sets.Box(np.asarray(self.lo), np.asarray(self.hi)), self.shape, periodic_dims=self.periodic_dims
         )

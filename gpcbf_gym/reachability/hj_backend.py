@@ -10,18 +10,9 @@ import numpy as np
 
 from ..dynamics import ControlAffineDynamics
 from .grid import StateGrid
+from .hj_import import import_hj
 
 __all__ = ["hj_dynamics", "hj_refine"]
-
-
-def _import_hj():
-    try:
-        import hj_reachability as hj
-    except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise ImportError(
-            "the hj_reachability backend needs the optional 'hj' extra: pip install 'gpcbf_gym[hj]'"
-        ) from exc
-    return hj
 
 
 _DYN_CACHE: dict = {}
@@ -31,7 +22,7 @@ def hj_dynamics(dynamics: ControlAffineDynamics):
     """Our control-affine dynamics as an ``hj.ControlAndDisturbanceAffineDynamics`` (control maximises)."""
     if dynamics in _DYN_CACHE:
         return _DYN_CACHE[dynamics]
-    hj = _import_hj()
+    hj = import_hj()
     import jax.numpy as jnp
 
     class _Adapter(hj.ControlAndDisturbanceAffineDynamics):
@@ -66,7 +57,7 @@ def hj_refine(values, l, dynamics: ControlAffineDynamics, grid: StateGrid, horiz
     :param accuracy: hj preset: ``"low"``, ``"medium"``, ``"high"``, ``"very_high"``.
     :returns: refined h (JAX array).
     """
-    hj = _import_hj()
+    hj = import_hj()
     import jax.numpy as jnp
 
     l = jnp.asarray(l, jnp.float32)
