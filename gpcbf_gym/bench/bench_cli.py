@@ -25,13 +25,22 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any, Optional, Sequence
 
+from ..envs.make import make_env
+from ..methods import METHODS, paper_methods
+
 __all__ = ["add_subcommands", "PAPER_METHODS", "ENV_PRESETS", "DEFAULT_MAX_TIME", "parse_config",
            "bench_specs", "ablation_specs", "run_bench", "run_ablation"]
 
-#: The six filter/planner methods of Table I, in the paper's order.
-PAPER_METHODS: tuple[str, ...] = ("oracle", "gpsdf", "sdfcbf", "dstar", "isdf", "gpcbf")
-#: Methods that build a map from LiDAR (and so take ``map_hz``).
-MAPPING_METHODS: frozenset[str] = frozenset({"gpcbf", "gpsdf", "sdfcbf", "isdf", "dstar"})
+
+
+def __getattr__(name: str) -> Any:
+    # which methods are the paper's and which map scans is the registry's (gpcbf_gym.methods)
+    if name == "PAPER_METHODS":
+        return tuple(paper_methods())
+    if name == "MAPPING_METHODS":
+        return frozenset(m.name for m in METHODS.values() if m.maps)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 #: World name → method config for the mapping methods (the paper's measured map rates).
 ENV_PRESETS: dict[str, dict[str, Any]] = {"Warehouse": {"map_hz": 2.0}}
 #: World name → default time budget in simulated seconds (the paper's slowest complete run,
@@ -71,8 +80,6 @@ def parse_config(items: Sequence[str], methods: Sequence[str]) -> dict[str, dict
 
 def _world(env: str, world: Optional[str]):
     """The World an env id (or ``--world``) runs in."""
-    from .cli import make_env
-
     e = make_env(env, world)
     out = e.unwrapped.world
     e.close()
@@ -82,7 +89,7 @@ def _world(env: str, world: Optional[str]):
 def _method_config(method: str, world: str, config: dict[str, dict[str, Any]], preset: bool,
                    map_resolution: Optional[float]) -> dict[str, Any]:
     cfg: dict[str, Any] = {}
-    if preset and method in MAPPING_METHODS:
+    if preset and method in METHODS and METHODS[method].maps:
         cfg.update(ENV_PRESETS.get(world, {}))
     if map_resolution is not None:  # "none" too: it sets its Oracle reference's grid
         cfg["map_resolution"] = map_resolution
@@ -92,10 +99,9 @@ def _method_config(method: str, world: str, config: dict[str, dict[str, Any]], p
 
 def bench_specs(args: argparse.Namespace) -> list:
     """The EpisodeSpecs of a ``bench`` invocation (methods × envs × seeds)."""
-    from .cli import METHODS
     from .runner import EpisodeSpec
 
-    methods, factories = _split_factories(args.methods or [m for m in PAPER_METHODS if m in METHODS] or ["gpcbf"])
+    methods, factories = _split_factories(args.methods or paper_methods() or ["gpcbf"])
     unknown = [m for m in methods if m not in METHODS and m not in factories]
     if unknown:
         raise SystemExit(f"unknown --methods {', '.join(unknown)}; available: {', '.join(sorted(METHODS))}")
@@ -132,7 +138,6 @@ def _split_factories(items: Sequence[str]) -> tuple[list[str], dict[str, str]]:
 
 def ablation_specs(args: argparse.Namespace) -> list:
     """The EpisodeSpecs of an ``ablation`` invocation (range × noise cells × seeds)."""
-    from .cli import METHODS
     from .runner import EpisodeSpec
 
     if args.method not in METHODS:
@@ -269,11 +274,11 @@ def run_ablation(args: argparse.Namespace, argv: Optional[Sequence[str]] = None)
 
 
 def _common(p: argparse.ArgumentParser, out: str) -> None:
-    p.add_argument("--seeds", type=int, nargs="+", default=[0], help="reset seeds (default: 0)")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0], help="reset seeds")
     p.add_argument("--world", default=None, help="a world name or file instead of the env's own (uses Nav-v0)")
     p.add_argument("--goals", type=int, default=None, help="keep only the first N goals of the world")
     p.add_argument("--max-time", type=float, default=None,
-                   help="time budget per episode, simulated s (default: SimpleNav 400, Warehouse 3000)")
+                   help="time budget per episode, simulated s (None: SimpleNav 400, Warehouse 3000, else 600)")
     p.add_argument("--stall-time", type=float, default=120.0,
                    help="end an episode when the robot stays within 0.5 m for this long without a goal (0: never)")
     p.add_argument("--config", action="append", default=[], metavar="[METHOD.]KEY=VALUE",
@@ -281,16 +286,16 @@ def _common(p: argparse.ArgumentParser, out: str) -> None:
     p.add_argument("--preset", choices=("paper", "none"), default="paper",
                    help="per-env method settings of the paper (Warehouse: map_hz=2); 'none' for the factory defaults")
     p.add_argument("--map-resolution", type=float, default=None, help="map/value grid spacing in m for every method")
-    p.add_argument("--lidar-beams", type=int, default=360)
+    p.add_argument("--lidar-beams", type=int, default=360, help="LiDAR beams per scan")
     p.add_argument("--snapshot-goals", type=int, nargs="+", default=[1, 2, 3, -1],
                    help="goal counts after which the safe set is stored for Fig. 2 (-1: all goals)")
     p.add_argument("--fraction-dt", type=float, default=2.0, help="sim seconds between certified-fraction samples")
     p.add_argument("--no-reference", action="store_true", help="skip the Oracle reference (no h*, no coverage)")
-    p.add_argument("--workers", type=int, default=2, help="local worker processes (default 2; 1 = in-process)")
+    p.add_argument("--workers", type=int, default=2, help="local worker processes (1: in-process)")
     p.add_argument("--ray", default=None, metavar="ADDRESS",
                    help="send the runs to Ray: 'local' starts a private instance (num_cpus=--workers), else ray.init(address=ADDRESS)")
-    p.add_argument("--out", default=out, help=f"output directory (default {out})")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--out", default=out, help="output directory")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -310,23 +315,43 @@ def _cmd_ablation(args: argparse.Namespace) -> int:
     return 1 if any("error" in r for r in res["records"]) else 0
 
 
+_BENCH_EPILOG = """\
+examples:
+  gpcbf-gym bench --envs SimpleNav --seeds 0 --map-resolution 0.2
+  gpcbf-gym bench --methods gpcbf oracle --envs SimpleNav Warehouse --seeds 0 1 2 --workers 4
+  gpcbf-gym bench --methods mine=my_pkg.methods:make_mine --config mine.gain=2 --envs SimpleNav
+"""
+
+_ABLATION_EPILOG = """\
+examples:
+  gpcbf-gym ablation --seeds 0
+  gpcbf-gym ablation --env SimpleNav --ranges 8 30 --noises 0.01 0.05 --map-resolution 0.2
+"""
+
+
 def add_subcommands(subparsers) -> None:
     """Add ``bench`` and ``ablation`` to the ``gpcbf-gym`` parser."""
-    bench = subparsers.add_parser("bench", help="Table I: methods × envs × seeds → results.json, table.md, Figs. 2–3")
+    bench = subparsers.add_parser("bench", help="Table I: methods × envs × seeds → results.json, table.md, Figs. 2–3",
+                                  description="The paper's Table I: methods × envs × seeds on a process pool or Ray; "
+                                              "writes results.json, table.md (with the paper's numbers) and Figs. 2–3.",
+                                  epilog=_BENCH_EPILOG)
     bench.add_argument("--methods", nargs="+", default=None,
-                       help=f"methods (default: those of {', '.join(PAPER_METHODS)} that are registered);"
+                       help=f"methods (None: the registered methods with a row in the paper's Table I: {', '.join(paper_methods())});"
                             " NAME=module:attr benchmarks any factory(env, **config) under NAME")
     bench.add_argument("--envs", nargs="+", default=["SimpleNav", "Warehouse"], help="env ids or short names (with --world: the first one only)")
-    bench.add_argument("--lidar-range", type=float, default=None, help="LiDAR range, m (env default 30)")
-    bench.add_argument("--lidar-noise", type=float, default=None, help="LiDAR noise σ, m (env default 0.05)")
-    bench.add_argument("--safe-set-method", default="gpcbf", help="whose safe set Fig. 2 draws (default gpcbf)")
-    bench.add_argument("--no-plots", action="store_true")
+    bench.add_argument("--lidar-range", type=float, default=None, help="LiDAR range, m (None: the env's, 30)")
+    bench.add_argument("--lidar-noise", type=float, default=None, help="LiDAR noise σ, m (None: the env's, 0.05)")
+    bench.add_argument("--safe-set-method", default="gpcbf", help="whose safe set Fig. 2 draws")
+    bench.add_argument("--no-plots", action="store_true", help="skip Figs. 2-3")
     _common(bench, "bench_out")
     bench.set_defaults(func=_cmd_bench)
 
-    abl = subparsers.add_parser("ablation", help="Table II: one method over a LiDAR range × noise σ grid")
-    abl.add_argument("--method", default="gpcbf", help="the method (default gpcbf)")
-    abl.add_argument("--env", default="Warehouse", help="env id or short name (default Warehouse)")
+    abl = subparsers.add_parser("ablation", help="Table II: one method over a LiDAR range × noise σ grid",
+                                description="The paper's Table II: one method on one env over a LiDAR range × noise σ "
+                                            "grid (default: the paper's five cells); writes results.json and table2.md.",
+                                epilog=_ABLATION_EPILOG)
+    abl.add_argument("--method", default="gpcbf", help="the method")
+    abl.add_argument("--env", default="Warehouse", help="env id or short name")
     abl.add_argument("--ranges", type=float, nargs="+", default=None, help="LiDAR ranges, m (with --noises: full grid)")
     abl.add_argument("--noises", type=float, nargs="+", default=None, help="noise σ values, m")
     _common(abl, "ablation_out")
@@ -334,4 +359,4 @@ def add_subcommands(subparsers) -> None:
     # Table II uses the Warehouse's first 7 goals
     for action in abl._actions:
         if action.dest == "goals":
-            action.help = "keep only the first N goals (default 7, as in Table II, where the world has 7 or more; else all)"
+            action.help = "keep only the first N goals (None: 7, as in Table II, where the world has 7 or more; else all)"

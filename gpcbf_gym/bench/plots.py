@@ -16,20 +16,16 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from .runner import decode_mask
+from ..certified import certified_xy, certified_xy_mask
+from ..methods import METHODS, method_label
+from .runner import decode_mask, find_barrier
 
-__all__ = ["fig2_trajectories", "fig3_safety", "VideoRecorder", "world_of"]
-
-_COLORS = {
-    "oracle": "#000000", "gpcbf": "#d62728", "gpsdf": "#1f77b4", "sdfcbf": "#ff7f0e",
-    "dstar": "#9467bd", "isdf": "#2ca02c", "none": "#7f7f7f",
-}
+__all__ = ["fig2_trajectories", "fig3_safety", "VideoRecorder", "world_of", "draw_mask", "save_trajectory_plot"]
 
 
-def _label(method: str) -> str:
-    from .tables import METHOD_LABELS
-
-    return METHOD_LABELS.get(method, method)
+def _color(method: str) -> Optional[str]:
+    entry = METHODS.get(method)
+    return None if entry is None else entry.color
 
 
 def world_of(record: dict[str, Any]):
@@ -71,7 +67,12 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
-def _draw_mask(ax, mask: np.ndarray, extent: Sequence[float]) -> None:
+def draw_mask(ax: Any, mask: np.ndarray, extent: Sequence[float]) -> None:
+    """Draw a certified (px, py) mask (green, outlined) on a matplotlib axes.
+
+    :param ax: the axes. :param mask: boolean (nx, ny) on nodal points.
+    :param extent: ``[xmin, xmax, ymin, ymax]`` of the nodes.
+    """
     xs = np.linspace(extent[0], extent[1], mask.shape[0])
     ys = np.linspace(extent[2], extent[3], mask.shape[1])
     m = mask.T.astype(float)
@@ -118,15 +119,15 @@ def fig2_trajectories(records: Sequence[dict[str, Any]], path: Path, safe_set_me
         if snap is None and safe_rec is not None and g >= safe_rec["goals_reached"]:
             snap = safe_rec["snapshots"][-1]  # it never got there: its final safe set
         if snap is not None and snap.get("mask"):
-            _draw_mask(ax, decode_mask(snap["mask"]), snap["extent"])
+            draw_mask(ax, decode_mask(snap["mask"]), snap["extent"])
         for m, r in first.items():
             times = r.get("goal_times_s", [])
             t_end = times[g - 1] if 0 < g <= len(times) else None
             x, y = _until(r, t_end)
-            ax.plot(x, y, "-", lw=1.1, color=_COLORS.get(m, None), label=_label(m), zorder=3)
+            ax.plot(x, y, "-", lw=1.1, color=_color(m), label=method_label(m), zorder=3)
             if len(x) and r["collisions"] and t_end is None:
-                ax.plot(x[-1], y[-1], "x", color=_COLORS.get(m, "k"), ms=7, mew=2, zorder=4)
-        t_safe = f", {_label(safe_rec['method'])} safe set at t = {snap['t']:.0f} s" if snap is not None and safe_rec else ""
+                ax.plot(x[-1], y[-1], "x", color=_color(m) or "k", ms=7, mew=2, zorder=4)
+        t_safe = f", {method_label(safe_rec['method'])} safe set at t = {snap['t']:.0f} s" if snap is not None and safe_rec else ""
         ax.set_title(f"after goal {g}{t_safe}", fontsize=8)
         ax.tick_params(labelsize=7)
     handles, labels = fig.axes[0].get_legend_handles_labels()
@@ -152,11 +153,11 @@ def fig3_safety(records: Sequence[dict[str, Any]], path: Path) -> Path:
         t = np.asarray(s["t"], float)
         ht = np.array([np.nan if v is None else v for v in s["h_true"]], float)
         if np.isfinite(ht).any():
-            top.plot(t, ht, lw=1.0, color=_COLORS.get(m), label=_label(m))
+            top.plot(t, ht, lw=1.0, color=_color(m), label=method_label(m))
         c = r["certified"]
         cov = np.array([np.nan if v is None else v for v in c["coverage"]], float)
         if np.isfinite(cov).any():
-            bottom.plot(np.asarray(c["t"], float), cov, lw=1.2, color=_COLORS.get(m), label=_label(m))
+            bottom.plot(np.asarray(c["t"], float), cov, lw=1.2, color=_color(m), label=method_label(m))
     top.axhline(0.0, color="k", lw=0.8, ls="--")
     top.set_ylabel("h*(x) [m]")
     top.set_title(f"{records[0]['world']}: ground-truth safety value along the trajectory"
@@ -215,8 +216,6 @@ class VideoRecorder:
 
     def _draw(self, wrapped, info: dict) -> np.ndarray:
         from ..envs.rendering import draw_robot, draw_world
-        from .runner import certified_xy_mask, find_barrier
-
         world = wrapped.unwrapped.world
         if self._fig is None:
             w, h = world.size
@@ -228,7 +227,7 @@ class VideoRecorder:
         barrier = find_barrier(wrapped)
         got = certified_xy_mask(barrier) if barrier is not None else None
         if got is not None:
-            _draw_mask(ax, *got)
+            draw_mask(ax, *got)
         xy = np.asarray(self._path_xy)
         ax.plot(xy[:, 0], xy[:, 1], "-", color="#1f5fbf", lw=1.0, zorder=3)
         scan = info.get("scan")
@@ -263,3 +262,37 @@ class VideoRecorder:
                 for f in self.frames:
                     w.append_data(f)
         return self.path
+
+
+def save_trajectory_plot(world: Any, traj: np.ndarray, record: dict[str, Any], path: Path, barrier: Any = None) -> Path:
+    """Map, goals and the driven path (coloured by speed) as a PNG; with ``barrier``, the
+    certified safe set (green) under it.
+
+    :param world: the World. :param traj: states (T, 4). :param record: the episode record
+        (``world``, ``method``, ``seed``, ``goals_reached``, ``goals_total``, ``collisions``,
+        ``min_clearance_m``; ``interventions`` if any). :param path: the PNG.
+    :param barrier: the filter's barrier (its final certified set is drawn).
+    """
+    from ..envs.rendering import draw_robot, draw_world
+
+    w, h = world.size
+    fig = _figure(6.0, max(3.0, 6.0 * h / w))
+    fig.set_dpi(120)
+    ax = fig.add_subplot(1, 1, 1)
+    draw_world(ax, world, goals_reached=record["goals_reached"], goal_index=min(record["goals_reached"], len(world.goals) - 1))
+    safe = certified_xy(barrier) if barrier is not None else None
+    if safe is not None:
+        xs, ys, mask = safe
+        draw_mask(ax, mask, [xs[0], xs[-1], ys[0], ys[-1]])
+    sc = ax.scatter(traj[:, 0], traj[:, 1], c=traj[:, 3], s=2, cmap="viridis", vmin=0.0, vmax=1.0, zorder=3)
+    fig.colorbar(sc, ax=ax, label="v [m/s]", shrink=0.8)
+    draw_robot(ax, traj[-1])
+    ax.set_title(
+        f"{record['world']} · {record['method']} · seed {record['seed']}: goals {record['goals_reached']}/{record['goals_total']},"
+        f" collisions {record['collisions']}, min clearance {record['min_clearance_m']:.2f} m"
+        + (f", interventions {record['interventions']}" if record.get("interventions") else "")
+        + ("\ngreen: certified safe set (h ≥ 0 for some heading at v = v_min)" if safe is not None else ""),
+        fontsize=8,
+    )
+    fig.tight_layout()
+    return _save(fig, path)

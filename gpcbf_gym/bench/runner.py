@@ -40,6 +40,11 @@ from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
 
+from ..certified import certified_on_grid, certified_xy_mask
+from ..envs.make import make_env
+from ..episode import Recorder, run_loop
+from ..methods import get_method
+
 __all__ = [
     "EpisodeSpec",
     "OracleReference",
@@ -47,6 +52,10 @@ __all__ = [
     "find_barrier",
     "run_spec",
     "run_wrapped",
+    "SafetyRecorder",
+    "make_spec_env",
+    "build_method",
+    "compare_records",
     "encode_mask",
     "decode_mask",
     "DETERMINISTIC_KEYS",
@@ -65,7 +74,7 @@ DETERMINISTIC_KEYS: tuple[str, ...] = (
 class EpisodeSpec:
     """One episode to run; picklable, so it travels to process-pool and Ray workers.
 
-    :param method: a key of ``gpcbf_gym.bench.cli.METHODS``.
+    :param method: a name in ``gpcbf_gym.methods.METHODS``.
     :param env: registered env id or short name (``SimpleNav``, ``Warehouse``, ...).
     :param seed: reset seed (drives the LiDAR noise).
     :param world: a built-in world name or world file; selects ``Nav-v0`` with that world.
@@ -84,7 +93,7 @@ class EpisodeSpec:
     :param reference: compute the Oracle reference (h*, S*); off, ``h_true``/``coverage`` are None.
     :param label: free-form tag copied into the record (e.g. the ablation cell).
     :param factory: ``"module:attr"`` of the method factory, imported in the worker; for methods
-        not in ``METHODS`` (a spawned or Ray worker sees only what its imports register).
+        not registered (a spawned or Ray worker sees only what its imports register).
     """
 
     method: str
@@ -228,38 +237,6 @@ def find_barrier(env) -> Any:
     return None
 
 
-def _certified_mask_4d(barrier, shape: tuple[int, ...], v_coords: np.ndarray, v_min: float) -> Optional[np.ndarray]:
-    """The method's certified set {h ≥ 0} on the reference grid, or None if not comparable.
-
-    A barrier with 2-D values (h = ℓ_sdf(px, py), the GP-SDF baseline) certifies
-    {ℓ_sdf ≥ 0 and v ≥ v_min}: that is its ℓ(x) on the 4-D grid.
-    """
-    try:
-        vals = np.asarray(barrier.values)
-    except (AttributeError, RuntimeError):
-        return None
-    if vals.shape == shape:
-        return vals >= 0.0
-    if vals.shape == shape[:2]:
-        return np.broadcast_to((vals >= 0.0)[:, :, None, None] & (v_coords >= v_min)[None, None, None, :], shape)
-    return None
-
-
-def certified_xy_mask(barrier) -> Optional[tuple[np.ndarray, list[float]]]:
-    """(px, py) nodes certified at some heading at the slowest grid speed ≥ v_min (Fig. 2), and
-    the grid's extent ``[xmin, xmax, ymin, ymax]`` (nodal)."""
-    from .cli import certified_xy
-
-    try:
-        got = certified_xy(barrier)
-    except (RuntimeError, ValueError):
-        return None
-    if got is None:
-        return None
-    xs, ys, mask = got
-    return mask, [float(xs[0]), float(xs[-1]), float(ys[0]), float(ys[-1])]
-
-
 def encode_mask(mask: np.ndarray) -> dict[str, Any]:
     """A boolean array as JSON: ``{"shape": [...], "bits": base64(packbits)}``."""
     mask = np.asarray(mask, dtype=bool)
@@ -294,13 +271,153 @@ def _reference_grid(base, barrier, method_config: dict):
 
 
 # --- the episode loop ----------------------------------------------------------------------------
+class SafetyRecorder(Recorder):
+    """What ``bench`` records beyond the episode record: the safety series, the certified
+    share of the Oracle's safe set over time and the certified-set snapshots (Figs. 2–3).
+
+    The Oracle reference is computed (or loaded) when the recorder is made, before the episode.
+
+    :param wrapped: the env as the method wrapped it.
+    :param spec: the episode (its ``sample_dt``, ``fraction_dt``, ``snapshot_goals``, ``reference``).
+    """
+
+    def __init__(self, wrapped: Any, spec: EpisodeSpec) -> None:
+        base = wrapped.unwrapped
+        dt = float(base.dt)
+        self.spec = spec
+        self.barrier = find_barrier(wrapped)
+        self.reference: Optional[OracleReference] = None
+        self.ref_shape: Optional[tuple[int, ...]] = None
+        self.v_coords: Optional[np.ndarray] = None
+        self.v_min = 0.1
+        if spec.reference:
+            grid2d, rcfg = _reference_grid(base, self.barrier, spec.method_config)
+            self.reference = oracle_reference(base.world, grid2d, base.dynamics, rcfg)
+            self.ref_shape = tuple(self.reference.barrier.grid.shape)
+            self.v_coords = np.asarray(self.reference.barrier.grid.coordinate_vectors[3])
+            self.v_min = float(rcfg.v_min)
+        self.sample_every = max(1, int(round(spec.sample_dt / dt)))
+        self.fraction_every = max(1, int(round(spec.fraction_dt / dt)))
+        self.series: dict[str, list] = {k: [] for k in ("t", "x", "y", "theta", "v", "h", "h_true", "clearance")}
+        self.certified: dict[str, list] = {k: [] for k in ("t", "safe_fraction", "coverage", "unsound")}
+        self.snapshots: list[dict[str, Any]] = []
+        self.min_h = self.min_h_true = np.inf
+        # h ≤ v − v_min < 0 while the robot accelerates from rest (the deadlock-mitigation term of
+        # ℓ), so the safety value that matters is the one after it first reaches v_min
+        self.min_h_true_moving = np.inf
+        self.moving = False
+        self._bins = [np.inf, np.inf, np.inf]  # per sample interval: min h, min h*, min clearance
+        self._goals = 0
+        self._snap_at: set[int] = set()
+
+    @staticmethod
+    def _h(info: dict) -> Optional[float]:
+        sf = info.get("safety_filter")
+        return None if sf is None or sf.get("h") is None else float(sf["h"])
+
+    def _sample(self, t: float, state: np.ndarray) -> None:
+        s, (bin_h, bin_ht, bin_c) = self.series, self._bins
+        s["t"].append(_r(t, 3))
+        s["x"].append(_r(state[0]))
+        s["y"].append(_r(state[1]))
+        s["theta"].append(_r(state[2]))
+        s["v"].append(_r(state[3]))
+        s["h"].append(_r(bin_h) if np.isfinite(bin_h) else None)
+        s["h_true"].append(_r(bin_ht) if np.isfinite(bin_ht) else None)
+        s["clearance"].append(_r(bin_c))
+        self._bins = [np.inf, np.inf, np.inf]
+
+    def _measure_fraction(self, t: float) -> None:
+        frac = cov = uns = None
+        barrier, reference = self.barrier, self.reference
+        if barrier is not None:
+            try:
+                frac = float(barrier.safe_fraction())
+            except (AttributeError, RuntimeError):
+                frac = None
+        if reference is not None and barrier is not None and reference.n_safe > 0:
+            mask = certified_on_grid(barrier, self.ref_shape, self.v_coords, self.v_min)
+            if mask is not None:
+                inter = int(np.count_nonzero(mask & reference.safe))
+                cov = inter / reference.n_safe
+                uns = (int(np.count_nonzero(mask)) - inter) / reference.n_safe
+        c = self.certified
+        c["t"].append(_r(t, 3))
+        c["safe_fraction"].append(_r(frac, 6))
+        c["coverage"].append(_r(cov, 6))
+        c["unsound"].append(_r(uns, 6))
+
+    def _snapshot(self, goals: int, t: float, step: int) -> None:
+        got = certified_xy_mask(self.barrier) if self.barrier is not None else None
+        self.snapshots.append({"goals_reached": goals, "t": _r(t, 3), "step": step,
+                               "mask": None if got is None else encode_mask(got[0]),
+                               "extent": None if got is None else got[1]})
+
+    def reset(self, wrapped: Any, info: dict) -> None:
+        n_goals = int(info["goals_total"])
+        self._snap_at = {n_goals if g == -1 else int(g) for g in self.spec.snapshot_goals if (g == -1 or 1 <= g <= n_goals)}
+        self._goals = int(info["goals_reached"])
+        state = np.asarray(info["state"], dtype=float)
+        h0 = self._h(info)
+        if h0 is not None:
+            self.min_h = self._bins[0] = h0
+        if self.reference is not None:
+            self.min_h_true = self._bins[1] = self.reference.value(state)
+        self._bins[2] = float(info["clearance"])
+        self._sample(0.0, state)
+        self._measure_fraction(0.0)
+
+    def step(self, wrapped: Any, info: dict, step: int, ended: bool) -> None:
+        state = np.asarray(info["state"], dtype=float)
+        t = float(info["sim_time"])
+        self._bins[2] = min(self._bins[2], float(info["clearance"]))
+        h = self._h(info)
+        if h is not None:
+            self.min_h = min(self.min_h, h)
+            self._bins[0] = min(self._bins[0], h)
+        if self.reference is not None:
+            ht = self.reference.value(state)
+            self.min_h_true = min(self.min_h_true, ht)
+            self._bins[1] = min(self._bins[1], ht)
+            self.moving = self.moving or state[3] >= self.v_min
+            if self.moving:
+                self.min_h_true_moving = min(self.min_h_true_moving, ht)
+        goals = int(info["goals_reached"])
+        if goals > self._goals and goals in self._snap_at:
+            self._snapshot(goals, t, step)
+        self._goals = goals
+        if step % self.sample_every == 0 or ended:
+            self._sample(t, state)
+        if step % self.fraction_every == 0 or ended:
+            self._measure_fraction(t)
+
+    def fields(self, wrapped: Any, info: dict, step: int) -> dict[str, Any]:
+        if not self.snapshots or self.snapshots[-1]["step"] != step:
+            self._snapshot(int(info["goals_reached"]), float(info["sim_time"]), step)
+        ref = self.reference
+        return {
+            "min_h": None if not np.isfinite(self.min_h) else float(self.min_h),
+            "min_h_true": None if not np.isfinite(self.min_h_true) else float(self.min_h_true),
+            "min_h_true_moving": None if not np.isfinite(self.min_h_true_moving) else float(self.min_h_true_moving),
+            "oracle_reference": None if ref is None else {
+                "grid_shape": list(self.ref_shape), "safe_fraction": ref.n_safe / ref.safe.size,
+                "converged": ref.converged, "build_time_s": ref.build_time_s},
+            "series": self.series,
+            "certified": self.certified,
+            "snapshots": self.snapshots,
+            "spec": self.spec.as_dict(),
+            "label": self.spec.label,
+        }
+
+
 def run_wrapped(
-    wrapped,
+    wrapped: Any,
     spec: EpisodeSpec,
     progress: bool = False,
     on_step: Optional[Callable[[Any, dict, int], None]] = None,
 ) -> tuple[dict[str, Any], np.ndarray]:
-    """Run one episode of an already-wrapped env with the PD controller.
+    """Run one episode of an already-wrapped env with the PD controller
+    (:func:`gpcbf_gym.episode.run_loop` with a :class:`SafetyRecorder`).
 
     :param wrapped: the env as returned by the method factory.
     :param spec: what to record and for how long (``spec.method``/``seed`` label the record).
@@ -309,206 +426,15 @@ def run_wrapped(
         to grab video frames.
     :returns: the record and the full 40 Hz state trajectory, shape (T + 1, 4).
     """
-    from tqdm import tqdm
-
-    from ..baselines import PDController
-
-    base = wrapped.unwrapped
-    dt = float(base.dt)
-    steps = int(round(spec.max_time / dt))
-    controller = PDController(wrapped)
-    barrier = find_barrier(wrapped)
-    reference = None
-    ref_shape = v_coords = None
-    v_min = 0.1
-    if spec.reference:
-        grid2d, rcfg = _reference_grid(base, barrier, spec.method_config)
-        reference = oracle_reference(base.world, grid2d, base.dynamics, rcfg)
-        ref_shape = tuple(reference.barrier.grid.shape)
-        v_coords = np.asarray(reference.barrier.grid.coordinate_vectors[3])
-        v_min = float(rcfg.v_min)
-
-    wall0 = time.perf_counter()
-    obs, info = wrapped.reset(seed=spec.seed)
-    init_s = float(info.get("safety_filter", {}).get("init_time_s", 0.0))
-    n_goals = int(info["goals_total"])
-    snap_at = {n_goals if g == -1 else int(g) for g in spec.snapshot_goals if (g == -1 or 1 <= g <= n_goals)}
-
-    states = [np.asarray(info["state"], dtype=float)]
-    min_clear = float(info["clearance"])
-    collisions = int(info["collision"])
-    interventions = fallbacks = 0
-    goal_times: list[float] = []
-    series: dict[str, list] = {k: [] for k in ("t", "x", "y", "theta", "v", "h", "h_true", "clearance")}
-    certified: dict[str, list] = {k: [] for k in ("t", "safe_fraction", "coverage", "unsound")}
-    snapshots: list[dict[str, Any]] = []
-    min_h = min_h_true = np.inf
-    # h ≤ v − v_min < 0 while the robot accelerates from rest (the deadlock-mitigation term of
-    # ℓ), so the safety value that matters is the one after it first reaches v_min
-    min_h_true_moving = np.inf
-    moving = False
-    bin_h = bin_ht = bin_c = np.inf
-    sample_every = max(1, int(round(spec.sample_dt / dt)))
-    fraction_every = max(1, int(round(spec.fraction_dt / dt)))
-    stall_steps = None if spec.stall_time is None else max(1, int(round(spec.stall_time / dt)))
-
-    def h_of(info_: dict) -> Optional[float]:
-        sf = info_.get("safety_filter")
-        return None if sf is None or sf.get("h") is None else float(sf["h"])
-
-    def sample(t: float, state: np.ndarray) -> None:
-        series["t"].append(_r(t, 3))
-        series["x"].append(_r(state[0]))
-        series["y"].append(_r(state[1]))
-        series["theta"].append(_r(state[2]))
-        series["v"].append(_r(state[3]))
-        series["h"].append(_r(bin_h) if np.isfinite(bin_h) else None)
-        series["h_true"].append(_r(bin_ht) if np.isfinite(bin_ht) else None)
-        series["clearance"].append(_r(bin_c))
-
-    def measure_fraction(t: float) -> None:
-        frac = cov = uns = None
-        if barrier is not None:
-            try:
-                frac = float(barrier.safe_fraction())
-            except (AttributeError, RuntimeError):
-                frac = None
-        if reference is not None and barrier is not None and reference.n_safe > 0:
-            mask = _certified_mask_4d(barrier, ref_shape, v_coords, v_min)
-            if mask is not None:
-                inter = int(np.count_nonzero(mask & reference.safe))
-                cov = inter / reference.n_safe
-                uns = (int(np.count_nonzero(mask)) - inter) / reference.n_safe
-        certified["t"].append(_r(t, 3))
-        certified["safe_fraction"].append(_r(frac, 6))
-        certified["coverage"].append(_r(cov, 6))
-        certified["unsound"].append(_r(uns, 6))
-
-    def snapshot(goals: int, t: float, step: int) -> None:
-        got = certified_xy_mask(barrier) if barrier is not None else None
-        snapshots.append({"goals_reached": goals, "t": _r(t, 3), "step": step,
-                          "mask": None if got is None else encode_mask(got[0]),
-                          "extent": None if got is None else got[1]})
-
-    h0 = h_of(info)
-    if h0 is not None:
-        min_h = bin_h = h0
-    if reference is not None:
-        min_h_true = bin_ht = reference.value(states[0])
-    bin_c = min_clear
-    sample(0.0, states[0])
-    measure_fraction(0.0)
-    if on_step is not None:
-        on_step(wrapped, info, 0)
-
-    termination = "time_budget"
-    bar = tqdm(total=steps, desc=f"{spec.method} on {base.world.name} seed {spec.seed}", unit="step",
-               disable=not progress, leave=False)
-    step = 0
-    bin_h = bin_ht = bin_c = np.inf
-    for step in range(1, steps + 1):
-        prev_goals = int(info["goals_reached"])
-        obs, _, terminated, truncated, info = wrapped.step(controller(obs, info))
-        bar.update(1)
-        state = np.asarray(info["state"], dtype=float)
-        states.append(state)
-        t = float(info["sim_time"])
-        c = float(info["clearance"])
-        min_clear = min(min_clear, c)
-        bin_c = min(bin_c, c)
-        collisions += int(info["collision"])
-        h = h_of(info)
-        if h is not None:
-            min_h = min(min_h, h)
-            bin_h = min(bin_h, h)
-        if reference is not None:
-            ht = reference.value(state)
-            min_h_true = min(min_h_true, ht)
-            bin_ht = min(bin_ht, ht)
-            moving = moving or state[3] >= v_min
-            if moving:
-                min_h_true_moving = min(min_h_true_moving, ht)
-        sf = info.get("safety_filter")
-        if sf is not None:
-            interventions += int(bool(sf.get("intervened", False)))
-            fallbacks += int(bool(sf.get("fallback", False)))
-        goals = int(info["goals_reached"])
-        for _ in range(goals - prev_goals):
-            goal_times.append(_r(t, 3))
-        if goals > prev_goals and goals in snap_at:
-            snapshot(goals, t, step)
-        done_goals = goals == n_goals
-        if done_goals:
-            termination = "all_goals"
-        elif terminated:
-            termination = "collision" if info["collision"] else "terminated"
-        elif truncated:
-            termination = "truncated"
-        elif (stall_steps is not None and step >= stall_steps and step % sample_every == 0
-              and (not goal_times or goal_times[-1] <= t - spec.stall_time)):
-            # no goal within the stall window and the robot stayed within stall_distance of
-            # where the window began: a deadlock, not slow progress
-            window = np.asarray(states[-1 - stall_steps:])[:, :2]
-            if np.max(np.linalg.norm(window - window[0], axis=1)) < spec.stall_distance:
-                termination = "stalled"
-        ended = termination != "time_budget" or step == steps
-        if step % sample_every == 0 or ended:
-            sample(t, state)
-            bin_h = bin_ht = bin_c = np.inf
-        if step % fraction_every == 0 or ended:
-            measure_fraction(t)
-        if on_step is not None:
-            on_step(wrapped, info, step)
-        if termination != "time_budget":
-            break
-    bar.close()
-    wall = time.perf_counter() - wall0
-    traj = np.asarray(states)
-    t_end = float(info["sim_time"])
-    if not snapshots or snapshots[-1]["step"] != step:
-        snapshot(int(info["goals_reached"]), t_end, step)
-    record: dict[str, Any] = {
-        "env": base.spec.id if base.spec is not None else (wrapped.spec.id if wrapped.spec is not None else base.world.name),
-        "world": base.world.name,
-        "method": spec.method,
-        "seed": int(spec.seed),
-        "goals_reached": int(info["goals_reached"]),
-        "goals_total": n_goals,
-        "completion_time_s": t_end if termination == "all_goals" else None,
-        "distance_m": float(np.sum(np.linalg.norm(np.diff(traj[:, :2], axis=0), axis=1))),
-        "collisions": collisions,
-        "min_clearance_m": min_clear,
-        "sim_time_s": t_end,
-        "wall_time_s": wall,
-        "interventions": interventions,
-        "fallbacks": fallbacks,
-        "init_time_s": init_s,
-        "termination": termination,
-        "goal_times_s": goal_times,
-        "min_h": None if not np.isfinite(min_h) else float(min_h),
-        "min_h_true": None if not np.isfinite(min_h_true) else float(min_h_true),
-        "min_h_true_moving": None if not np.isfinite(min_h_true_moving) else float(min_h_true_moving),
-        "oracle_reference": None if reference is None else {
-            "grid_shape": list(ref_shape), "safe_fraction": reference.n_safe / reference.safe.size,
-            "converged": reference.converged, "build_time_s": reference.build_time_s},
-        "series": series,
-        "certified": certified,
-        "snapshots": snapshots,
-        "spec": spec.as_dict(),
-        "label": spec.label,
-    }
-    sf = info.get("safety_filter")
-    if sf is not None:
-        for k in ("map_updates", "refine_updates", "map_time_s", "refine_time_s"):
-            if k in sf:
-                record[k] = float(sf[k]) if k.endswith("_s") else int(sf[k])
-    return record, traj
+    recorder = SafetyRecorder(wrapped, spec)
+    return run_loop(wrapped, method=spec.method, seed=spec.seed, max_time=spec.max_time, recorders=[recorder],
+                    on_step=on_step, stall_time=spec.stall_time, stall_distance=spec.stall_distance,
+                    stall_check_dt=spec.sample_dt, progress=progress,
+                    desc=f"{spec.method} on {wrapped.unwrapped.world.name} seed {spec.seed}")
 
 
 def make_spec_env(spec: EpisodeSpec, render_mode: Optional[str] = None):
     """The base env of ``spec`` (its world cut to ``n_goals`` when set)."""
-    from .cli import make_env
-
     kwargs = dict(spec.env_kwargs)
     if render_mode is not None:
         kwargs["render_mode"] = render_mode
@@ -530,10 +456,12 @@ def make_spec_env(spec: EpisodeSpec, render_mode: Optional[str] = None):
 
 
 def build_method(spec: EpisodeSpec, env):
-    """``METHODS[spec.method](env, **spec.method_config)`` (or the ``spec.factory`` import path)
-    with a clear error for unknown names."""
-    from .cli import METHODS
+    """The registered method ``spec.method`` (or the ``spec.factory`` import path) wrapped
+    around ``env`` with ``spec.method_config``; an unknown name raises ``KeyError`` listing the
+    registered ones.
 
+    :param spec: the episode. :param env: its base env (``make_spec_env``).
+    """
     if spec.factory is not None:
         import importlib
 
@@ -541,9 +469,7 @@ def build_method(spec: EpisodeSpec, env):
         if not attr:
             raise ValueError(f"factory must be 'module:attr', got {spec.factory!r}")
         return getattr(importlib.import_module(module), attr)(env, **dict(spec.method_config))
-    if spec.method not in METHODS:
-        raise KeyError(f"unknown method {spec.method!r}; available: {', '.join(sorted(METHODS))}")
-    return METHODS[spec.method](env, **dict(spec.method_config))
+    return get_method(spec.method)(env, **dict(spec.method_config))
 
 
 def run_spec(spec: EpisodeSpec, progress: bool = False, keep: bool = False,

@@ -10,38 +10,37 @@ some seed did not reach every goal.
 from __future__ import annotations
 
 from collections import Counter, defaultdict
+import warnings
 from typing import Any, Iterable, Optional, Sequence
 
 import numpy as np
 
-__all__ = ["PAPER_TABLE1", "PAPER_TABLE2", "METHOD_LABELS", "mean_std", "table1_markdown", "table2_markdown"]
+from ..methods import METHODS, get_method, method_label
 
-#: Table I of the paper: world → method → (goals reached, goals total, completion time s, distance m).
-PAPER_TABLE1: dict[str, dict[str, tuple[int, int, float, float]]] = {
-    "SimpleNav": {
-        "oracle": (5, 5, 125, 44), "gpsdf": (4, 5, 56, 30), "sdfcbf": (5, 5, 142, 64),
-        "dstar": (5, 5, 96, 28), "isdf": (5, 5, 134, 44), "gpcbf": (5, 5, 165, 63),
-    },
-    "Warehouse": {
-        "oracle": (9, 9, 896, 262), "gpsdf": (0, 9, 7, 2), "sdfcbf": (2, 9, 178, 55),
-        "dstar": (2, 9, 98, 57), "isdf": (0, 9, 43, 12.5), "gpcbf": (9, 9, 1780, 422),
-    },
-}
+__all__ = ["PAPER_TABLE1", "PAPER_TABLE2", "paper_table1", "mean_std", "table1_markdown", "table2_markdown"]
 
-#: Table II of the paper (GP-CBF, Warehouse, 7 goals): (LiDAR range m, noise σ m) → (goals, total, time s, distance m).
-PAPER_TABLE2: dict[tuple[float, float], tuple[int, int, float, float]] = {
-    (30.0, 0.01): (7, 7, 1120, 284),
-    (30.0, 0.05): (7, 7, 1780, 422),
-    (15.0, 0.03): (7, 7, 1701, 580),
-    (8.0, 0.01): (0, 7, 48, 10),
-    (8.0, 0.05): (0, 7, 47, 7),
-}
+def __getattr__(name: str) -> Any:
+    # The paper's numbers and the labels live in the method registry (gpcbf_gym.methods); these
+    # names read it, so a method registered later appears in them too.
+    if name == "PAPER_TABLE1":
+        return paper_table1()
+    if name == "PAPER_TABLE2":
+        return dict(get_method("gpcbf").paper_table2)
+    if name == "METHOD_LABELS":
+        warnings.warn("gpcbf_gym.bench.tables.METHOD_LABELS is deprecated: use gpcbf_gym.methods.method_label "
+                      "or METHODS[name].label", DeprecationWarning, stacklevel=2)
+        return {m.name: m.label for m in METHODS.values()}
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
-METHOD_LABELS: dict[str, str] = {
-    "oracle": "Oracle", "gpsdf": "GP-SDF", "sdfcbf": "SDF-CBF (No GP)", "dstar": "D* Lite",
-    "isdf": "iSDF", "gpcbf": "GP-CBF (ours)", "none": "PD only (no filter)",
-}
-_METHOD_ORDER = ("oracle", "gpsdf", "sdfcbf", "dstar", "isdf", "gpcbf", "none")
+
+def paper_table1() -> dict[str, dict[str, tuple[int, int, float, float]]]:
+    """The paper's Table I from the registry: world → method → (goals reached, goals total,
+    completion time s, distance m)."""
+    out: dict[str, dict[str, tuple[int, int, float, float]]] = {}
+    for m in METHODS.values():
+        for world, row in m.paper_table1.items():
+            out.setdefault(world, {})[m.name] = row
+    return out
 
 
 def mean_std(values: Sequence[float], fmt: str = "{:.0f}") -> str:
@@ -98,7 +97,7 @@ def table1_markdown(records: Sequence[dict[str, Any]], methods: Optional[Sequenc
 
     :param records: episode records (``runner.run_spec``); records with ``"error"`` are listed
         as failed runs below the table.
-    :param methods: row order (default: the paper's order, then any others).
+    :param methods: row order (default: the registry's order, then any unregistered others).
     """
     by_world: dict[str, dict[str, list[dict]]] = defaultdict(lambda: defaultdict(list))
     for r in _ok(records):
@@ -113,13 +112,14 @@ def table1_markdown(records: Sequence[dict[str, Any]], methods: Optional[Sequenc
         lines.append(header)
         lines.append("|" + "---|" * 10)
         order = list(methods) if methods is not None else (
-            [m for m in _METHOD_ORDER if m in per_method] + sorted(m for m in per_method if m not in _METHOD_ORDER))
+            [m for m in METHODS if m in per_method] + sorted(m for m in per_method if m not in METHODS))
         for m in order:
             rs = per_method.get(m)
             if not rs:
                 continue
-            paper = PAPER_TABLE1.get(world, {}).get(m)
-            cells = [METHOD_LABELS.get(m, m)] + _row_cells(rs) + _paper_cells(paper)
+            entry = METHODS.get(m)
+            paper = None if entry is None else entry.paper_table1.get(world)
+            cells = [method_label(m)] + _row_cells(rs) + _paper_cells(paper)
             lines.append("| " + " | ".join(cells) + " |")
         lines.append("")
     lines += _footer(records)
@@ -157,13 +157,14 @@ def table2_markdown(records: Sequence[dict[str, Any]]) -> str:
         return "No successful runs.\n" + "\n".join(_footer(records)) + "\n"
     any_r = next(iter(cells.values()))[0]
     seeds = sorted({r["seed"] for rs in cells.values() for r in rs})
-    lines = [f"**{any_r['world']}**, method {METHOD_LABELS.get(any_r['method'], any_r['method'])} (seeds {', '.join(map(str, seeds))})", "",
+    lines = [f"**{any_r['world']}**, method {method_label(any_r['method'])} (seeds {', '.join(map(str, seeds))})", "",
              "| Range, noise | Goals reached | Time (s) | Distance (m) | Collisions | Min clearance (m) | Ended |"
              " Paper: goals | Paper: time (s) | Paper: distance (m) |",
              "|" + "---|" * 10]
     for (rng, sigma) in sorted(cells, key=lambda k: (-k[0], k[1])):
         rs = cells[(rng, sigma)]
-        paper = PAPER_TABLE2.get((rng, sigma)) if rs[0]["method"] == "gpcbf" else None
+        entry = METHODS.get(rs[0]["method"])
+        paper = None if entry is None else entry.paper_table2.get((rng, sigma))
         lines.append("| " + " | ".join([f"{rng:g} m, σ = {sigma:g}"] + _row_cells(rs) + _paper_cells(paper)) + " |")
     lines.append("")
     lines += _footer(records)

@@ -11,6 +11,8 @@ import json
 import sys
 from typing import Any, Sequence
 
+from ..command_line import HelpFormatter, run_command
+from .policies import ALGORITHMS
 from .train import FAST_FILTER_CONFIG, TrainConfig
 
 __all__ = ["add_train_arguments", "add_subcommands", "config_from_args", "main"]
@@ -31,29 +33,29 @@ def add_train_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     d = TrainConfig()
     p.add_argument("--env", default=d.env, help="registered env id or short name (SimpleNav, SimpleNavHW, Warehouse)")
     p.add_argument("--world", default=None, help="a built-in world name or a world file; uses Nav-v0")
-    p.add_argument("--algo", default=d.algo, choices=["ppo", "sac", "a2c", "td3", "ddpg"], help="stable-baselines3 algorithm (default ppo)")
-    p.add_argument("--total-timesteps", type=int, default=d.total_timesteps)
+    p.add_argument("--algo", default=d.algo, choices=list(ALGORITHMS), help="stable-baselines3 algorithm")
+    p.add_argument("--total-timesteps", type=int, default=d.total_timesteps, help="env steps to train for, over all sub-envs")
     p.add_argument("--n-envs", type=int, default=d.n_envs, help="vectorized sub-envs, each with its own filter")
-    p.add_argument("--vec-env", default=d.vec_env, choices=["dummy", "subproc"])
+    p.add_argument("--vec-env", default=d.vec_env, choices=["dummy", "subproc"], help="SB3 vector env: in-process or one process per sub-env")
     p.add_argument("--no-filter", action="store_true", help="train without the GP-CBF safety filter (the unsafe reference)")
     p.add_argument("--filter-config", type=_json_dict, default=None,
                    help=f"GPCBF config keys as JSON, added to (and overriding) the training preset {json.dumps(FAST_FILTER_CONFIG)}; "
                         "e.g. '{\"map_resolution\": 0.1}'")
     p.add_argument("--intervention-penalty", type=float, default=d.intervention_penalty,
-                   help="reward -= this x ||a_nom - a_safe|| on every filtered step (default 0)")
+                   help="reward -= this x ||a_nom - a_safe|| on every filtered step")
     p.add_argument("--max-episode-steps", type=int, default=d.max_episode_steps, help="training episode length, steps at 40 Hz")
-    p.add_argument("--lidar-beams", type=int, default=d.lidar_beams)
+    p.add_argument("--lidar-beams", type=int, default=d.lidar_beams, help="LiDAR beams per scan (the policy's observation has 7 + beams entries)")
     p.add_argument("--env-kwargs", type=_json_dict, default={}, help="further gym.make kwargs as JSON")
-    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--seed", type=int, default=d.seed, help="seed of the algorithm and of the sub-envs' resets")
     p.add_argument("--out", default=d.out, help="run directory: model.zip, logs, checkpoints, eval.json")
     p.add_argument("--checkpoint-freq", type=int, default=d.checkpoint_freq, help="env steps between checkpoints (0: none)")
     p.add_argument("--eval-episodes", type=int, default=d.eval_episodes, help="final evaluation episodes with and without the filter (0: skip)")
     p.add_argument("--eval-max-time", type=float, default=d.eval_max_time, help="evaluation horizon, simulated s")
     p.add_argument("--algo-kwargs", type=_json_dict, default={}, help='SB3 algorithm kwargs as JSON, e.g. \'{"n_steps": 512}\'')
-    p.add_argument("--net-arch", type=int, nargs="+", default=list(d.net_arch))
-    p.add_argument("--torch-threads", type=int, default=d.torch_threads)
-    p.add_argument("--no-tensorboard", action="store_true")
-    p.add_argument("--verbose", type=int, default=d.verbose)
+    p.add_argument("--net-arch", type=int, nargs="+", default=list(d.net_arch), help="hidden layer widths of the policy and value networks")
+    p.add_argument("--torch-threads", type=int, default=d.torch_threads, help="torch CPU threads")
+    p.add_argument("--no-tensorboard", action="store_true", help="do not write TensorBoard events")
+    p.add_argument("--verbose", type=int, default=d.verbose, help="SB3 verbosity (0, 1 or 2)")
     return p
 
 
@@ -98,23 +100,36 @@ def _cmd_train_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+_TRAIN_EPILOG = """\
+examples:
+  gpcbf-gym train --total-timesteps 50000 --out runs/ppo
+  gpcbf-gym train --algo sac --no-filter --out runs/sac_unfiltered
+  gpcbf-gym train --filter-config '{"map_resolution": 0.1}' --intervention-penalty 0.1
+"""
+
+
 def add_subcommands(subparsers) -> None:
     """Add ``train`` and ``train-plot`` to the ``gpcbf-gym`` CLI."""
-    p = subparsers.add_parser("train", help="train PPO/SAC with stable-baselines3 behind the GP-CBF filter")
+    algos = ", ".join(ALGORITHMS.values())
+    p = subparsers.add_parser("train", help=f"train a policy with stable-baselines3 ({algos}) behind the GP-CBF filter",
+                              description=f"Train a navigation policy with stable-baselines3 ({algos}), every sub-env "
+                                          "behind its own GP-CBF filter (or none: --no-filter); write model.zip, logs, "
+                                          "checkpoints and eval.json to --out.",
+                              epilog=_TRAIN_EPILOG)
     add_train_arguments(p)
     p.set_defaults(func=_cmd_train)
     q = subparsers.add_parser("train-plot", help="plot training curves (return, goals, collisions) of run directories")
     q.add_argument("runs", nargs="+", help="run directories, optionally labelled: 'with filter=runs/a'")
-    q.add_argument("--out", default="docs/train_curve.png")
+    q.add_argument("--out", default="docs/train_curve.png", help="output PNG")
     q.add_argument("--window", type=int, default=5, help="moving-average window, episodes")
     q.set_defaults(func=_cmd_train_plot)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``train.py``: the ``gpcbf-gym train`` options as a standalone script."""
-    parser = add_train_arguments(argparse.ArgumentParser(prog="train.py", description="Train a navigation policy with SB3 behind the GP-CBF safety filter."))
+    parser = add_train_arguments(argparse.ArgumentParser(prog="train.py", description="Train a navigation policy with SB3 behind the GP-CBF safety filter.",
+                                                         epilog=_TRAIN_EPILOG, formatter_class=HelpFormatter))
     args = parser.parse_args(sys.argv[1:] if argv is None else list(argv))
-    from ..bench.cli import run_command
 
     return run_command("train.py", _cmd_train, args)
 

@@ -119,9 +119,9 @@ class TrainConfig:
 
     def env_id(self) -> str:
         """The registered id that will be made."""
-        from ..bench.cli import _env_id
+        from ..envs.make import resolve_env_id
 
-        return "gpcbf_gym/Nav-v0" if self.world is not None else _env_id(self.env)
+        return "gpcbf_gym/Nav-v0" if self.world is not None else resolve_env_id(self.env)
 
     def make_kwargs(self) -> dict[str, Any]:
         """``gym.make`` kwargs (world and LiDAR beams included)."""
@@ -344,7 +344,7 @@ def evaluate_policy_episodes(
     seed: int = 10_000,
     max_time: Optional[float] = None,
 ) -> list[dict[str, Any]]:
-    """Episode records (``gpcbf_gym.bench.cli.run_episode`` fields) of ``policy`` on the run's env.
+    """Episode records (``gpcbf_gym.episode.run_episode``) of ``policy`` on the run's env.
 
     :param policy: anything :func:`~gpcbf_gym.training.policies.load_policy` accepts.
     :param config: the run's settings (env, LiDAR beams, filter config).
@@ -352,7 +352,8 @@ def evaluate_policy_episodes(
     :param episodes: number of episodes (seeds ``seed``, ``seed + 1`` …).
     :param max_time: simulated s per episode (default ``config.eval_max_time``).
     """
-    from ..bench.cli import make_env, run_episode
+    from ..envs.make import make_env
+    from ..episode import run_episode
     from .policies import load_policy
 
     controller = load_policy(policy)

@@ -6,7 +6,7 @@ configuration, odometry-to-world transform) at start and at every reset. Replayi
 messages in that order and rebuilds each scan dict with the newest odometry before it — the
 same pairing the live backend used — so a mapper fed by the replay sees bit-identical input,
 and ℓ_sdf (eq. (15) of the paper) comes out bit-identical. That is how a hardware run's learned
-safe set is inspected offline (``gpcbf-gym replay bag.mcap --method gpcbf``).
+safe set is inspected offline (``gpcbf-gym replay bag.mcap --method gpcbf``, :mod:`gpcbf_gym.replay`).
 
 Replay needs only ``rosbags`` (messages are deserialized by its typestore), not rclpy. A bag
 recorded with ``ros2 bag record`` replays too: topics are found by message type; pass the world
@@ -27,7 +27,7 @@ from ...worlds.loaders import world_from_dict, world_to_dict
 from ...worlds.world import World
 from .conversions import command_from_twist, odom_to_world, scan_from_laserscan, state_from_odometry
 
-__all__ = ["BagRecorder", "ReplayResult", "replay_bag", "bag_directory", "META_TOPIC", "REPLAY_METHODS", "register_replay_method", "replay_method"]
+__all__ = ["BagRecorder", "ReplayResult", "replay_bag", "world_from_bag", "bag_directory", "META_TOPIC"]
 
 META_TOPIC = "/gpcbf/meta"
 _TYPES = {
@@ -158,7 +158,7 @@ def replay_bag(
     :param on_scan: ``on_scan(scan, state, t)`` for every scan.
     """
     from ._deps import require_rosbags
-    from .backend import RosConfig
+    from .config import RosConfig
 
     require_rosbags()
     from rosbags.highlevel import AnyReader
@@ -227,67 +227,14 @@ def replay_bag(
     )
 
 
-#: name → builder(base_env_like, config) -> SafetyFilter, for ``gpcbf-gym replay --method``.
-REPLAY_METHODS: dict[str, Callable[..., Any]] = {}
+def world_from_bag(path: str | Path) -> Optional[World]:
+    """The world stored in the bag's first ``/gpcbf/meta`` message, or None.
 
-
-def register_replay_method(name: str, builder: Callable[..., Any]) -> None:
-    """Make ``replay --method name`` available: ``builder(base, config)`` gets an object with
-    ``world`` and ``dynamics`` and a dict of method config, and returns a ``SafetyFilter``."""
-    REPLAY_METHODS[name] = builder
-
-
-def _gpcbf_builder(base: Any, config: dict) -> Any:
-    from ...wrappers.safety_filter import build_gpcbf_filter
-
-    return build_gpcbf_filter(base, config)
-
-
-register_replay_method("gpcbf", _gpcbf_builder)
-
-
-def _baseline_builder(path: str) -> Callable[..., Any]:
-    """The filter of a scan-mapping baseline wrapper (``module:Class``, a ConfiguredFilterWrapper
-    with its parts swapped in), imported when used."""
-    def build(base: Any, config: dict) -> Any:
-        import importlib
-
-        from ...wrappers.safety_filter import build_gpcbf_filter
-
-        module, _, name = path.partition(":")
-        cls = getattr(importlib.import_module(module), name)
-        return build_gpcbf_filter(base, config, name=cls.__name__, **cls._parts)
-    return build
-
-
-# the baselines that map scans (the Oracle reads the world, D* Lite is a planner, not a filter)
-for _name, _path in {"gpsdf": "gpcbf_gym.baselines.gp_sdf:GPSDF", "sdfcbf": "gpcbf_gym.baselines.sdf_cbf:SDFCBF",
-                     "isdf": "gpcbf_gym.baselines.isdf:ISDF"}.items():
-    register_replay_method(_name, _baseline_builder(_path))
-
-
-def replay_method(path: str | Path, method: str = "gpcbf", world: Optional[World] = None, **config: Any) -> tuple[Any, ReplayResult]:
-    """Build ``method``'s safety filter for the bag's world and replay the bag through it.
-
-    :returns: (the filter, with its final map and value function; the replay result).
+    :param path: the bag (``run.mcap`` or its directory).
     """
-    from types import SimpleNamespace
+    from ._deps import require_rosbags
 
-    from ...dynamics import Jackal4D
-
-    if method not in REPLAY_METHODS:
-        raise ValueError(f"unknown replay method {method!r}; available: {', '.join(sorted(REPLAY_METHODS))}")
-    if world is None:
-        world = _world_from_meta(path)
-    if world is None:
-        raise ValueError(f"{path} has no {META_TOPIC} message with the world; pass world=...")
-    base = SimpleNamespace(world=world, dynamics=Jackal4D())
-    safety_filter = REPLAY_METHODS[method](base, dict(config))
-    result = replay_bag(path, safety_filter=safety_filter, world=world)
-    return safety_filter, result
-
-
-def _world_from_meta(path: str | Path) -> Optional[World]:
+    require_rosbags()
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 

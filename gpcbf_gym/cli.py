@@ -1,0 +1,178 @@
+"""The ``gpcbf-gym`` command line.
+
+``gpcbf-gym run``: one episode of one method on one env — a progress bar, a printed summary (the
+episode record) and a saved trajectory plot. The methods are those of the registry
+(``gpcbf_gym.methods``); the nominal PD controller (or ``--policy``) drives every method.
+
+Feature areas add their own subcommands: each module in ``EXTRA_COMMAND_MODULES`` has
+``add_subcommands(subparsers)``.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import json
+import sys
+from pathlib import Path
+from typing import Any, Optional, Sequence
+
+from .command_line import HelpFormatter, run_command
+from .methods import METHODS
+
+__all__ = ["EXTRA_COMMAND_MODULES", "build_parser", "main"]
+
+#: Modules that contribute subcommands through ``add_subcommands(subparsers)``.
+EXTRA_COMMAND_MODULES: tuple[str, ...] = (
+    "gpcbf_gym.bench.bench_cli",  # bench, ablation (Table I / II, figures)
+    "gpcbf_gym.training.cli",  # train, train-plot
+    "gpcbf_gym.envs.ros2.cli",  # sim-bridge
+    "gpcbf_gym.replay",  # replay
+)
+
+_DESCRIPTION = "GP-CBF safety filter benchmarks on Jackal navigation envs."
+
+_EPILOG = """\
+examples:
+  gpcbf-gym run                                 # GP-CBF on SimpleNav, seed 0
+  gpcbf-gym run --method none --max-time 30     # the PD controller alone
+  gpcbf-gym bench --envs SimpleNav --seeds 0 1 2
+  gpcbf-gym train --algo sac --total-timesteps 20000
+  gpcbf-gym <command> --help                    # a command's options and their defaults
+"""
+
+_RUN_EPILOG = """\
+examples:
+  gpcbf-gym run --out runs
+  gpcbf-gym run --env Warehouse --map-resolution 0.2 --video runs/warehouse.gif
+  gpcbf-gym run --world my_world.yaml --method oracle
+  gpcbf-gym run --policy runs/train/model.zip --method gpcbf
+"""
+
+
+def _format_record(record: dict[str, Any]) -> str:
+    lines = []
+    for k, v in record.items():
+        if isinstance(v, float):
+            v = f"{v:.3f}"
+        lines.append(f"  {k:<18} {v}")
+    return "\n".join(lines)
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from .bench.plots import save_trajectory_plot
+    from .envs.make import make_env
+    from .episode import run_episode
+
+    if not args.max_time > 0:
+        raise ValueError(f"--max-time must be > 0 s, got {args.max_time}")
+    controller = None
+    if getattr(args, "policy", None):
+        from .training.policies import load_policy
+
+        controller = load_policy(args.policy)
+        # A learned policy's observation fixes the LiDAR beam count (obs = 7 + beams).
+        if controller.lidar_beams is not None:
+            args.lidar_beams = controller.lidar_beams
+    env = make_env(args.env, args.world, lidar_beams=args.lidar_beams)
+    video = None
+    if getattr(args, "video", None):
+        from .bench.plots import VideoRecorder
+
+        video = VideoRecorder(Path(args.video), every=args.video_every)  # fails fast on .mp4 without ffmpeg
+    kwargs: dict[str, Any] = {}
+    if controller is not None and args.method == "gpcbf" and controller.metadata.get("filtered"):
+        # Evaluate a learned policy behind the filter settings it was trained with.
+        kwargs.update(controller.metadata.get("filter_config") or {})
+    if args.method != "none" and args.map_resolution:
+        kwargs["map_resolution"] = args.map_resolution
+    if args.method == "gpcbf" and not args.no_progress:
+        print("GP-CBF: mapping the first scan and refining the value function to convergence ...", flush=True)
+    record, traj = run_episode(
+        env, method=args.method, seed=args.seed, max_time=args.max_time, progress=not args.no_progress,
+        method_kwargs=kwargs, keep_env=True, controller=controller, on_step=video,
+    )
+    wrapped = record.pop("_env")
+    barrier = getattr(getattr(wrapped, "safety_filter", None), "barrier", None)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = f"{record['world']}_{record['method']}_seed{record['seed']}"
+    png = save_trajectory_plot(env.unwrapped.world, traj, record, out / f"{stem}.png", barrier=barrier)
+    (out / f"{stem}.json").write_text(json.dumps(record, indent=2))
+    import numpy as np
+
+    np.save(out / f"{stem}_states.npy", traj)
+    if video is not None:
+        record["video"] = str(video.save())
+    env.close()
+    print("episode summary")
+    print(_format_record(record))
+    print(f"  {'trajectory_plot':<18} {png}")
+    return 0
+
+
+def _module_exists(name: str) -> bool:
+    try:
+        return importlib.util.find_spec(name) is not None
+    except ModuleNotFoundError:  # a parent package is missing
+        return False
+
+
+def _add_run(sub: Any) -> None:
+    run = sub.add_parser("run", help="run one episode: progress bar, printed summary, saved trajectory plot",
+                         description="Run one episode of one method on one env; print its record and save the "
+                                     "record (JSON), the states (.npy) and a trajectory plot (PNG) in --out.",
+                         epilog=_RUN_EPILOG)
+    run.add_argument("--env", default="gpcbf_gym/SimpleNav-v0", help="registered env id or short name (SimpleNav, SimpleNavHW, Warehouse)")
+    run.add_argument("--world", default=None, help="a built-in world name or a world file (YAML/JSON/map_server); uses Nav-v0")
+    run.add_argument("--seed", type=int, default=0, help="reset seed (drives the LiDAR noise)")
+    run.add_argument("--max-time", type=float, default=200.0, help="simulated seconds before stopping")
+    run.add_argument("--method", default="gpcbf", choices=list(METHODS), metavar="METHOD",
+                     help=f"safety method, one of: {', '.join(METHODS)} ('none' = the PD controller alone)")
+    run.add_argument("--map-resolution", type=float, default=None, help="map/value grid spacing in m (None: the paper preset, 0.1)")
+    run.add_argument("--out", default="runs", help="output directory for the plot, JSON record and states")
+    run.add_argument("--lidar-beams", type=int, default=360, help="LiDAR beams per scan (a --policy sets its own)")
+    run.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    run.add_argument("--video", default=None, metavar="OUT.gif|OUT.mp4",
+                     help="also save a video of the episode with the certified safe set drawn (.mp4 needs imageio-ffmpeg)")
+    run.add_argument("--video-every", type=int, default=8, help="control steps per video frame (8: 5 frames per sim second)")
+    run.add_argument("--policy", default=None, help="a saved SB3 policy (.zip) to drive the episode instead of the PD controller, behind --method's filter")
+    run.set_defaults(func=_cmd_run)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``gpcbf-gym`` parser: ``run`` and every subcommand of ``EXTRA_COMMAND_MODULES``; every
+    subcommand's help shows its options' defaults."""
+    from . import __version__
+
+    parser = argparse.ArgumentParser(prog="gpcbf-gym", description=_DESCRIPTION, epilog=_EPILOG, formatter_class=HelpFormatter)
+    parser.add_argument("--version", action="version", version=f"gpcbf-gym {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", title="commands")
+    _add_run(sub)
+    for module in EXTRA_COMMAND_MODULES:
+        # Each feature area adds its own subcommands (``add_subcommands(sub)``) so the CLI
+        # grows without every feature editing this file. Modules not written yet are skipped;
+        # a module that exists but fails to import raises as usual.
+        if _module_exists(module):
+            importlib.import_module(module).add_subcommands(sub)
+    for command in sub.choices.values():
+        command.formatter_class = HelpFormatter
+    return parser
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """``gpcbf-gym [COMMAND] [OPTIONS]``; without a command it prints the help.
+
+    :param argv: the arguments (default ``sys.argv[1:]``).
+    :returns: the exit status.
+    """
+    parser = build_parser()
+    args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    if args.command is None:
+        parser.print_help()
+        return 0
+    return run_command(f"gpcbf-gym {args.command}", args.func, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
