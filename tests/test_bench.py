@@ -163,7 +163,7 @@ def test_run_video_gif_frames(tmp_path):
 
 
 def test_factory_import_path_runs_an_unregistered_method():
-    spec = EpisodeSpec(method="plain", factory="gpcbf_gym.bench.cli:_no_filter", env="SimpleNav", max_time=0.5, reference=False)
+    spec = EpisodeSpec(method="plain", factory="gpcbf_gym.methods:no_filter", env="SimpleNav", max_time=0.5, reference=False)
     rec = run_spec(spec)
     assert rec["method"] == "plain" and rec["sim_time_s"] == pytest.approx(0.5)
     with pytest.raises(ValueError, match="module:attr"):

@@ -1,8 +1,10 @@
 """The gpcbf-gym CLI: `run` writes a summary, a JSON record and a plot; methods plug in by name."""
+import argparse
 import json
 from pathlib import Path
 
 import gymnasium as gym
+import numpy as np
 import pytest
 
 import gpcbf_gym
@@ -67,5 +69,65 @@ def test_default_run_is_a_gpcbf_episode(tmp_path, capsys):
     assert "interventions" in out
     record = json.loads((tmp_path / "SimpleNav_gpcbf_seed0.json").read_text())
     assert record["method"] == "gpcbf" and record["collisions"] == 0 and record["min_clearance_m"] > 0
-    assert record["interventions"] >= 0 and record["fallbacks"] >= 0
     assert (tmp_path / "SimpleNav_gpcbf_seed0.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_interventions_and_fallbacks_are_the_filters_own_counts():
+    # full throttle straight ahead: the filter has to brake or turn before the wall
+    flags = []
+
+    def collect(wrapped, info, step):
+        if step > 0:
+            sf = info["safety_filter"]
+            flags.append((bool(sf["intervened"]), bool(sf["fallback"])))
+
+    record, _ = cli.run_episode(cli.make_env(), method="gpcbf", max_time=12.0, progress=False, keep_env=True,
+                                method_kwargs={"map_resolution": 0.2, "n_theta": 16},
+                                controller=lambda obs, info: np.array([1.0, 0.0], dtype=np.float32), on_step=collect)
+    wrapped = record.pop("_env")
+    assert record["collisions"] == 0 and record["min_clearance_m"] > 0
+    assert record["interventions"] > 0
+    assert record["interventions"] == sum(i for i, _ in flags) == wrapped.interventions
+    assert record["fallbacks"] == sum(f for _, f in flags) == wrapped.fallbacks
+    assert len(flags) == round(record["sim_time_s"] / 0.025)
+
+
+def _subcommands(parser):
+    return next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices
+
+
+@pytest.mark.parametrize("command", ["run", "bench", "ablation", "train", "train-plot", "sim-bridge", "replay"])
+def test_every_option_has_help_and_shows_its_default(command):
+    parser = _subcommands(cli.build_parser())[command]
+    formatter = parser.formatter_class(prog=parser.prog)
+    options = [a for a in parser._actions if a.option_strings and not isinstance(a, argparse._HelpAction)]
+    assert options
+    for action in options:
+        assert action.help and action.help.strip(), f"{command} {action.option_strings[0]} has no help"
+        assert "%(default)" in formatter._get_help_string(action), f"{command} {action.option_strings[0]} hides its default"
+    text = parser.format_help()
+    assert "(default:" in text
+    if command != "train-plot":
+        assert "examples:" in text and f"gpcbf-gym {command}" in text
+
+
+def test_help_shows_the_defaults_users_asked_about():
+    commands = _subcommands(cli.build_parser())
+    run_help = " ".join(commands["run"].format_help().split())
+    train_help = " ".join(commands["train"].format_help().split())
+    assert "--seed SEED reset seed (drives the LiDAR noise) (default: 0)" in run_help
+    assert "(default: 360)" in run_help and "(default: runs)" in run_help
+    assert "(default: 90)" in train_help and "(default: ppo)" in train_help
+
+
+def test_no_arguments_prints_help_and_version(capsys):
+    assert cli.main([]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("usage: gpcbf-gym") and "examples:" in out
+    flat = " ".join(out.split())
+    assert "(PPO, SAC, A2C, TD3, DDPG)" in flat and "PPO/SAC" not in flat
+    for command in ("run", "bench", "ablation", "train", "train-plot", "sim-bridge", "replay"):
+        assert f" {command} " in flat
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["--version"])
+    assert exc.value.code == 0 and capsys.readouterr().out.strip() == f"gpcbf-gym {gpcbf_gym.__version__}"

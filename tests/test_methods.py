@@ -1,0 +1,125 @@
+"""The method registry: a method registered from outside the package is one entry, and every
+front end sees it: ``gpcbf-gym run --method``, ``bench`` and its table, and ``replay``."""
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from gpcbf_gym import methods
+from gpcbf_gym.cli import build_parser, main
+from gpcbf_gym.filters.compose import build_gpcbf_filter
+
+STEPS: dict[str, int] = {}
+
+
+class Counting(gym.Wrapper):
+    """Passes actions through, counting steps: a method that is not part of the package."""
+
+    def step(self, action):
+        STEPS["n"] = STEPS.get("n", 0) + 1
+        return super().step(action)
+
+
+def make_counting(env, **config):
+    if config:
+        raise TypeError(f"Counting got unknown config keys: {sorted(config)}")
+    return Counting(env)
+
+
+def counting_filter(base, config):
+    return build_gpcbf_filter(base, config, name="Counting")
+
+
+@pytest.fixture
+def registered():
+    entry = methods.register_method("counting", make_counting, label="Counting (test)", color="#123456",
+                                    paper_table1={"SimpleNav": (1, 5, 12, 3)}, build_filter=counting_filter)
+    STEPS.clear()
+    try:
+        yield entry
+    finally:
+        methods.METHODS.pop("counting")
+
+
+def _subparser(parser, name):
+    return next(a for a in parser._actions if isinstance(a, type(parser._subparsers._group_actions[0]))).choices[name]
+
+
+def test_register_method_checks_its_input():
+    with pytest.raises(ValueError, match="name"):
+        methods.register_method("a.b", make_counting)
+    with pytest.raises(TypeError, match="callable"):
+        methods.register_method("x", "not callable")
+    with pytest.raises(KeyError, match="available: .*gpcbf"):
+        methods.get_method("no-such-method")
+    assert "counting" not in methods.METHODS
+
+
+def test_an_outside_method_runs_through_gpcbf_gym_run(registered, tmp_path, capsys):
+    parser = build_parser()
+    assert parser.parse_args(["run", "--method", "counting"]).method == "counting"
+    assert "counting" in _subparser(parser, "run").format_help()
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["run", "--method", "not-registered"])
+    assert main(["run", "--method", "counting", "--max-time", "1", "--out", str(tmp_path), "--no-progress"]) == 0
+    record = json.loads((tmp_path / "SimpleNav_counting_seed0.json").read_text())
+    assert record["method"] == "counting" and STEPS["n"] == 40 and record["sim_time_s"] == pytest.approx(1.0)
+
+
+def test_an_outside_method_is_benchmarked_and_tabled(registered, tmp_path, capsys):
+    from gpcbf_gym.bench.bench_cli import bench_specs
+
+    args = build_parser().parse_args(["bench", "--envs", "SimpleNav"])
+    assert "counting" in [s.method for s in bench_specs(args)]  # it has a paper row: in the default set
+    argv = ["bench", "--methods", "counting", "none", "--envs", "SimpleNav", "--seeds", "0", "--max-time", "1",
+            "--workers", "1", "--no-reference", "--no-plots", "--out", str(tmp_path), "--no-progress"]
+    assert main(argv) == 0
+    recs = json.loads((tmp_path / "results.json").read_text())["records"]
+    assert [r["method"] for r in recs] == ["counting", "none"] and all("error" not in r for r in recs)
+    table = (tmp_path / "table.md").read_text()
+    row = next(line for line in table.splitlines() if line.startswith("| Counting (test) |"))
+    assert row.endswith("| 1/5 | 12 | 3 |")  # its paper row from the registry
+    assert table.index("| PD only (no filter) |") < table.index("| Counting (test) |")  # registry order
+
+
+def _write_bag(directory, steps: int = 6):
+    """A short NavEnv episode as a bag: meta, then odometry and a scan per step."""
+    pytest.importorskip("rosbags")
+    pytest.importorskip("rclpy")
+    from gpcbf_gym.envs.make import make_env
+    from gpcbf_gym.envs.ros2 import BagRecorder, RosConfig
+    from gpcbf_gym.envs.ros2.conversions import laserscan_msg, odometry_msg
+
+    config = RosConfig()
+    env = make_env("SimpleNav", lidar_beams=90)
+    _, info = env.reset(seed=0)
+    bag = BagRecorder(directory / "run.mcap", config)
+    bag.write_meta(env.unwrapped.world, config, (0.0, 0.0, 0.0), t_ns=1)
+    t = 10
+    for k in range(steps):
+        bag.write("odom", odometry_msg(info["state"], t, config.odom_frame, config.base_frame), t)
+        bag.write("scan", laserscan_msg(info["scan"], t + 1, config.laser_frame), t + 1)
+        t += 25_000_000
+        _, _, _, _, info = env.step(np.array([1.0, 0.0], dtype=np.float32))
+    bag.close()
+    env.close()
+    return bag.directory
+
+
+@pytest.mark.slow
+def test_an_outside_method_replays_a_bag(registered, tmp_path, capsys):
+    from gpcbf_gym.replay import replay_method
+
+    assert "counting" in methods.replay_methods()
+    assert build_parser().parse_args(["replay", "bag", "--method", "counting"]).method == "counting"
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["replay", "bag", "--method", "dstar"])  # a planner: no filter to replay
+    bag = _write_bag(tmp_path)
+    with pytest.raises(ValueError, match="unknown replay method"):
+        replay_method(bag, method="none")
+    assert main(["replay", str(bag), "--method", "counting", "--map-resolution", "0.2", "--out", str(tmp_path / "out")]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["method"] == "counting (replay)" and summary["scans"] == 6 and summary["odometry"] == 6
+    assert summary["map_updates"] >= 1 and 0.0 < summary["safe_fraction"] < 1.0
+    assert summary["distance_m"] > 0.0 and summary["min_clearance_m"] > 0.0 and summary["collisions"] == 0
