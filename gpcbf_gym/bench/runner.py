@@ -1,5 +1,6 @@
-"""The episode runner behind ``gpcbf-gym bench`` / ``ablation`` / ``run``: one (method, env, seed,
-config) episode driven by the nominal PD controller through the goal sequence, recorded as a
+"""The episode runner behind ``gpcbf-gym bench`` / ``ablation``: one (method, env, seed, config)
+episode driven by the nominal PD controller through the goal sequence (the shared loop,
+:func:`gpcbf_gym.episode.run_loop`, with a :class:`SafetyRecorder`), recorded as a
 JSON-serialisable dict.
 
 What a record holds (paper section V, Table I and Figs. 2–3):
