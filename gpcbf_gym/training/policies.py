@@ -24,6 +24,7 @@ import numpy as np
 
 __all__ = [
     "ALGORITHMS",
+    "algorithm_class",
     "BoxScaledExtractor",
     "PolicyController",
     "FilteredPolicy",
@@ -44,7 +45,11 @@ def _sb3():
     return stable_baselines3
 
 
-def _algo_class(name: str):
+def algorithm_class(name: str) -> type:
+    """The stable-baselines3 class of ``name`` (a key of ``ALGORITHMS``, any case).
+
+    :raises ValueError: an unknown algorithm.
+    """
     key = name.lower()
     if key not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {name!r}; available: {', '.join(sorted(ALGORITHMS))}")
@@ -202,7 +207,7 @@ def load_policy(
     if not path.exists():
         raise FileNotFoundError(f"no policy at {path}")
     name = (algo or detect_algorithm(path)).lower()
-    model = _algo_class(name).load(str(path), device=device)
+    model = algorithm_class(name).load(str(path), device=device)
 
     def act(obs: np.ndarray) -> np.ndarray:
         action, _ = model.predict(np.asarray(obs, dtype=np.float32), deterministic=deterministic)

@@ -381,7 +381,7 @@ def train(config: TrainConfig) -> dict[str, Any]:
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
     from stable_baselines3.common.logger import configure
 
-    from .policies import BoxScaledExtractor, _algo_class
+    from .policies import BoxScaledExtractor, algorithm_class
 
     torch.set_num_threads(max(int(config.torch_threads), 1))
     out = Path(config.out)
@@ -390,7 +390,7 @@ def train(config: TrainConfig) -> dict[str, Any]:
     venv = make_vec_env(config, monitor_dir=str(out / "monitor"))
     algo_kwargs = {**_default_algo_kwargs(config), **config.algo_kwargs}
     policy_kwargs = {"features_extractor_class": BoxScaledExtractor, "net_arch": list(config.net_arch)}
-    model = _algo_class(config.algo)("MlpPolicy", venv, seed=config.seed, device="cpu", verbose=config.verbose,
+    model = algorithm_class(config.algo)("MlpPolicy", venv, seed=config.seed, device="cpu", verbose=config.verbose,
                                      policy_kwargs=policy_kwargs, **algo_kwargs)
     formats = ["csv"] + (["tensorboard"] if config.tensorboard else []) + (["stdout"] if config.verbose else [])
     model.set_logger(configure(str(out), formats))
