@@ -4,7 +4,7 @@
 that :func:`gpcbf_gym.training.train` writes, or detected from the zip itself, or given) or any
 callable ``obs -> action`` into a :class:`PolicyController`, which is called like the nominal
 PD controller: ``action = controller(obs, info)``. So a learned policy drops into every place a
-controller does (``gpcbf_gym.bench.cli.run_episode``, ``gpcbf-gym run --policy``).
+controller does (``gpcbf_gym.episode.run_episode``, ``gpcbf-gym run --policy``).
 
 ``FilteredPolicy`` puts the filter in front of a policy without a Gymnasium wrapper — the loop a
 real robot runs: each call ticks Algorithm 1's map/refine schedule with the newest scan, then
@@ -24,6 +24,7 @@ import numpy as np
 
 __all__ = [
     "ALGORITHMS",
+    "algorithm_class",
     "BoxScaledExtractor",
     "PolicyController",
     "FilteredPolicy",
@@ -44,7 +45,11 @@ def _sb3():
     return stable_baselines3
 
 
-def _algo_class(name: str):
+def algorithm_class(name: str) -> type:
+    """The stable-baselines3 class of ``name`` (a key of ``ALGORITHMS``, any case).
+
+    :raises ValueError: an unknown algorithm.
+    """
     key = name.lower()
     if key not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {name!r}; available: {', '.join(sorted(ALGORITHMS))}")
@@ -202,7 +207,7 @@ def load_policy(
     if not path.exists():
         raise FileNotFoundError(f"no policy at {path}")
     name = (algo or detect_algorithm(path)).lower()
-    model = _algo_class(name).load(str(path), device=device)
+    model = algorithm_class(name).load(str(path), device=device)
 
     def act(obs: np.ndarray) -> np.ndarray:
         action, _ = model.predict(np.asarray(obs, dtype=np.float32), deterministic=deterministic)
@@ -227,7 +232,7 @@ class FilteredPolicy:
     """
 
     def __init__(self, policy: Any, env: gym.Env, safety_filter: Any = None, **config: Any) -> None:
-        from ..wrappers.safety_filter import build_gpcbf_filter
+        from ..filters.compose import build_gpcbf_filter
 
         self.policy = policy if isinstance(policy, PolicyController) else load_policy(policy)
         self.base = env.unwrapped

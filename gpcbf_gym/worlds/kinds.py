@@ -12,7 +12,7 @@ from typing import Callable
 
 import numpy as np
 
-from .generator import Layout, WorldGenConfig, WorldKind, register_world_kind
+from .world_kinds import Layout, WorldGenConfig, WorldKind, register_world_kind
 from .world import JACKAL_RADIUS, Box, Circle, Obstacle, Polygon
 
 __all__ = ["forest", "rooms", "maze", "warehouse"]
