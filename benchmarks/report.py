@@ -323,10 +323,13 @@ _SECTIONS: tuple[_Section, ...] = (
     _Section("env_speed", "Env", "Raw `NavEnv` steps per second: random actions, no rendering, no filter.", _env_speed),
     _Section("refine_speed", "Refine engine",
              "The fused kernel of eq. (18) against hj_reachability, and the windowed update whose cost does not "
-             "grow with the map (the Warehouse / SimpleNav ratio).", _refine_speed),
+             "grow with the map (the Warehouse / SimpleNav ratio). The fixed cost per kernel call is XLA's copies "
+             "around the substep loop, not substeps. The copy bandwidth the floor is computed from varies between "
+             "runs, so read the ratio to the floor with that in mind.", _refine_speed),
     _Section("mapper_rate", "GP-SDF mapper",
              "One update per scan: BHM update, marching squares, Log-GPIS refits of the changed local cells, "
-             "eq. (15) on the changed nodes. *Unsound nodes*: share of map nodes where ℓ exceeds the true clearance.",
+             "eq. (15) on the changed nodes. *Unsound nodes*: share of map nodes where ℓ exceeds the true clearance. "
+             "The paper ran GP-SDF at 10 Hz (SimpleNav) and 2 Hz (Warehouse) on an i7 with a GPU.",
              _mapper_rate),
     _Section("filter_latency", "Filter step",
              "The 40 Hz path of a GP-CBF PD episode in SimpleNav: lookup of h and ∇h, L_f h / L_g h, the OSQP QP and "
@@ -345,7 +348,13 @@ _SECTIONS: tuple[_Section, ...] = (
              "The same episodes with every part waited for on its own, so nothing overlaps: CPU milliseconds per "
              "simulated second. *At most* is 1000 / max(total / cores, host thread): even with perfect overlap the "
              "loop needs that much wall time per simulated second. On an otherwise idle machine a kernel waited for "
-             "alone gets every core, so the bound is optimistic.", _cpu_budget),
+             "alone gets every core, so the bound is optimistic. The work is what every scan or refine tick needs: "
+             "the BHM update of every scan at the map rate (two EM iterations of conjugate gradients over the "
+             "scan's samples × basis functions) and its features, the refine updates of the window around the "
+             "robot (with the copy into the lookup's host mirror), and the surface, contours and eq. (15) of the "
+             "maps a refine reads. A smaller window, fewer substeps or fewer samples per beam (the `--config` "
+             "rows) cut it, but they change the method, not its implementation: compare the goals column of the "
+             "closed-loop rows with the same flags.", _cpu_budget),
 )
 
 

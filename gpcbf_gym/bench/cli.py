@@ -1,7 +1,7 @@
 """The ``gpcbf-gym`` command line.
 
 ``gpcbf-gym run``: one episode of one method on one env — a progress bar, a printed summary (the
-DESIGN.md episode record) and a saved trajectory plot. Methods plug in through ``METHODS``, a
+episode record of docs/design.md) and a saved trajectory plot. Methods plug in through ``METHODS``, a
 dict of name → ``factory(env, **kw)`` returning the (wrapped) env; the nominal PD controller
 (``gpcbf_gym.baselines.PDController``) drives every method, so a method is just a wrapper.
 """

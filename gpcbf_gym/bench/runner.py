@@ -4,7 +4,7 @@ JSON-serialisable dict.
 
 What a record holds (paper section V, Table I and Figs. 2–3):
 
-- the DESIGN.md episode fields (``env``, ``method``, ``seed``, ``goals_reached``, ``goals_total``,
+- the episode fields of docs/design.md (``env``, ``method``, ``seed``, ``goals_reached``, ``goals_total``,
   ``completion_time_s``, ``distance_m``, ``collisions``, ``min_clearance_m``, ``sim_time_s``,
   ``wall_time_s``) plus ``interventions``, ``fallbacks``, ``goal_times_s`` and ``termination``
   (``all_goals`` | ``collision`` | ``time_budget`` | ``stalled`` | ``truncated``);

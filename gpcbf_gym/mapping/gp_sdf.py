@@ -26,7 +26,8 @@ to it lower-bounds the clearance even to obstacles no beam has seen yet (e.g. th
 box viewed edge-on). Near observed obstacles the τ-contour lies on the free side of the
 occupancy boundary, which is the conservative side.
 
-Eq. (15), as implemented (see DESIGN.md and the paper's remark after (15)):
+Eq. (15), as implemented (see docs/design.md, "The GP-SDF bound as implemented", and the paper's
+remark after (15)):
 
 * free branch (q ≥ τ): ``r(μ) − β·σ̃``, σ̃ from the softmin fusion (16)–(17). The literal
   ``r(μ + βσ_s)`` with the GP std of (9b) is negative everywhere more than ~0.1 m from a surface

@@ -1,6 +1,6 @@
 """Load a ``World`` from a file: our YAML/JSON world schema, or a ROS ``map_server`` map.
 
-World file schema (YAML or JSON; see DESIGN.md, "World files")::
+World file schema (YAML or JSON; see docs/design.md, "The environments")::
 
     name: my-room
     bounds: [xmin, ymin, xmax, ymax]        # walls are added on the boundary

@@ -1,4 +1,4 @@
-# A small example world file (schema: gpcbf_gym/worlds/loaders.py, DESIGN.md "World files").
+# A small example world file (schema: gpcbf_gym/worlds/loaders.py, docs/design.md "The environments").
 name: simple-room
 bounds: [0.0, 0.0, 6.0, 5.0]
 start: [1.0, 1.0, 0.0]
