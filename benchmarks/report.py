@@ -6,7 +6,7 @@ one after the other so they do not compete for the cores), keeps the raw JSON in
 ``docs/performance.json`` and renders the page from it, with the machine it ran on.
 
     python benchmarks/report.py                      # every benchmark at full size, then the page
-    python benchmarks/report.py --quick              # small sizes: a smoke run, not numbers to quote
+    python benchmarks/report.py --quick              # small sizes, each script once: a smoke run
     python benchmarks/report.py --only closed_loop   # rerun some (an entry or a script name); keep the rest
     python benchmarks/report.py --render-only        # rewrite the page from docs/performance.json
 
@@ -40,6 +40,7 @@ class Entry:
     :param args: its arguments at full size.
     :param quick_args: its arguments for ``--quick``.
     :param label: how the run is named in its table (its variant, e.g. ``--eager-map``).
+    :param in_quick: part of a ``--quick`` run (the variants are not: a smoke run runs each script once).
     """
 
     name: str
@@ -47,6 +48,7 @@ class Entry:
     args: tuple[str, ...] = ()
     quick_args: tuple[str, ...] = ()
     label: str = "default"
+    in_quick: bool = True
 
     def argv(self, quick: bool) -> list[str]:
         """The command line, relative to the repository root."""
@@ -65,23 +67,23 @@ ENTRIES: tuple[Entry, ...] = (
     Entry("mapper_rate", "mapper_rate", ("--scans", "40"), ("--scans", "6")),
     Entry("filter_latency", "filter_latency", ("--seconds", "30"), ("--seconds", "4", "--repeats", "1")),
     Entry("filter_latency_no_updates", "filter_latency", ("--seconds", "30", "--no-updates"),
-          ("--seconds", "4", "--repeats", "1", "--no-updates"), "--no-updates"),
+          ("--seconds", "4", "--repeats", "1", "--no-updates"), "--no-updates", in_quick=False),
     Entry("closed_loop", "closed_loop", ("--seconds", "60"), ("--seconds", "4")),
     Entry("closed_loop_eager_map", "closed_loop", ("--seconds", "60", "--eager-map"),
-          ("--seconds", "4", "--eager-map"), "--eager-map"),
+          ("--seconds", "4", "--eager-map"), "--eager-map", in_quick=False),
     Entry("closed_loop_coarse", "closed_loop", ("--seconds", "60", "--resolution", "0.2"),
-          ("--seconds", "4", "--resolution", "0.2"), "--resolution 0.2"),
+          ("--seconds", "4", "--resolution", "0.2"), "--resolution 0.2", in_quick=False),
     Entry("closed_loop_cheaper", "closed_loop", ("--seconds", "60", *_SIMPLENAV, *_CHEAPER),
-          ("--seconds", "4", *_SIMPLENAV, *_CHEAPER), " ".join(_CHEAPER)),
+          ("--seconds", "4", *_SIMPLENAV, *_CHEAPER), " ".join(_CHEAPER), in_quick=False),
     Entry("closed_loop_cheapest", "closed_loop", ("--seconds", "60", *_SIMPLENAV, *_CHEAPEST),
-          ("--seconds", "4", *_SIMPLENAV, *_CHEAPEST), " ".join(_CHEAPEST)),
+          ("--seconds", "4", *_SIMPLENAV, *_CHEAPEST), " ".join(_CHEAPEST), in_quick=False),
     Entry("cpu_budget", "cpu_budget", ("--seconds", "30"), ("--seconds", "4")),
     Entry("cpu_budget_eager_map", "cpu_budget", ("--seconds", "30", "--eager-map"),
-          ("--seconds", "4", "--eager-map"), "--eager-map"),
+          ("--seconds", "4", "--eager-map"), "--eager-map", in_quick=False),
     Entry("cpu_budget_cheaper", "cpu_budget", ("--seconds", "30", *_SIMPLENAV, *_CHEAPER),
-          ("--seconds", "4", *_SIMPLENAV, *_CHEAPER), " ".join(_CHEAPER)),
+          ("--seconds", "4", *_SIMPLENAV, *_CHEAPER), " ".join(_CHEAPER), in_quick=False),
     Entry("cpu_budget_cheapest", "cpu_budget", ("--seconds", "30", *_SIMPLENAV, *_CHEAPEST),
-          ("--seconds", "4", *_SIMPLENAV, *_CHEAPEST), " ".join(_CHEAPEST)),
+          ("--seconds", "4", *_SIMPLENAV, *_CHEAPEST), " ".join(_CHEAPEST), in_quick=False),
 )
 
 
@@ -415,9 +417,9 @@ def render_page(records: Sequence[dict]) -> str:
 # command line
 
 
-def _select(only: Optional[Sequence[str]]) -> list[Entry]:
+def _select(only: Optional[Sequence[str]], quick: bool = False) -> list[Entry]:
     if not only:
-        return list(ENTRIES)
+        return [e for e in ENTRIES if e.in_quick or not quick]
     names = {e.name for e in ENTRIES} | {e.script for e in ENTRIES}
     unknown = [n for n in only if n not in names]
     if unknown:
@@ -443,19 +445,25 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         raise SystemExit(f"report.py: {args.json} does not exist; run the benchmarks first")
     if args.only is None and not args.render_only:
         stored = {}  # a full run replaces every entry
+    order = {e.name: i for i, e in enumerate(ENTRIES)}
+
+    def write() -> list[dict]:  # after every benchmark, so a long run that stops keeps what it measured
+        records = sorted(stored.values(), key=lambda rec: order.get(rec["name"], len(order)))
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(records, indent=1) + "\n")
+        args.out.write_text(render_page(records))
+        return records
+
     failed = 0
     if not args.render_only:
-        for entry in _select(args.only):
+        for entry in _select(args.only, args.quick):
             print(f"[report] {' '.join(entry.argv(args.quick))}", file=sys.stderr, flush=True)
             rec = run_entry(entry, args.quick, args.timeout)
             failed += "error" in rec
             print(f"[report]   {rec.get('error') or 'ok'} ({rec.get('wall_s', 0):.0f} s)", file=sys.stderr, flush=True)
             stored[entry.name] = rec
-    order = {e.name: i for i, e in enumerate(ENTRIES)}
-    records = sorted(stored.values(), key=lambda rec: order.get(rec["name"], len(order)))
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(records, indent=1) + "\n")
-    args.out.write_text(render_page(records))
+            write()
+    records = write()
     print(f"[report] wrote {args.out} ({len(records)} runs, {failed} failed)", file=sys.stderr)
     return 1 if failed else 0
 

@@ -148,6 +148,14 @@ def test_every_entry_passes_flags_its_script_declares():
     assert len({e.name for e in report.ENTRIES}) == len(report.ENTRIES)
 
 
+def test_quick_runs_each_script_once_and_only_runs_what_it_names():
+    quick = report._select(None, quick=True)
+    assert sorted(e.script for e in quick) == sorted({e.script for e in report.ENTRIES})
+    assert len(report._select(None)) == len(report.ENTRIES)
+    assert [e.name for e in report._select(["closed_loop_eager_map"], quick=True)] == ["closed_loop_eager_map"]
+    assert {e.script for e in report._select(["cpu_budget"])} == {"cpu_budget"} and len(report._select(["cpu_budget"])) > 1
+
+
 def test_machine_info_names_cpu_cores_and_versions():
     info = report.machine_info()
     assert info["cores"] >= 1 and info["cpu"]
