@@ -63,6 +63,7 @@ def test_short_episode_fills_info_schema(name):
     env.close()
 
 
+@pytest.mark.slow
 def test_oracle_reaches_all_goals_without_collision_over_seeds():
     # The Oracle's map is static and the reset converges h on it (Algorithm 1, line 2), so later
     # windowed refines do not change h; refine_hz=0.2 only skips that redundant work.

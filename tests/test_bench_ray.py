@@ -6,6 +6,8 @@ from gpcbf_gym.bench.runner import DETERMINISTIC_KEYS, EpisodeSpec, compare_reco
 
 ray = pytest.importorskip("ray")
 
+pytestmark = pytest.mark.slow  # starts a local Ray cluster
+
 TINY = {"map_resolution": 0.2, "n_theta": 16}
 
 

@@ -75,6 +75,7 @@ POLICIES = {
 
 
 @pytest.mark.parametrize("policy", sorted(POLICIES))
+@pytest.mark.slow
 def test_zero_collisions_over_seeds(envs_by_noise, policy):
     """12 seeds per policy across LiDAR noise σ ∈ {0.01, 0.05, 0.1}; the true clearance is
     checked at every step."""
@@ -93,6 +94,7 @@ def test_zero_collisions_over_seeds(envs_by_noise, policy):
         assert interventions > 0  # the filter actually had to act
 
 
+@pytest.mark.slow
 def test_pd_reaches_all_goals():
     env = make()
     pd = PDController(env)
@@ -108,6 +110,7 @@ def test_pd_reaches_all_goals():
     env.close()
 
 
+@pytest.mark.slow
 def test_same_seed_same_trajectory(env):
     pd = PDController(env)
     runs = []
@@ -121,6 +124,7 @@ def test_same_seed_same_trajectory(env):
     np.testing.assert_array_equal(runs[0], runs[1])
 
 
+@pytest.mark.slow
 def test_refine_update_is_used_from_the_next_refine_tick():
     """async_refine (the default): the filter runs on the last *finished* update, as on the
     robot, so what it uses after refine tick k is the update made at tick k − 1; with
@@ -148,6 +152,7 @@ def test_refine_update_is_used_from_the_next_refine_tick():
         env.close()
 
 
+@pytest.mark.slow
 def test_map_update_reaches_the_barrier_at_the_next_map_tick():
     """async_map (the default): the ℓ the barrier holds after map tick k is the map of the scan
     of tick k − 1, as built by an independent mapper fed the same scans one by one; with
@@ -215,6 +220,7 @@ def _lazy_episode(steps, seed=3, replay=False, **config):
 
 @pytest.mark.parametrize("rates", [dict(), dict(async_map=False), dict(map_hz=100.0), dict(map_hz=10.0, refine_hz=5.0),
                                    dict(map_hz=10.0, refine_hz=7.0, async_map=False), dict(map_hz=30.0, refine_hz=4.0)])
+@pytest.mark.slow
 def test_lazy_map_builds_only_the_maps_a_refine_reads(rates):
     """lazy_map (the default): every scan goes into the BHM, but only the scans whose ℓ a
     refine reads are mapped fully, and each refine reads the map of exactly the scan it would
@@ -236,6 +242,7 @@ def test_lazy_map_builds_only_the_maps_a_refine_reads(rates):
         assert len(kinds) == 30 and kinds.count("full") == len(reads) == 9
 
 
+@pytest.mark.slow
 def test_lazy_map_changes_nothing_where_every_map_is_read_or_calls_are_irregular():
     """refine_hz ≥ map_hz: every map is read, so lazy_map changes nothing, bit for bit. And a
     scheduler driven at irregular times (a bag replay's scan stamps) maps every scan."""
@@ -312,6 +319,7 @@ def _scan_reads(lazy, drop=(), none_at=(), async_map=True):
     return reads
 
 
+@pytest.mark.slow
 def test_lazy_map_never_reads_an_older_map_when_the_calls_break_its_prediction():
     """lazy_map judges a scan unread by predicting the next calls. When they break that (a call
     comes late, as when a bag lost a scan; a map tick comes without a scan), the fused scans are
@@ -325,6 +333,7 @@ def test_lazy_map_never_reads_an_older_map_when_the_calls_break_its_prediction()
         assert len(lazy) == len(eager) > 8 and all(a >= b for a, b in zip(lazy, eager)), (async_map, lazy, eager)
 
 
+@pytest.mark.slow
 def test_reading_the_map_does_not_change_the_episode():
     """Reading the mapper mid-episode (sdf, query, surface points), as a dashboard would, leaves
     the episode as it is: a read completes a pending update quietly and its report reaches the

@@ -41,6 +41,7 @@ def run():
     return world, grid, m, errors
 
 
+@pytest.mark.slow
 def test_error_falls_below_bound(run):
     world, grid, m, errors = run
     assert isinstance(m, Mapper)
@@ -58,6 +59,7 @@ def test_unobserved_is_unsafe_and_sdf_rule(run):
     assert not np.any(m.observed & inside)
 
 
+@pytest.mark.slow
 def test_same_seed_same_network_and_one_compile():
     world = simple_nav()
     grid = Grid2D.from_bounds(world.bounds, 0.25)

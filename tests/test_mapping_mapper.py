@@ -163,6 +163,7 @@ def test_ground_truth_mapper():
     np.testing.assert_allclose(gt.query(np.array([[3.5, 3.0]])), [-0.8 - gt.robot_radius])
 
 
+@pytest.mark.slow
 def test_warehouse_scale_locality_and_soundness():
     """In a 30 × 50 m world an update touches only the local cells near the robot's beams, and
     the map stays sound."""

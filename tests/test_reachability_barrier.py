@@ -77,6 +77,7 @@ def _reference_value_and_grad(b, x):
 
 
 @pytest.mark.parametrize("dyn", [DYN, Unicycle3D()], ids=["jackal4d", "unicycle3d"])
+@pytest.mark.slow
 def test_lookup_matches_reference_everywhere_and_sees_every_write_back(dyn):
     g2 = Grid2D.from_bounds((0.0, 0.0, 2.0, 3.0), 0.25)
     b = RefinedBarrier(g2, dyn, RefineConfig(n_theta=16, n_v=6), speed_axis=3 if dyn is DYN else None)
@@ -111,6 +112,7 @@ def _turn_and_brake_distance(v, a=0.5, w=1.5, v_min=0.1):
     return float(np.trapezoid(speed * np.cos(w * t), t))
 
 
+@pytest.mark.slow
 def test_boundary_heading_at_a_wall_is_the_brake_and_turn_distance():
     wall = 4.0
     g2 = Grid2D.from_bounds((0.0, 0.0, 5.0, 0.5), 0.05)
@@ -146,6 +148,7 @@ def room_barrier():
     return g2, b
 
 
+@pytest.mark.slow
 def test_closed_loop_with_least_restrictive_filter_stays_safe(room_barrier):
     g2, b = room_barrier
     rng = np.random.default_rng(1)
@@ -177,6 +180,7 @@ def test_closed_loop_with_least_restrictive_filter_stays_safe(room_barrier):
     assert worst_speed >= -0.05, worst_speed
 
 
+@pytest.mark.slow
 def test_lemma3_growing_constraint_keeps_certified_states(room_barrier):
     g2, converged = room_barrier
     sdf = ROOM.clearance(g2.points())
@@ -216,6 +220,7 @@ def test_lemma3_growing_constraint_keeps_certified_states(room_barrier):
     assert np.max(np.linalg.norm(where - 1.5, axis=-1)) <= 3.0
 
 
+@pytest.mark.slow
 def test_async_refine_publishes_exactly_the_synchronous_update(room_barrier):
     """refine_async + publish == refine; lookups answer from the published h until then."""
     g2, b = room_barrier

@@ -51,6 +51,7 @@ def test_constraint_is_min_of_sdf_and_speed(small):
 
 
 @pytest.mark.parametrize("horizon", [0.3, 1.5])
+@pytest.mark.slow
 def test_matches_hj_low(small, horizon):
     _, grid, l = small
     ours = _ours(grid, l, l, horizon)
@@ -59,6 +60,7 @@ def test_matches_hj_low(small, horizon):
     assert np.mean((ours >= 0) == (ref >= 0)) >= 0.999
 
 
+@pytest.mark.slow
 def test_matches_hj_low_from_warm_start_and_other_dynamics():
     # Generic in ControlAffineDynamics: a 3-D unicycle whose g depends on θ, from a non-ℓ start.
     dyn = Unicycle3D()
@@ -77,6 +79,7 @@ def test_matches_hj_low_from_warm_start_and_other_dynamics():
     assert np.max(np.abs(np.asarray(h) - ref)) < 1e-4
 
 
+@pytest.mark.slow
 def test_converged_safe_set_matches_hj_high(small):
     g2, grid, l = small
     barrier = RefinedBarrier(g2, DYN, RefineConfig(n_theta=20, n_v=21))
@@ -178,6 +181,7 @@ def _numpy_substep(h, l, dyn, grid, dt, fields):
 
 
 @pytest.mark.parametrize("dyn, rest, v_axis", [(DYN, (12, 7), 3), (Unicycle3D(), (10,), None)])
+@pytest.mark.slow
 def test_windowed_kernel_matches_numpy_reference(dyn, rest, v_axis):
     # Windows touching each grid edge and none, both substep parities, factored and full ℓ, a warm
     # start partly above ℓ: the window evolves, everything outside it is its frozen boundary.

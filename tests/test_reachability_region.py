@@ -1,11 +1,13 @@
 """Initial convergence on the certified region only equals full-grid convergence."""
 import numpy as np
+import pytest
 
 from gpcbf_gym.grid2d import Grid2D
 from gpcbf_gym.reachability import RefineConfig, RefinedBarrier
 from gpcbf_gym.worlds import Box, Circle, World
 
 
+@pytest.mark.slow
 def test_converge_region_matches_full_grid():
     world = World("strip", (0.0, 0.0, 24.0, 8.0), (2.0, 4.0, 0.0), ((20.0, 4.0),),
                   obstacles=(Circle((5.0, 4.0), 0.6), Box((3.0, 6.5), (2.0, 0.5))))

@@ -18,6 +18,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+# the slow tier: a DDS link between processes and whole episodes through it
+pytestmark = pytest.mark.slow
+
 pytest.importorskip("rclpy")
 pytest.importorskip("rosbags")
 

@@ -22,6 +22,8 @@ from gpcbf_gym.training import (
 )
 from gpcbf_gym.worlds import World
 
+pytestmark = pytest.mark.slow  # SB3 training runs
+
 # 90 beams (obs of 97) and short episodes keep each filtered run to a few seconds.
 TINY = dict(
     total_timesteps=256, n_envs=2, max_episode_steps=64, lidar_beams=90, checkpoint_freq=128,
