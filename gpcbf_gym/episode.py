@@ -5,7 +5,7 @@ share, and the recorder that turns an episode's infos into its record.
 controller) through the goal sequence until every goal is reached, the env terminates (a
 collision) or truncates, the time budget ends, or (with ``stall_time``) the robot stalls. What
 is recorded is done by recorder objects, each told of the reset and of every step:
-:class:`EpisodeRecorder` (always first) keeps the episode record of DESIGN.md (goals, time,
+:class:`EpisodeRecorder` (always first) keeps the episode record of docs/design.md (goals, time,
 distance, collisions, clearance, interventions, fallbacks, how it ended); ``bench`` adds its own
 recorder for the safety series and the certified sets.
 
