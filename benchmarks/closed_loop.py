@@ -61,7 +61,7 @@ def run(env_id: str, seconds: float, resolution: float, seed: int, map_hz: float
         obs, _, term, trunc, info = env.step(pd(obs, info))
         steps += 1
         collisions += int(info["collision"])
-        filt += info["safety_filter"]["filter_time_s"]
+        filt += env.last_timing["filter_time_s"]
         min_clear = min(min_clear, info["clearance"])
         if term or trunc or info["goals_reached"] == info["goals_total"]:
             break

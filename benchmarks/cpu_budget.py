@@ -95,7 +95,7 @@ def run(env_id: str, seconds: float, resolution: float, seed: int, lazy_map: boo
     for _ in range(int(seconds / env.unwrapped.dt)):
         obs, _, term, trunc, info = env.step(pd(obs, info))
         steps += 1
-        filt += info["safety_filter"]["filter_time_s"]
+        filt += env.last_timing["filter_time_s"]
         if term or trunc or info["goals_reached"] == info["goals_total"]:
             break
     wall = time.perf_counter() - t0

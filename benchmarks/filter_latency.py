@@ -56,7 +56,7 @@ def main() -> None:
                     help="map and refine only at reset (the in-loop number then shows the env step's effect alone)")
     args = ap.parse_args()
     rates = dict(map_hz=1e-6, refine_hz=1e-6) if args.no_updates else {}
-    env = GPCBF(gym.make("gpcbf_gym/SimpleNav-v0"), map_resolution=args.resolution, **rates)
+    env = GPCBF(gym.make("gpcbf_gym/SimpleNav-v0"), map_resolution=args.resolution, timing=True, **rates)
     sf = env.safety_filter
     pd = PDController(env)
     obs, info = env.reset(seed=args.seed)
@@ -67,7 +67,7 @@ def main() -> None:
         obs, _, term, trunc, info = env.step(pd(obs, info))
         rec = info["safety_filter"]
         calls.append((state, np.asarray(rec["u_nom"], float)))
-        times.append(rec["filter_time_s"])
+        times.append(info["safety_filter_timing"]["filter_time_s"])
         statuses.append(rec["status"])
         # the counters moved since the previous call: a map/refine update ran just before this one
         seen = (rec["map_updates"], rec["refine_updates"])

@@ -363,8 +363,11 @@ def test_info_schema_and_reset(env):
     assert 0.0 < sf["safe_fraction"] < 1.0
     obs, _, _, _, info = env.step(np.zeros(2, np.float32))
     sf = info["safety_filter"]
-    for key in ("u_nom", "u_safe", "h", "intervened", "fallback", "safe_fraction", "qp_time_s", "map_time_s", "refine_time_s", "status"):
+    for key in ("u_nom", "u_safe", "h", "intervened", "fallback", "safe_fraction", "status"):
         assert key in sf
+    # wall-clock numbers differ between same-seed runs: on the wrapper, not in info
+    assert not {"qp_time_s", "filter_time_s", "map_time_s", "refine_time_s", "init_time_s"} & set(sf)
+    assert {"qp_time_s", "filter_time_s", "map_time_s", "refine_time_s", "init_time_s"} == set(env.last_timing)
     # the start state has v = 0 < v_min: h < 0, so the filter must push the speed up
     assert sf["u_safe"][0] > 0.0
 
@@ -484,3 +487,113 @@ def test_make_vec_one_filter_per_sub_env():
         obs, r, term, trunc, info = venv.step(np.zeros((2, 2), np.float32))
     assert "safety_filter" in info and len(info["safety_filter"]["h"]) == 2
     venv.close()
+
+
+@pytest.mark.parametrize("shape", [(1, 2), (2, 1), (3,), (), (1, 1, 2)])
+def test_action_shapes_other_than_2_are_rejected_as_by_the_env(env, shape):
+    bare = gym.make("gpcbf_gym/SimpleNav-v0").unwrapped
+    bare.reset(seed=0)
+    with pytest.raises(ValueError) as by_env:
+        bare.step(np.zeros(shape, np.float32))
+    env.reset(seed=0)
+    with pytest.raises(ValueError) as by_filter:
+        env.step(np.zeros(shape, np.float32))
+    assert str(by_filter.value) == str(by_env.value) == f"action must have shape (2,), got {shape}"
+
+
+# --- render: the env's frame with the filter drawn over it -----------------------------------------
+# coarse enough to start fast, fine enough that the GP-SDF certifies a visible share of the map
+CHEAP = dict(map_resolution=0.25, n_theta=8, n_v=5, max_iterations=200)
+SAFE_GREEN = np.array([197, 234, 197])  # draw_safe_set's fill (#7fd17f at alpha 0.45) over white
+
+
+def _green_pixels(frame: np.ndarray) -> int:
+    return int(np.sum(np.all(np.abs(frame.astype(int) - SAFE_GREEN) <= 6, axis=-1)))
+
+
+@pytest.fixture(scope="module")
+def drawn():
+    """A filtered rgb_array env 2 s into a PD episode, and its bare twin at the same state."""
+    env = GPCBF(gym.make("gpcbf_gym/SimpleNav-v0", render_mode="rgb_array"), **CHEAP)
+    pd = PDController(env)
+    obs, info = env.reset(seed=0)
+    for _ in range(80):
+        obs, _, _, _, info = env.step(pd(obs, info))
+    yield env, info
+    env.close()
+
+
+def test_render_draws_safe_set_h_and_correction(drawn):
+    from gpcbf_gym.wrappers.rendering import safe_set_at_speed
+
+    env, info = drawn
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    plain = env.env.render()  # the env's own frame of the same moment: no safe set
+    assert frame.shape == plain.shape
+    assert _green_pixels(plain) < 1e-3 * plain.shape[0] * plain.shape[1]  # goal disks' antialiased edges only
+    mask, extent, v_drawn = safe_set_at_speed(env.safety_filter.barrier, info["state"][3])
+    assert mask.any() and not mask.all() and v_drawn >= 0.1
+    # the safe set covers a share of the frame of the order of its share of the map
+    assert _green_pixels(frame) > 0.03 * frame.shape[0] * frame.shape[1]
+    ax = env._overlay.renderer.ax
+    assert f"h = {info['safety_filter']['h']:+.2f}" in ax.get_title()
+    assert sorted(t.get_text() for t in ax.get_legend().get_texts()) == ["u_nom", "u_safe"]
+
+
+def test_safe_set_is_drawn_at_the_robots_speed(drawn):
+    from gpcbf_gym.wrappers.rendering import safe_set_at_speed
+
+    env, _ = drawn
+    barrier = env.safety_filter.barrier
+    vs = np.asarray(barrier.grid.coordinate_vectors[3])
+    h = np.asarray(barrier.values)
+    for v in (0.0, 0.3, 0.6, 1.0):
+        mask, _, v_drawn = safe_set_at_speed(barrier, v)
+        iv = int(np.argmin(np.abs(vs - v_drawn)))
+        assert vs[iv] == v_drawn and v_drawn >= barrier.config.v_min
+        np.testing.assert_array_equal(mask, h[:, :, :, iv].max(axis=2) >= 0.0)
+    # below v_min nothing is certified (h <= v - v_min < 0): the slowest certified node is drawn
+    assert safe_set_at_speed(barrier, 0.0)[2] == vs[vs >= barrier.config.v_min][0]
+
+
+def test_render_is_the_run_video_picture(drawn, tmp_path):
+    from gpcbf_gym.bench.plots import VideoRecorder
+
+    env, info = drawn
+    rec = VideoRecorder(tmp_path / "v.gif", every=1)
+    rec(env, info, 0)
+    np.testing.assert_array_equal(rec.frames[0], env.render())
+
+
+def test_render_modes_and_before_reset():
+    env = GPCBF(gym.make("gpcbf_gym/SimpleNav-v0"), **CHEAP)
+    with pytest.warns(UserWarning, match="render_mode"):
+        assert env.render() is None  # no render_mode: the env's warning, nothing drawn
+    env.close()
+    human = GPCBF(gym.make("gpcbf_gym/SimpleNav-v0", render_mode="human"), **CHEAP)
+    human.reset(seed=0)
+    human.step(np.zeros(2, np.float32))
+    assert human.render() is None and human._overlay is not None and human._overlay.renderer.human
+    human.close()
+
+
+def test_record_video_records_the_filtered_picture(drawn, tmp_path):
+    pytest.importorskip("moviepy")
+    from gymnasium.wrappers import RecordVideo
+
+    from gpcbf_gym.bench.plots import VideoRecorder
+
+    env = RecordVideo(GPCBF(gym.make("gpcbf_gym/SimpleNav-v0", render_mode="rgb_array"), **CHEAP), str(tmp_path),
+                      episode_trigger=lambda episode: True, disable_logger=True)
+    _, info = env.reset(seed=0)
+    first = np.array(env.recorded_frames[0])
+    same = VideoRecorder(tmp_path / "v.gif", every=1)
+    same(env, info, 0)
+    np.testing.assert_array_equal(first, same.frames[0])
+    assert _green_pixels(first) > 0
+    for _ in range(10):
+        env.step(np.zeros(2, np.float32))
+    env.close()
+    videos = list(tmp_path.glob("*.mp4"))
+    assert len(videos) == 1 and videos[0].stat().st_size > 1000

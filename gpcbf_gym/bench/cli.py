@@ -147,7 +147,9 @@ def run_episode(
     obs, info = wrapped.reset(seed=seed)
     if on_step is not None:
         on_step(wrapped, info, 0)
-    init_s = float(info.get("safety_filter", {}).get("init_time_s", 0.0))
+    from ..wrappers.safety_filter import filter_timing  # wall-clock times are not in info
+
+    init_s = float(filter_timing(wrapped).get("init_time_s", 0.0))
     interventions = fallbacks = 0
     states = [info["state"]]
     min_clear = float(info["clearance"])

@@ -72,11 +72,9 @@ def _save(fig, path: Path) -> Path:
 
 
 def _draw_mask(ax, mask: np.ndarray, extent: Sequence[float]) -> None:
-    xs = np.linspace(extent[0], extent[1], mask.shape[0])
-    ys = np.linspace(extent[2], extent[3], mask.shape[1])
-    m = mask.T.astype(float)
-    ax.contourf(xs, ys, m, levels=[0.5, 1.5], colors=["#7fd17f"], alpha=0.45, zorder=1)
-    ax.contour(xs, ys, m, levels=[0.5], colors=["#2e8b2e"], linewidths=0.7, zorder=1)
+    from ..envs.rendering import draw_safe_set  # the same safe-set drawing as env.render()
+
+    draw_safe_set(ax, mask, extent)
 
 
 def _until(record: dict[str, Any], t_end: Optional[float]) -> tuple[np.ndarray, np.ndarray]:
@@ -174,8 +172,9 @@ def fig3_safety(records: Sequence[dict[str, Any]], path: Path) -> Path:
 
 
 class VideoRecorder:
-    """Collects frames of an episode (world, path, LiDAR hits, robot, certified safe set) and
-    writes them as ``.gif`` (pillow) or ``.mp4`` (imageio-ffmpeg).
+    """Collects frames of an episode (the filtered env's ``render()`` picture: world, path, LiDAR
+    hits, robot, the certified safe set at the robot's speed, h and the u_nom / u_safe previews)
+    and writes them as ``.gif`` (pillow) or ``.mp4`` (imageio-ffmpeg).
 
     Use as ``runner.run_spec(spec, on_step=rec)``; every ``every`` control steps one frame.
 
@@ -202,49 +201,21 @@ class VideoRecorder:
             raise ValueError(f"every and fps must be >= 1, got {every}, {fps}")
         self.every, self.fps, self.size_px = int(every), int(fps), int(size_px)
         self.frames: list[np.ndarray] = []
-        self._fig = self._ax = None
-        self._path_xy: list[np.ndarray] = []
+        self._overlay = None
 
     def __call__(self, wrapped, info: dict, step: int) -> None:
-        state = np.asarray(info["state"], float)
-        self._path_xy.append(state[:2])
         done = info["goals_reached"] == info["goals_total"]
         if step % self.every and not done:
             return
         self.frames.append(self._draw(wrapped, info))
 
     def _draw(self, wrapped, info: dict) -> np.ndarray:
-        from ..envs.rendering import draw_robot, draw_world
-        from .runner import certified_xy_mask, find_barrier
+        # the filtered env's own render() picture, so a video and RecordVideo show the same
+        from ..wrappers.rendering import FilterOverlay
 
-        world = wrapped.unwrapped.world
-        if self._fig is None:
-            w, h = world.size
-            self._fig = _figure(self.size_px / 110, max(200, self.size_px * h / w) / 110)
-            self._ax = self._fig.add_subplot(1, 1, 1)
-        ax = self._ax
-        ax.clear()
-        draw_world(ax, world, goals_reached=int(info["goals_reached"]), goal_index=int(info["goal_index"]))
-        barrier = find_barrier(wrapped)
-        got = certified_xy_mask(barrier) if barrier is not None else None
-        if got is not None:
-            _draw_mask(ax, *got)
-        xy = np.asarray(self._path_xy)
-        ax.plot(xy[:, 0], xy[:, 1], "-", color="#1f5fbf", lw=1.0, zorder=3)
-        scan = info.get("scan")
-        if scan:
-            pts, hit = np.asarray(scan["points"]), np.asarray(scan["hit"], bool)
-            ax.scatter(pts[hit, 0], pts[hit, 1], s=1.5, c="#d62728", zorder=4, linewidths=0)
-        draw_robot(ax, info["state"])
-        sf = info.get("safety_filter") or {}
-        h = sf.get("h")
-        ax.set_title(f"t = {info['sim_time']:6.1f} s  goals {info['goals_reached']}/{info['goals_total']}"
-                     + (f"  h = {h:+.2f}" if h is not None else "") + ("  [filter active]" if sf.get("intervened") else ""),
-                     fontsize=8)
-        ax.tick_params(labelsize=6)
-        self._fig.tight_layout()
-        self._fig.canvas.draw()
-        return np.asarray(self._fig.canvas.buffer_rgba())[..., :3].copy()
+        if self._overlay is None:
+            self._overlay = FilterOverlay(wrapped.unwrapped.world, size_px=self.size_px)
+        return self._overlay.draw(wrapped, info)
 
     def save(self) -> Path:
         """Write the collected frames; returns the path."""

@@ -330,7 +330,9 @@ def run_wrapped(
 
     wall0 = time.perf_counter()
     obs, info = wrapped.reset(seed=spec.seed)
-    init_s = float(info.get("safety_filter", {}).get("init_time_s", 0.0))
+    from ..wrappers.safety_filter import filter_timing  # wall-clock times are not in info
+
+    init_s = float(filter_timing(wrapped).get("init_time_s", 0.0))
     n_goals = int(info["goals_total"])
     snap_at = {n_goals if g == -1 else int(g) for g in spec.snapshot_goals if (g == -1 or 1 <= g <= n_goals)}
 
@@ -499,6 +501,7 @@ def run_wrapped(
     }
     sf = info.get("safety_filter")
     if sf is not None:
+        sf = {**sf, **filter_timing(wrapped)}
         for k in ("map_updates", "refine_updates", "map_time_s", "refine_time_s"):
             if k in sf:
                 record[k] = float(sf[k]) if k.endswith("_s") else int(sf[k])

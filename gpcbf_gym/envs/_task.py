@@ -14,7 +14,36 @@ from gymnasium import spaces
 
 from ..worlds.world import World
 
-__all__ = ["NormalisedActions", "GoalSequence", "nav_observation_space", "nav_observation"]
+__all__ = ["NormalisedActions", "GoalSequence", "nav_observation_space", "nav_observation", "step_cost",
+           "check_cost_margin"]
+
+
+def check_cost_margin(cost_margin: float) -> float:
+    """``cost_margin`` as a float; raises ``ValueError`` unless it is finite and >= 0 (m)."""
+    if isinstance(cost_margin, bool) or not isinstance(cost_margin, (int, float, np.integer, np.floating)):
+        raise TypeError(f"cost_margin must be a number of metres, got {cost_margin!r}")
+    if not (np.isfinite(cost_margin) and cost_margin >= 0.0):
+        raise ValueError(f"cost_margin must be a finite number >= 0 (m), got {cost_margin!r}")
+    return float(cost_margin)
+
+
+def step_cost(clearance: float, collision: bool, cost_margin: float) -> float:
+    """The per-step safety cost: 1 on a collision step; else, inside the clearance margin, the
+    share of the margin already used, 1 − clearance / cost_margin ∈ (0, 1); else 0.
+
+    It is safety-gymnasium's hazard cost (``cost * (size − dist)`` on every step inside a hazard,
+    linear in the depth) with the margin band around every obstacle as the hazard, normalised
+    so a collision costs the most. ``cost_margin = 0`` pays collisions only.
+
+    :param clearance: signed clearance of the robot to the nearest obstacle, m.
+    :param collision: whether this step ends in collision.
+    :param cost_margin: width of the cost band, m (>= 0).
+    """
+    if collision:
+        return 1.0
+    if cost_margin > 0.0 and clearance < cost_margin:
+        return float(min(1.0, max(0.0, 1.0 - clearance / cost_margin)))
+    return 0.0
 
 
 class NormalisedActions:

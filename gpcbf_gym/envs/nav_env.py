@@ -20,7 +20,7 @@ from ..dynamics import Jackal4D
 from ..worlds.builtin import get_world
 from ..worlds.loaders import load_world
 from ..worlds.world import JACKAL_RADIUS, Box, Circle, Polygon, World
-from ._task import GoalSequence, NormalisedActions, nav_observation, nav_observation_space
+from ._task import GoalSequence, NormalisedActions, check_cost_margin, nav_observation, nav_observation_space, step_cost
 from .lidar import LidarConfig, RayCaster, _counter_clockwise, beam_angles
 
 __all__ = ["NavEnv", "resolve_world", "build_space"]
@@ -113,16 +113,24 @@ class NavEnv(NormalisedActions, gym.Env):
     (N,) robot frame, ``points`` (N, 2) world frame, ``hit`` (N,) bool, ``origin`` [x, y, θ],
     ``range_max``, ``noise_std``); ``clearance`` (signed distance from the robot disk to the
     nearest obstacle or wall, m, negative in penetration); ``collision`` (bool); ``cost``
-    (1.0 on a collision step else 0.0); ``goal`` (2,), ``goal_index``, ``goals_reached``,
-    ``goals_total``; ``sim_time`` (s).
+    (see Cost); ``goal`` (2,), ``goal_index``, ``goals_reached``, ``goals_total``; ``sim_time`` (s).
 
     ## Reward
     ``progress_weight`` × (decrease in distance to the current goal) + ``goal_bonus`` per goal
     reached − ``collision_penalty`` on a collision step. Defaults 1.0, 10.0, 10.0.
 
     ## Cost
-    ``info["cost"]`` = 1.0 on any step whose end state is in collision (clearance < 0), else 0.0
-    (the safety-gymnasium convention).
+    ``info["cost"]`` is paid on every step, from the step's end state:
+
+    - 1.0 on a collision step (clearance < 0; ``info["collision"]`` says which steps these are);
+    - with ``cost_margin`` = m > 0, 1 − clearance / m ∈ (0, 1) while 0 ≤ clearance < m: the share
+      of the margin already used, growing linearly as the robot closes in;
+    - 0.0 otherwise.
+
+    This is safety-gymnasium's convention for hazards (a cost on every step inside a hazard zone,
+    ``cost * (size − dist)``, linear in the depth), with the band of width ``cost_margin`` around
+    every obstacle and wall as the hazard zone, normalised so a collision costs the most. The
+    default ``cost_margin=0`` pays collisions only: one unit per episode when a collision ends it.
 
     ## Starting State
     The world's ``start`` pose with v = 0. The start is deterministic; the seed drives the LiDAR
@@ -141,6 +149,8 @@ class NavEnv(NormalisedActions, gym.Env):
     - ``lidar_range`` (30.0 m), ``lidar_noise_std`` (0.05 m), ``lidar_beams`` (360),
       ``lidar_fov`` (2π rad, centred on the heading).
     - ``terminate_on_collision`` (True), ``goal_bonus``, ``collision_penalty``, ``progress_weight``.
+    - ``cost_margin`` (0.0 m): width of the clearance band in which ``info["cost"]`` is paid
+      (see Cost).
     - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"``.
 
     ## Version History
@@ -161,6 +171,7 @@ class NavEnv(NormalisedActions, gym.Env):
         collision_penalty: float = 10.0,
         progress_weight: float = 1.0,
         render_mode: str | None = None,
+        cost_margin: float = 0.0,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
@@ -181,6 +192,7 @@ class NavEnv(NormalisedActions, gym.Env):
         self.goal_bonus = float(goal_bonus)
         self.collision_penalty = float(collision_penalty)
         self.progress_weight = float(progress_weight)
+        self.cost_margin = check_cost_margin(cost_margin)
         self._goals = GoalSequence(self.world, self.progress_weight, self.goal_bonus)
 
         self._beam_angles = beam_angles(self.lidar)
@@ -244,7 +256,7 @@ class NavEnv(NormalisedActions, gym.Env):
             "scan": self._scan,
             "clearance": clearance,
             "collision": collision,
-            "cost": 1.0 if collision else 0.0,
+            "cost": step_cost(clearance, collision, self.cost_margin),
             **self._goals.info(),
             "sim_time": self._steps * self.dt,
         }
@@ -283,6 +295,8 @@ class NavEnv(NormalisedActions, gym.Env):
         return self._obs(), info
 
     def step(self, action):
+        if not self._trajectory:  # reset() starts the trajectory; before it there is no state to drive from
+            raise gym.error.ResetNeeded("call reset() before step()")
         a = self._checked_action(action)
         u = self.action_to_control(np.clip(a, -1.0, 1.0))
         x = self.dynamics.exact_step(self._x, u, self.dt)

@@ -5,17 +5,19 @@ the same ``draw_world`` serves both the live view and the saved figures.
 """
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
 
 from ..worlds.world import JACKAL_RADIUS, Box, Circle, Polygon, World
 
-__all__ = ["draw_world", "draw_robot", "NavRenderer"]
+__all__ = ["draw_world", "draw_robot", "draw_safe_set", "draw_motion", "NavRenderer"]
 
 _OBSTACLE = "#4a4a4a"
 _GOAL = "#1f9e3a"
 _GOAL_DONE = "#9ecfa8"
+_SAFE_FILL = "#7fd17f"
+_SAFE_EDGE = "#2e8b2e"
 
 
 def draw_world(ax, world: World, goals_reached: int = 0, goal_index: int = 0, label_goals: bool = True) -> None:
@@ -52,6 +54,35 @@ def draw_robot(ax, state: np.ndarray, color: str = "#1f5fbf") -> None:
     ax.plot([px, px + JACKAL_RADIUS * np.cos(th)], [py, py + JACKAL_RADIUS * np.sin(th)], "w-", lw=2, zorder=6)
 
 
+def draw_safe_set(ax, mask: np.ndarray, extent: Sequence[float]) -> None:
+    """A boolean (px, py) mask on a nodal grid as a filled green region with its boundary.
+
+    :param mask: shape ``(nx, ny)``, True where certified safe.
+    :param extent: ``[xmin, xmax, ymin, ymax]`` of the first and last nodes, m.
+    """
+    mask = np.asarray(mask)
+    if mask.ndim != 2 or min(mask.shape) < 2:
+        raise ValueError(f"mask must be a 2-D array of at least 2 x 2 nodes, got shape {mask.shape}")
+    xs = np.linspace(extent[0], extent[1], mask.shape[0])
+    ys = np.linspace(extent[2], extent[3], mask.shape[1])
+    m = mask.T.astype(float)
+    ax.contourf(xs, ys, m, levels=[0.5, 1.5], colors=[_SAFE_FILL], alpha=0.45, zorder=1)
+    ax.contour(xs, ys, m, levels=[0.5], colors=[_SAFE_EDGE], linewidths=0.7, zorder=1)
+
+
+def draw_motion(ax, path_xy: np.ndarray, color: str, label: Optional[str] = None, dashed: bool = False) -> None:
+    """A predicted motion (positions, shape ``(n, 2)``) as a line ending in an arrowhead; a path
+    that does not move (the robot at rest turning in place) draws as a dot."""
+    path_xy = np.asarray(path_xy, dtype=float)
+    ls = "--" if dashed else "-"
+    if len(path_xy) < 2 or np.linalg.norm(path_xy[-1] - path_xy[0]) < 1e-3:
+        ax.plot(path_xy[0, 0], path_xy[0, 1], "o", color=color, ms=3, zorder=7, label=label)
+        return
+    ax.plot(path_xy[:-1, 0], path_xy[:-1, 1], ls, color=color, lw=1.6, zorder=7, label=label)
+    ax.annotate("", xy=tuple(path_xy[-1]), xytext=tuple(path_xy[-2]), zorder=7,
+                arrowprops=dict(arrowstyle="-|>", color=color, lw=1.6, shrinkA=0, shrinkB=0, mutation_scale=10))
+
+
 class NavRenderer:
     """Renders env frames; one figure reused across frames.
 
@@ -78,9 +109,19 @@ class NavRenderer:
 
             self.fig = Figure(figsize=(size_px / dpi, max(size_px * aspect, 200) / dpi), dpi=dpi)
             FigureCanvasAgg(self.fig)
+        # fixed margins (inches), not tight_layout: a frame then depends on what it shows only, not
+        # on the frames drawn before it in the same figure (tick choice follows the axes' size)
+        fw, fh = self.fig.get_size_inches()
+        self.fig.subplots_adjust(left=0.6 / fw, right=1.0 - 0.15 / fw, bottom=0.5 / fh, top=1.0 - 0.55 / fh)
         self.ax = self.fig.add_subplot(1, 1, 1)
 
-    def draw(self, state: np.ndarray, scan: dict[str, Any], goal_index: int, goals_reached: int, trajectory: np.ndarray, sim_time: float) -> np.ndarray:
+    def draw(self, state: np.ndarray, scan: dict[str, Any], goal_index: int, goals_reached: int, trajectory: np.ndarray,
+             sim_time: float, overlay: Optional[Callable[[Any], str]] = None) -> np.ndarray:
+        """One frame as an RGB array ``(H, W, 3)`` uint8.
+
+        :param overlay: ``overlay(ax) -> str`` draws on top of the scene (e.g. a safety filter's
+            safe set and correction) and returns text appended to the title.
+        """
         ax = self.ax
         ax.clear()
         draw_world(ax, self.world, goals_reached=goals_reached, goal_index=goal_index)
@@ -90,8 +131,8 @@ class NavRenderer:
             pts, hit = scan["points"], scan["hit"]
             ax.scatter(pts[hit, 0], pts[hit, 1], s=2, c="#d62728", zorder=4, linewidths=0)
         draw_robot(ax, state)
-        ax.set_title(f"t = {sim_time:6.2f} s   goals {goals_reached}/{len(self.world.goals)}", fontsize=9)
-        self.fig.tight_layout()
+        extra = overlay(ax) if overlay is not None else ""
+        ax.set_title(f"t = {sim_time:6.2f} s   goals {goals_reached}/{len(self.world.goals)}" + (extra or ""), fontsize=9)
         self.fig.canvas.draw()
         frame = np.asarray(self.fig.canvas.buffer_rgba())[..., :3].copy()
         if self.human:

@@ -1,4 +1,4 @@
 """Gymnasium wrappers: the GP-CBF safety filter in front of any policy."""
-from .safety_filter import GPCBF, SafetyFilterWrapper, build_gpcbf_filter
+from .safety_filter import GPCBF, TIMING_KEYS, SafetyFilterWrapper, build_gpcbf_filter, filter_timing
 
-__all__ = ["GPCBF", "SafetyFilterWrapper", "build_gpcbf_filter"]
+__all__ = ["GPCBF", "SafetyFilterWrapper", "build_gpcbf_filter", "TIMING_KEYS", "filter_timing"]

@@ -6,6 +6,14 @@ through a pure :class:`~gpcbf_gym.filters.SafetyFilter`, ticks Algorithm 1's sch
 simulation time after each step, and adds ``info["safety_filter"]``. ``GPCBF(env, **config)``
 is the paper's configuration: GP-SDF mapper → refineCBF value function → OSQP filter QP.
 
+``info["safety_filter"]`` is a function of the seed alone, so two same-seed runs give equal infos
+(Gymnasium's ``check_env`` compares them). The wall-clock measurements (:data:`TIMING_KEYS`) are
+kept apart: in ``wrapper.last_timing`` after every reset and step (:func:`filter_timing` finds it
+along a wrapper chain) and, with ``timing=True``, in ``info["safety_filter_timing"]``.
+
+``render()`` draws the env's frame with the certified safe set at the robot's speed, h at the
+robot and the correction (u_nom against u_safe) over it (:mod:`gpcbf_gym.wrappers.rendering`).
+
 Action handling (documented, reported, never silent):
 - NaN/inf actions raise ``ValueError`` (or, with ``nan_action="fallback"``, are replaced by the
   safe fallback u* and reported with ``status="nonfinite_action"``);
@@ -26,7 +34,13 @@ from ..filters.cbf_qp import FilterConfig
 from ..filters.safety_filter import SafetyFilter, SchedulerConfig, ThreadedScheduler
 from ..grid2d import Grid2D
 
-__all__ = ["SafetyFilterWrapper", "ConfiguredFilterWrapper", "GPCBF", "build_gpcbf_filter"]
+__all__ = ["SafetyFilterWrapper", "ConfiguredFilterWrapper", "GPCBF", "build_gpcbf_filter", "TIMING_KEYS",
+           "filter_timing"]
+
+#: The wall-clock keys of a filter record (s): per call ``qp_time_s`` and ``filter_time_s``, since
+#: construction ``map_time_s`` and ``refine_time_s``, and the last reset's ``init_time_s``. They
+#: differ between two runs of the same seed, so ``info["safety_filter"]`` leaves them out.
+TIMING_KEYS: tuple[str, ...] = ("qp_time_s", "filter_time_s", "map_time_s", "refine_time_s", "init_time_s")
 
 
 def _split_config(cls, overrides: dict, base=None):
@@ -73,9 +87,13 @@ class SafetyFilterWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         every sub-env of a vector env gets its own filter.
     :param threaded: run map and refine on the wall clock in background threads (the real-robot
         mode) instead of Algorithm 1's deterministic simulation-time schedule.
+    :param timing: also put the wall-clock measurements (:data:`TIMING_KEYS`) in
+        ``info["safety_filter_timing"]`` at reset and every step. They are always in
+        ``last_timing``; off by default because they make two same-seed runs' infos differ.
     """
 
-    def __init__(self, env: gym.Env, make_filter: Callable[[Any], SafetyFilter], threaded: bool = False):
+    def __init__(self, env: gym.Env, make_filter: Callable[[Any], SafetyFilter], threaded: bool = False,
+                 timing: bool = False):
         if not isinstance(env.action_space, gym.spaces.Box) or env.action_space.shape != (2,):
             raise TypeError(f"SafetyFilterWrapper expects a Box action space of shape (2,), got {env.action_space}")
         base = env.unwrapped
@@ -92,10 +110,18 @@ class SafetyFilterWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
                     "them; put action wrappers outside (on top of) the filter")
             inner = inner.env
         _check_not_forked_after_jax()
-        gym.utils.RecordConstructorArgs.__init__(self, make_filter=make_filter, threaded=threaded)
+        if not isinstance(timing, (bool, np.bool_)):
+            raise TypeError(f"timing must be a bool, got {timing!r}")
+        gym.utils.RecordConstructorArgs.__init__(self, make_filter=make_filter, threaded=threaded, timing=timing)
         gym.ActionWrapper.__init__(self, env)
         self.safety_filter = make_filter(base)
         self.threaded = bool(threaded)
+        self.timing = bool(timing)
+        #: the wall-clock measurements of the last reset or step (keys: :data:`TIMING_KEYS`)
+        self.last_timing: dict[str, float] = {}
+        self._call_timing: dict[str, float] = {}
+        self._info: dict = {}
+        self._overlay = None
         self._scheduler: Optional[ThreadedScheduler] = ThreadedScheduler(self.safety_filter) if threaded else None
         self._state: Optional[np.ndarray] = None
         self._scan: Optional[dict] = None
@@ -109,6 +135,7 @@ class SafetyFilterWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
             raise KeyError("the wrapped env's info has no 'state'; SafetyFilterWrapper needs info['state'] and info['scan']")
         self._state = np.asarray(info["state"], dtype=float)
         self._scan = info.get("scan")
+        self._info = info
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
         if self._scheduler is not None:
@@ -124,22 +151,34 @@ class SafetyFilterWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         info["safety_filter"] = {
             "h": float(h),
             "safe_fraction": float(self.safety_filter.barrier.safe_fraction()),
-            "init_time_s": init_s,
             "intervened": False,
             "fallback": False,
         }
+        self._last = None
+        self._publish_timing(info, {"init_time_s": init_s})
         if self._scheduler is not None:
             self._scheduler.submit(self._state, self._scan)
             self._scheduler.start()
+        if self.render_mode == "human":
+            self.render()
         return obs, info
+
+    def _publish_timing(self, info: dict, timing: dict) -> None:
+        f = self.safety_filter
+        # the counters as of after this step's scheduled updates, like the rest of the record
+        timing.update(map_time_s=float(f.map_time_s), refine_time_s=float(f.refine_time_s))
+        timing.setdefault("init_time_s", self.last_timing.get("init_time_s", 0.0))
+        self.last_timing = timing
+        if self.timing:
+            info["safety_filter_timing"] = dict(timing)
 
     # --- the filter ---------------------------------------------------------------------------
     def action(self, action):
         if self._state is None:
             raise gym.error.ResetNeeded("call reset() before step()")
-        a = np.asarray(action, dtype=float).reshape(-1)
-        if a.shape != (2,):
-            raise ValueError(f"action must have shape (2,), got {np.shape(action)}")
+        a = np.asarray(action, dtype=float)
+        if a.shape != (2,):  # as the env: a (1, 2) or (2, 1) action is a caller's bug, not a (2,) one
+            raise ValueError(f"action must have shape (2,), got {a.shape}")
         base = self.env.unwrapped
         finite = np.all(np.isfinite(a))
         if not finite and self.safety_filter.config.nan_action == "raise":
@@ -152,6 +191,7 @@ class SafetyFilterWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         u_safe, finfo = self.safety_filter(self._state, u_nom)
         a_safe = np.clip(np.asarray(base.control_to_action(u_safe), dtype=np.float32), -1.0, 1.0)
         rec = finfo.as_dict()
+        self._call_timing = {k: float(rec.pop(k)) for k in TIMING_KEYS if k in rec}
         rec["clipped"] = clipped
         rec["action_nom"] = a.astype(np.float32)
         rec["action_safe"] = a_safe
@@ -174,17 +214,37 @@ class SafetyFilterWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         # the filter's counters as of after this step's scheduled updates (the rest of the
         # record is the filter call's, made before the step)
         f = self.safety_filter
-        rec.update(map_updates=f.map_updates, refine_updates=f.refine_updates, map_time_s=f.map_time_s,
-                   refine_time_s=f.refine_time_s, safe_fraction=f.safe_fraction)
+        rec.update(map_updates=f.map_updates, refine_updates=f.refine_updates, safe_fraction=f.safe_fraction)
         rec["interventions"] = self.interventions
         rec["fallbacks"] = self.fallbacks
         info["safety_filter"] = rec
+        self._publish_timing(info, dict(self._call_timing))
+        if self.render_mode == "human":
+            self.render()
         return obs, reward, terminated, truncated, info
+
+    # --- rendering ----------------------------------------------------------------------------
+    def render(self):
+        """The env's frame with the filter drawn over it (see :mod:`gpcbf_gym.wrappers.rendering`):
+        an RGB array in ``rgb_array`` mode, a window in ``human`` mode. Before the first reset, or
+        for an env that is not a NavEnv, the wrapped env's own ``render()``."""
+        from .rendering import FilterOverlay
+
+        if self.render_mode is None or self._state is None or not hasattr(self.env.unwrapped, "world"):
+            return self.env.render()
+        if self._overlay is None:
+            self._overlay = FilterOverlay(self.env.unwrapped.world, human=self.render_mode == "human",
+                                          fps=int(self.metadata.get("render_fps", 40)))
+        frame = self._overlay.draw(self, self._info)
+        return frame if self.render_mode == "rgb_array" else None
 
     def close(self):
         try:
             if self._scheduler is not None:
                 self._scheduler.stop()
+            if self._overlay is not None:
+                self._overlay.close()
+                self._overlay = None
         finally:  # the inner env (e.g. a real robot's backend: command zero) is closed regardless
             super().close()
 
@@ -229,16 +289,17 @@ class ConfiguredFilterWrapper(SafetyFilterWrapper):
 
     :param env: a gpcbf_gym NavEnv.
     :param threaded: wall-clock background map/refine loops instead of the sim-time schedule.
+    :param timing: also report the wall-clock measurements in ``info["safety_filter_timing"]``.
     :param config: the composition's config keys; unknown keys raise ``TypeError``.
     """
 
     #: keyword arguments of ``build_gpcbf_filter`` that this wrapper swaps in
     _parts: dict = {}
 
-    def __init__(self, env: gym.Env, threaded: bool = False, **config: Any):
-        gym.utils.RecordConstructorArgs.__init__(self, threaded=threaded, **config)
+    def __init__(self, env: gym.Env, threaded: bool = False, timing: bool = False, **config: Any):
+        gym.utils.RecordConstructorArgs.__init__(self, threaded=threaded, timing=timing, **config)
         self._config = dict(config)
-        super().__init__(env, make_filter=self._build_filter, threaded=threaded)
+        super().__init__(env, make_filter=self._build_filter, threaded=threaded, timing=timing)
 
     def _build_filter(self, base_env) -> SafetyFilter:
         return build_gpcbf_filter(base_env, self._config, name=type(self).__name__, **self._parts)
@@ -249,5 +310,20 @@ class GPCBF(ConfiguredFilterWrapper):
 
     Config keys are the fields of ``RefineConfig``, ``GPSDFConfig``, ``FilterConfig`` and
     ``SchedulerConfig`` (e.g. ``gamma=0.2``, ``map_hz=10``, ``refine_hz=3``, ``n_theta=24``,
-    ``beta=2.0``), plus ``map_resolution`` (m) and ``threaded``. Unknown keys raise ``TypeError``.
+    ``beta=2.0``), plus ``map_resolution`` (m), ``threaded`` and ``timing``. Unknown keys raise
+    ``TypeError``.
     """
+
+
+def filter_timing(env: gym.Env) -> dict[str, float]:
+    """The ``last_timing`` of the first :class:`SafetyFilterWrapper` in ``env``'s wrapper chain
+    (a copy; keys :data:`TIMING_KEYS`), or ``{}`` when there is none (an unfiltered env).
+
+    :param env: an env, filtered or not, possibly wrapped further.
+    """
+    e = env
+    while e is not None:
+        if isinstance(e, SafetyFilterWrapper):
+            return dict(e.last_timing)
+        e = getattr(e, "env", None)
+    return {}

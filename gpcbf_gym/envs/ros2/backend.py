@@ -26,7 +26,7 @@ from gymnasium import spaces
 
 from ...dynamics import Jackal4D, wrap_angle
 from ...worlds.world import JACKAL_FOOTPRINT, World
-from .._task import GoalSequence, NormalisedActions, nav_observation, nav_observation_space
+from .._task import GoalSequence, NormalisedActions, check_cost_margin, nav_observation, nav_observation_space, step_cost
 from .conversions import compose_pose, odom_to_world, odometry_msg, scan_from_laserscan, state_from_odometry, twist_msg  # noqa: F401
 
 __all__ = ["RosConfig", "CommandIntegrator", "JackalROS2Env", "resolve_topic"]
@@ -182,6 +182,16 @@ def _footprint_hits(points_robot: np.ndarray, length: float, width: float) -> bo
     return bool(np.any((np.abs(points_robot[:, 0]) < 0.5 * length) & (np.abs(points_robot[:, 1]) < 0.5 * width)))
 
 
+def _footprint_clearance(points_robot: np.ndarray, length: float, width: float) -> float:
+    """Signed distance (m) from the footprint box to the nearest LiDAR return (robot frame),
+    negative for a return inside the box; +inf without returns."""
+    if len(points_robot) == 0:
+        return float("inf")
+    d = np.abs(points_robot) - np.array([0.5 * length, 0.5 * width])
+    outside = np.hypot(np.maximum(d[:, 0], 0.0), np.maximum(d[:, 1], 0.0))
+    return float(np.min(outside + np.minimum(np.maximum(d[:, 0], d[:, 1]), 0.0)))
+
+
 class JackalROS2Env(NormalisedActions, gym.Env):
     """A Clearpath Jackal driving a goal sequence, through ROS 2 (the real robot or ``sim-bridge``).
 
@@ -205,7 +215,9 @@ class JackalROS2Env(NormalisedActions, gym.Env):
     ## Info (the NavEnv contract minus ``clearance``, which only a simulator knows)
     ``state`` [px, py, θ, v] (v clamped to the model's [0, 1]; ``state_measured`` is raw);
     ``scan`` (the newest LaserScan as the NavEnv scan dict, ``points`` in the world frame);
-    ``collision`` (estimated: a LiDAR return inside the footprint box) and ``cost``; ``goal``,
+    ``collision`` (estimated: a LiDAR return inside the footprint box) and ``cost`` (NavEnv's,
+    with the clearance estimated as the distance from the footprint box to the nearest return,
+    ``clearance_estimate``); ``goal``,
     ``goal_index``, ``goals_reached``, ``goals_total``; ``sim_time`` = ROS time since reset, s.
     Added: ``watchdog`` (``stale``, ``reason``, ``scan_age_s``, ``odom_age_s``, ``faults``),
     ``link_fault`` (bool), ``command`` (published v, ω, ``clamped``, ``lead_limited``),
@@ -221,7 +233,7 @@ class JackalROS2Env(NormalisedActions, gym.Env):
     sleeps to this rate when ``pace``), ``lidar_beams`` (360), ``terminate_on_collision``,
     ``anchor_to_start``, ``record_bag`` (path of an MCAP bag to record scans, odometry and
     commands to), ``on_scan`` (callback ``(scan, state)`` run in the executor thread for every
-    scan), reward weights, ``render_mode``.
+    scan), reward weights, ``cost_margin`` (0.0 m, as NavEnv's), ``render_mode``.
 
     ## Version History
     - v0: initial release.
@@ -244,6 +256,7 @@ class JackalROS2Env(NormalisedActions, gym.Env):
         collision_penalty: float = 10.0,
         progress_weight: float = 1.0,
         render_mode: Optional[str] = None,
+        cost_margin: float = 0.0,
     ) -> None:
         from ..nav_env import resolve_world
         from ._deps import require_rclpy, ros_messages
@@ -263,6 +276,7 @@ class JackalROS2Env(NormalisedActions, gym.Env):
         self.terminate_on_collision = bool(terminate_on_collision)
         self.anchor_to_start = bool(anchor_to_start)
         self.goal_bonus, self.collision_penalty, self.progress_weight = float(goal_bonus), float(collision_penalty), float(progress_weight)
+        self.cost_margin = check_cost_margin(cost_margin)
         self._on_scan = on_scan
         self._goals = GoalSequence(self.world, self.progress_weight, self.goal_bonus)
         self._u_lo, self._u_hi = self.dynamics.u_lo, self.dynamics.u_hi
@@ -430,12 +444,14 @@ class JackalROS2Env(NormalisedActions, gym.Env):
         hits = np.asarray(scan["points"])[np.asarray(scan["hit"], bool)] - state[:2]
         local = np.stack([c * hits[:, 0] + s * hits[:, 1], -s * hits[:, 0] + c * hits[:, 1]], -1) if len(hits) else np.zeros((0, 2))
         collision = _footprint_hits(local, *JACKAL_FOOTPRINT)
+        clearance = _footprint_clearance(local, *JACKAL_FOOTPRINT)
         info = {
             "state": state,
             "state_measured": measured,
             "scan": scan,
             "collision": collision,
-            "cost": 1.0 if collision else 0.0,
+            "clearance_estimate": clearance,
+            "cost": step_cost(clearance, collision, self.cost_margin),
             **self._goals.info(),
             "sim_time": (self.runtime.now_ns() - self._t_reset_ns) * 1e-9,
             "watchdog": watchdog,
