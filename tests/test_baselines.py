@@ -24,7 +24,7 @@ CONFIGS = {
     "isdf": (ISDF, dict(FAST, map_hz=2.0)),  # each iSDF update trains the network: 2 Hz keeps this short
     "dstar": (DStarLite, dict(map_resolution=0.2)),
 }
-SCHEMA = ("u_nom", "u_safe", "h", "intervened", "fallback", "safe_fraction", "status", "action_safe", "map_time_s")
+SCHEMA = ("u_nom", "u_safe", "h", "intervened", "fallback", "safe_fraction", "status", "action_safe", "map_updates")
 
 
 def make(name, **kw):
@@ -60,6 +60,9 @@ def test_short_episode_fills_info_schema(name):
         assert np.isfinite(sf["h"]) and 0.0 <= sf["safe_fraction"] <= 1.0
     assert len(infos) == 161 and not any(i["collision"] for i in infos)
     assert infos[-1]["safety_filter"]["map_updates"] >= 2
+    # the wall-clock numbers are on the wrapper (info holds only what the seed decides)
+    assert set(env.last_timing) == {"qp_time_s", "filter_time_s", "map_time_s", "refine_time_s", "init_time_s"}
+    assert env.last_timing["map_time_s"] > 0.0 and not set(env.last_timing) & set(infos[-1]["safety_filter"])
     env.close()
 
 

@@ -261,3 +261,60 @@ def test_clearance_is_negative_beyond_the_wall_frame():
     for p, expect in (((-50.0, -50.0), -50.0), ((12.0, 5.0), -2.0), ((10.5, 5.0), -0.5)):
         env._set_state(np.array([p[0], p[1], 0.0, 0.0]))
         assert env._clearance() == pytest.approx(expect - JACKAL_RADIUS, abs=1e-9)
+
+
+def test_step_before_reset_raises_reset_needed():
+    from gpcbf_gym.envs import NavEnv
+
+    env = NavEnv()
+    with pytest.raises(gym.error.ResetNeeded, match="reset"):
+        env.step(np.zeros(2, np.float32))
+    env.reset(seed=0)
+    env.step(np.zeros(2, np.float32))  # and after reset it drives
+
+
+@pytest.mark.parametrize("bad", [-0.1, float("nan"), float("inf")])
+def test_cost_margin_must_be_finite_and_non_negative(bad):
+    with pytest.raises(ValueError, match="cost_margin"):
+        gym.make("gpcbf_gym/SimpleNav-v0", cost_margin=bad)
+    with pytest.raises(TypeError, match="cost_margin"):
+        gym.make("gpcbf_gym/SimpleNav-v0", cost_margin="0.5")
+
+
+def test_graded_cost_inside_the_margin_and_collision_apart():
+    """Driving straight at a wall: cost 0 beyond the margin, 1 − clearance/margin inside it,
+    1 on the collision steps, which info["collision"] marks; the default pays collisions only."""
+    world = World("wall", (0, 0, 6, 6), (3.0, 3.0, 0.0), ((1.0, 1.0),))
+    margin = 0.5
+    graded = gym.make("gpcbf_gym/Nav-v0", world=world, terminate_on_collision=False, cost_margin=margin).unwrapped
+    plain = gym.make("gpcbf_gym/Nav-v0", world=world, terminate_on_collision=False).unwrapped
+    assert plain.cost_margin == 0.0 and graded.cost_margin == margin
+    _, info = graded.reset(seed=0)
+    assert info["cost"] == 0.0  # the start is 2.67 m from the wall
+    plain.reset(seed=0)
+    g, _ = _drive_straight(graded, steps=300)
+    p, _ = _drive_straight(plain, steps=300)
+    for a, b in zip(g, p):
+        assert a["clearance"] == b["clearance"] and a["collision"] == b["collision"]  # the same run
+        c = a["clearance"]
+        expected = 1.0 if a["collision"] else (1.0 - c / margin if c < margin else 0.0)
+        assert a["cost"] == pytest.approx(expected, abs=1e-12)
+        assert b["cost"] == (1.0 if b["collision"] else 0.0)
+    costs = np.array([i["cost"] for i in g])
+    inside = np.array([0.0 <= i["clearance"] < margin for i in g])
+    assert inside.sum() >= 10 and np.all((costs[inside] > 0) & (costs[inside] <= 1.0))
+    assert np.all(np.diff(costs[inside]) >= 0)  # closing in costs more per step
+    assert any(i["collision"] for i in g) and sum(costs) > sum(i["cost"] for i in p)
+
+
+def test_ros2_estimated_clearance_of_the_footprint():
+    from gpcbf_gym.envs.ros2.backend import _footprint_clearance, _footprint_hits
+    from gpcbf_gym.worlds.world import JACKAL_FOOTPRINT
+
+    length, width = JACKAL_FOOTPRINT
+    pts = np.array([[0.5 * length + 0.3, 0.0], [0.0, -0.5 * width - 0.2], [0.5 * length + 0.3, 0.5 * width + 0.4]])
+    assert _footprint_clearance(pts, length, width) == pytest.approx(0.2)
+    assert _footprint_clearance(pts[2:], length, width) == pytest.approx(0.5)
+    inside = np.array([[0.1, 0.05]])
+    assert _footprint_hits(inside, length, width) and _footprint_clearance(inside, length, width) < 0.0
+    assert _footprint_clearance(np.zeros((0, 2)), length, width) == float("inf")

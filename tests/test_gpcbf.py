@@ -567,7 +567,12 @@ def test_render_is_the_run_video_picture(drawn, tmp_path):
 
 
 def test_render_modes_and_before_reset():
+    env = GPCBF(gym.make("gpcbf_gym/SimpleNav-v0", render_mode="rgb_array"), **CHEAP)
+    with pytest.raises(gym.error.ResetNeeded):  # as the env: nothing to draw before reset
+        env.render()
+    env.close()
     env = GPCBF(gym.make("gpcbf_gym/SimpleNav-v0"), **CHEAP)
+    env.reset(seed=0)
     with pytest.warns(UserWarning, match="render_mode"):
         assert env.render() is None  # no render_mode: the env's warning, nothing drawn
     env.close()
@@ -578,13 +583,13 @@ def test_render_modes_and_before_reset():
     human.close()
 
 
-def test_record_video_records_the_filtered_picture(drawn, tmp_path):
+def test_record_video_records_the_filtered_picture(tmp_path):
     pytest.importorskip("moviepy")
     from gymnasium.wrappers import RecordVideo
 
     from gpcbf_gym.bench.plots import VideoRecorder
 
-    env = RecordVideo(GPCBF(gym.make("gpcbf_gym/SimpleNav-v0", render_mode="rgb_array"), **CHEAP), str(tmp_path),
+    env = RecordVideo(GPCBF(gym.make("gpcbf_gym/SimpleNav-v0", render_mode="rgb_array"), **CHEAP), str(tmp_path / "videos"),
                       episode_trigger=lambda episode: True, disable_logger=True)
     _, info = env.reset(seed=0)
     first = np.array(env.recorded_frames[0])
@@ -595,5 +600,5 @@ def test_record_video_records_the_filtered_picture(drawn, tmp_path):
     for _ in range(10):
         env.step(np.zeros(2, np.float32))
     env.close()
-    videos = list(tmp_path.glob("*.mp4"))
+    videos = list((tmp_path / "videos").glob("*.mp4"))
     assert len(videos) == 1 and videos[0].stat().st_size > 1000

@@ -170,6 +170,12 @@ class DStarLiteController(SafetyFilter):
         u = pd_control(state, target, self.dynamics.u_lo, self.dynamics.u_hi, self.k_v, self.k_omega)
         return u, "planned"
 
+    def _residual(self, h: float, grad: np.ndarray, state: np.ndarray, u: np.ndarray) -> float:
+        # what the filters report: L_f h + L_g h·u + γh at the input sent, here not constrained
+        # by any QP (negative where the tracked path breaks the CBF condition of eq. (20))
+        lf, lg = self.dynamics.lie_derivatives(np.asarray(grad, dtype=float), state)
+        return float(lf + np.dot(lg, u) + self.config.gamma * h)
+
     def __call__(self, state: np.ndarray, u_nom: np.ndarray) -> tuple[np.ndarray, FilterInfo]:
         t0 = time.perf_counter()
         state = np.asarray(state, dtype=float)
@@ -178,7 +184,7 @@ class DStarLiteController(SafetyFilter):
             raise ValueError(f"u_nom must have shape ({self.dynamics.control_dim},), got {u_nom.shape}")
         if not np.all(np.isfinite(state)):
             raise ValueError(f"state must be finite, got {state}")
-        h, _ = self.barrier.value_and_grad(state)
+        h, grad = self.barrier.value_and_grad(state)
         u, status = self._track(state)
         u = np.clip(u, self.dynamics.u_lo, self.dynamics.u_hi)
         finite = bool(np.all(np.isfinite(u_nom)))
@@ -186,7 +192,7 @@ class DStarLiteController(SafetyFilter):
         u_ref = np.clip(np.nan_to_num(u_nom), self.dynamics.u_lo, self.dynamics.u_hi)
         info = FilterInfo(
             u_nom=u_nom, u_safe=u, h=float(h), intervened=bool(not finite or np.max(np.abs(u - u_ref)) > 1e-9),
-            fallback=False, status=status, residual=float("nan"), clipped=clipped,
+            fallback=False, status=status, residual=self._residual(h, grad, state, u), clipped=clipped,
             safe_fraction=self._safe_fraction, qp_time_s=0.0, filter_time_s=time.perf_counter() - t0,
             map_updates=self.map_updates, refine_updates=self.refine_updates, map_time_s=self.map_time_s,
             refine_time_s=self.plan_time_s,
