@@ -20,6 +20,7 @@ import gymnasium as gym
 import numpy as np
 
 from .methods import get_method
+from .wrappers.safety_filter import filter_timing
 
 __all__ = ["Recorder", "EpisodeRecorder", "run_loop", "run_episode"]
 
@@ -87,16 +88,20 @@ class EpisodeRecorder(Recorder):
     def reset(self, wrapped: gym.Env, info: dict) -> None:
         base = wrapped.unwrapped
         spec = base.spec if base.spec is not None else wrapped.spec
-        self.start(info, env=spec.id if spec is not None else base.world.name, world=base.world.name)
+        self.start(info, env=spec.id if spec is not None else base.world.name, world=base.world.name,
+                   timing=filter_timing(wrapped))
 
-    def start(self, info: dict, env: str, world: str) -> None:
+    def start(self, info: dict, env: str, world: str, timing: Optional[dict] = None) -> None:
         """Start from a reset info (what :meth:`reset` does, without an env: bag replay).
 
         :param info: the first info. :param env: the env's id, for the record.
         :param world: the world's name, for the record.
+        :param timing: the filter's wall-clock times at the reset (``filter_timing``; they are
+            not in ``info``), or None: ``info["safety_filter"]`` may carry ``init_time_s``.
         """
         self.env_name, self.world_name = env, world
-        self.init_time_s = float(info.get("safety_filter", {}).get("init_time_s", 0.0))
+        timing = info.get("safety_filter", {}) if timing is None else timing
+        self.init_time_s = float(timing.get("init_time_s", 0.0))
         self.goals_total = int(info["goals_total"])
         self._goals = int(info["goals_reached"])
         self.states = [np.asarray(info["state"], dtype=float)]
@@ -130,12 +135,14 @@ class EpisodeRecorder(Recorder):
         return np.asarray(self.states)
 
     def fields(self, wrapped: gym.Env, info: dict, step: int) -> dict[str, Any]:
-        return self.summary(info)
+        return self.summary(info, timing=filter_timing(wrapped))
 
-    def summary(self, info: dict) -> dict[str, Any]:
+    def summary(self, info: dict, timing: Optional[dict] = None) -> dict[str, Any]:
         """The episode record as of ``info`` (the last info).
 
         :param info: the last info.
+        :param timing: the filter's wall-clock times (``filter_timing``), merged over
+            ``info["safety_filter"]`` for the record's map/refine times.
         """
         traj = self.trajectory
         t_end = float(info["sim_time"])
@@ -160,6 +167,7 @@ class EpisodeRecorder(Recorder):
         }
         sf = info.get("safety_filter")
         if sf is not None:
+            sf = {**sf, **(timing or {})}
             for k in ("map_updates", "refine_updates", "map_time_s", "refine_time_s"):
                 if k in sf:
                     record[k] = float(sf[k]) if k.endswith("_s") else int(sf[k])
