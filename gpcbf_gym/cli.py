@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 from typing import Any, Optional, Sequence
 
-from .command_line import HelpFormatter, run_command
+from .command_line import CommandParser, HelpFormatter, run_command
 from .methods import METHODS
 
 __all__ = ["EXTRA_COMMAND_MODULES", "build_parser", "main"]
@@ -145,7 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
     subcommand's help shows its options' defaults."""
     from . import __version__
 
-    parser = argparse.ArgumentParser(prog="gpcbf-gym", description=_DESCRIPTION, epilog=_EPILOG, formatter_class=HelpFormatter)
+    parser = CommandParser(prog="gpcbf-gym", description=_DESCRIPTION, epilog=_EPILOG, formatter_class=HelpFormatter)
     parser.add_argument("--version", action="version", version=f"gpcbf-gym {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", title="commands")
     _add_run(sub)

@@ -1,15 +1,24 @@
 """What every ``gpcbf-gym`` subcommand shares: the help formatter (every option shows its
-default; an epilog keeps its line breaks) and the one-line report of bad input."""
+default; an epilog keeps its line breaks), the parser whose usage errors are one line, and the
+one-line report of bad input (exit status 2; ``GPCBF_DEBUG=1`` gives the traceback instead)."""
 from __future__ import annotations
 
 import argparse
 import os
 import sys
 import textwrap
-from pathlib import Path
-from typing import Callable
+from typing import Callable, NoReturn
 
-__all__ = ["HelpFormatter", "run_command"]
+from gymnasium.error import DependencyNotInstalled
+
+__all__ = ["HelpFormatter", "CommandParser", "USER_ERRORS", "one_line", "run_command"]
+
+#: The exceptions that bad input raises (a malformed or missing file, an unknown name or config
+#: key, a bad value, a missing optional extra): :func:`run_command` reports them in one line.
+USER_ERRORS: tuple[type[BaseException], ...] = (
+    ValueError, TypeError, KeyError, FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError,
+    DependencyNotInstalled,
+)
 
 
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -27,23 +36,54 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
         return "\n\n".join(out)
 
 
+class CommandParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose usage errors (an unknown option or choice, a missing or
+    malformed value) are one line on stderr, exit status 2, with a pointer to ``--help``
+    instead of the usage block. Subparsers made by ``add_subparsers()`` are of the same class."""
+
+    def error(self, message: str) -> NoReturn:
+        """Print ``PROG: error: MESSAGE (see PROG --help)`` on stderr and exit with status 2.
+
+        :param message: argparse's description of the error.
+        """
+        self.exit(2, f"{self.prog}: error: {one_line(message)} (see {self.prog} --help)\n")
+
+
+def one_line(text: str) -> str:
+    """``text`` with its line breaks and runs of blanks folded into single spaces."""
+    return " ".join(str(text).split())
+
+
+def _message(exc: BaseException) -> str:
+    # a KeyError's str() is the repr of its key: show the message itself
+    if isinstance(exc, KeyError) and len(exc.args) == 1 and isinstance(exc.args[0], str):
+        text = exc.args[0]
+    else:
+        text = str(exc)
+    return one_line(text) or type(exc).__name__
+
+
 def run_command(prog: str, func: Callable[[argparse.Namespace], int], args: argparse.Namespace) -> int:
-    """``func(args)``, with bad input (a malformed world file, an unknown config key, a bad value:
-    ``ValueError``/``TypeError``) reported in one line and exit status 2 instead of a traceback.
-    ``GPCBF_DEBUG=1`` re-raises, for a bug rather than bad input.
+    """``func(args)``, with bad input (:data:`USER_ERRORS`: a missing or malformed file, an unknown
+    name or config key, a bad value, a missing extra) and ``SystemExit("message")`` reported as
+    one line, ``PROG: error: MESSAGE``, on stderr with exit status 2 instead of a traceback.
+    ``GPCBF_DEBUG=1`` re-raises, so the traceback shows where it was raised (for a bug report).
 
     :param prog: the command's name in the message (``gpcbf-gym run``).
     :param func: the command. :param args: its parsed arguments.
     :returns: the command's exit status, or 2 on bad input.
     """
+    debug = bool(os.environ.get("GPCBF_DEBUG"))
     try:
         return func(args)
-    except (ValueError, TypeError) as exc:
-        if os.environ.get("GPCBF_DEBUG"):
+    except SystemExit as exc:
+        if debug or not isinstance(exc.code, str):
             raise
-        import traceback
-
-        frame = traceback.extract_tb(exc.__traceback__)[-1]  # where it was raised, for a bug report
-        print(f"{prog}: error: {type(exc).__name__}: {exc}\n(raised at {Path(frame.filename).name}:{frame.lineno}; "
-              "set GPCBF_DEBUG=1 for the traceback)", file=sys.stderr)
+        print(f"{prog}: error: {one_line(exc.code)}", file=sys.stderr)
+        return 2
+    except USER_ERRORS as exc:
+        if debug:
+            raise
+        hint = "" if isinstance(exc, DependencyNotInstalled) else " (GPCBF_DEBUG=1 for the traceback)"
+        print(f"{prog}: error: {_message(exc)}{hint}", file=sys.stderr)
         return 2

@@ -208,9 +208,9 @@ def test_bad_input_is_one_line_not_a_traceback(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "field 'bounds'" in err and "Traceback" not in err
     # a bad --config key fails before any run, naming the key
-    with pytest.raises(SystemExit, match="bogus_key"):
-        cli.main(["bench", "--methods", "gpcbf", "--envs", "SimpleNav", "--seeds", "0", "--max-time", "1",
-                  "--config", "bogus_key=1", "--out", str(tmp_path), "--no-progress", "--no-reference"])
+    assert cli.main(["bench", "--methods", "gpcbf", "--envs", "SimpleNav", "--seeds", "0", "--max-time", "1",
+                     "--config", "bogus_key=1", "--out", str(tmp_path), "--no-progress", "--no-reference"]) == 2
+    assert "bogus_key" in capsys.readouterr().err
     assert not (tmp_path / "results.json").exists()
 
 

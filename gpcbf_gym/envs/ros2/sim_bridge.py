@@ -216,9 +216,12 @@ def run_bridge(args: argparse.Namespace) -> int:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m gpcbf_gym.envs.ros2.sim_bridge", description=__doc__.splitlines()[0])
+    from ...command_line import CommandParser, run_command
+
+    prog = "python -m gpcbf_gym.envs.ros2.sim_bridge"
+    parser = CommandParser(prog=prog, description=__doc__.splitlines()[0])
     add_bridge_arguments(parser)
-    return run_bridge(parser.parse_args(argv))
+    return run_command(prog, run_bridge, parser.parse_args(argv))  # a missing ROS extra: one line
 
 
 if __name__ == "__main__":
