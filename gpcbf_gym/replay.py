@@ -92,6 +92,8 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     from .bench.plots import save_trajectory_plot
     from .envs.nav_env import resolve_world
 
+    if not Path(args.bag).exists():
+        raise FileNotFoundError(f"no bag at {args.bag} (give run.mcap or its rosbag2 directory)")
     world = resolve_world(args.world) if args.world else None
     config = {"map_resolution": args.map_resolution} if args.map_resolution else {}
     safety_filter, result = replay_method(args.bag, method=args.method, world=world, **config)

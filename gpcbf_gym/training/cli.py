@@ -9,9 +9,10 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 from typing import Any, Sequence
 
-from ..command_line import HelpFormatter, run_command
+from ..command_line import CommandParser, HelpFormatter, run_command
 from .policies import ALGORITHMS
 from .train import FAST_FILTER_CONFIG, TrainConfig
 
@@ -92,11 +93,18 @@ def _cmd_train(args: argparse.Namespace) -> int:
 def _cmd_train_plot(args: argparse.Namespace) -> int:
     from .train import plot_training_curves
 
+    if args.window < 1:
+        raise ValueError(f"--window must be >= 1 episode, got {args.window}")
     runs = {}
     for item in args.runs:
         label, _, path = item.rpartition("=")
+        log = Path(path) / "episodes.csv"
+        if not log.is_file():
+            raise FileNotFoundError(f"no training log at {log} ({path!r} is not a run directory written by gpcbf-gym train)")
         runs[label or path] = path
-    print(plot_training_curves(runs, args.out, window=args.window))
+    # the plot sits beside the log it shows unless --out says otherwise
+    out = Path(args.out) if args.out else Path(next(iter(runs.values()))) / "train_curve.png"
+    print(plot_training_curves(runs, out, window=args.window))
     return 0
 
 
@@ -118,17 +126,20 @@ def add_subcommands(subparsers) -> None:
                               epilog=_TRAIN_EPILOG)
     add_train_arguments(p)
     p.set_defaults(func=_cmd_train)
-    q = subparsers.add_parser("train-plot", help="plot training curves (return, goals, collisions) of run directories")
+    q = subparsers.add_parser("train-plot", help="plot training curves (return, goals, collisions) of run directories",
+                              description="Plot the training curves (episode return, goals, cumulative collisions) of "
+                                          "one or more run directories (each with the episodes.csv that gpcbf-gym train "
+                                          "writes) into one PNG, by default beside the first run's log.")
     q.add_argument("runs", nargs="+", help="run directories, optionally labelled: 'with filter=runs/a'")
-    q.add_argument("--out", default="docs/train_curve.png", help="output PNG")
+    q.add_argument("--out", default=None, help="output PNG (None: train_curve.png in the first run directory)")
     q.add_argument("--window", type=int, default=5, help="moving-average window, episodes")
     q.set_defaults(func=_cmd_train_plot)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``train.py``: the ``gpcbf-gym train`` options as a standalone script."""
-    parser = add_train_arguments(argparse.ArgumentParser(prog="train.py", description="Train a navigation policy with SB3 behind the GP-CBF safety filter.",
-                                                         epilog=_TRAIN_EPILOG, formatter_class=HelpFormatter))
+    parser = add_train_arguments(CommandParser(prog="train.py", description="Train a navigation policy with SB3 behind the GP-CBF safety filter.",
+                                                epilog=_TRAIN_EPILOG, formatter_class=HelpFormatter))
     args = parser.parse_args(sys.argv[1:] if argv is None else list(argv))
 
     return run_command("train.py", _cmd_train, args)

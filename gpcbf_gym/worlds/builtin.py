@@ -116,7 +116,8 @@ def get_world(name: str) -> World:
     try:
         return _REGISTRY[_key(name)]()
     except KeyError:
-        raise KeyError(f"unknown world {name!r}; registered worlds: {', '.join(list_worlds())}") from None
+        raise KeyError(f"unknown world {name!r}; registered worlds: {', '.join(list_worlds())} "
+                       "(or a world file: .yaml, .yml or .json)") from None
 
 
 register_world("simplenav", simple_nav)

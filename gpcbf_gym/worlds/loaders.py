@@ -38,11 +38,24 @@ class WorldFileError(ValueError):
     """A world file is malformed; the message names the file and the field."""
 
 
+def _yaml_problem(exc: Exception) -> str:
+    """A YAML error in one line: what went wrong and where (line, column; 1-based)."""
+    problem = getattr(exc, "problem", None)
+    mark = getattr(exc, "problem_mark", None)
+    if problem is None:
+        return " ".join(str(exc).split())
+    where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+    return f"{problem}{where}"
+
+
 def _read_mapping(path: Path) -> dict:
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise WorldFileError(f"{path}: cannot read world file ({exc})") from exc
+    except UnicodeDecodeError as exc:  # an image or other binary file given where a world file goes
+        raise WorldFileError(f"{path}: not a text world file (byte {exc.object[exc.start]:#04x} at offset {exc.start} "
+                             "is not UTF-8); a world file is YAML, JSON or a map_server YAML") from None
     if path.suffix.lower() == ".json":
         try:
             data = json.loads(text)
@@ -54,7 +67,7 @@ def _read_mapping(path: Path) -> dict:
         try:
             data = yaml.safe_load(text)
         except yaml.YAMLError as exc:
-            raise WorldFileError(f"{path}: invalid YAML ({exc})") from exc
+            raise WorldFileError(f"{path}: invalid YAML ({_yaml_problem(exc)})") from exc
     if not isinstance(data, dict):
         raise WorldFileError(f"{path}: top level must be a mapping, got {type(data).__name__}")
     return data
