@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
 import threading
@@ -216,12 +217,19 @@ def run_bridge(args: argparse.Namespace) -> int:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    from ...command_line import CommandParser, run_command
+    from gymnasium.error import DependencyNotInstalled
 
     prog = "python -m gpcbf_gym.envs.ros2.sim_bridge"
-    parser = CommandParser(prog=prog, description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
     add_bridge_arguments(parser)
-    return run_command(prog, run_bridge, parser.parse_args(argv))  # a missing ROS extra: one line
+    args = parser.parse_args(argv)
+    try:
+        return run_bridge(args)
+    except DependencyNotInstalled as exc:  # the ROS extra is missing: one line naming it (gpcbf-gym's own report)
+        if os.environ.get("GPCBF_DEBUG"):
+            raise
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":
