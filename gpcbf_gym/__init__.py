@@ -8,11 +8,17 @@ Importing the package registers the environments::
     gpcbf_gym/Nav-v0          any world: gym.make("gpcbf_gym/Nav-v0", world=World | name | path)
     gpcbf_gym/RandomNav-v0    a new generated world per reset: kind="forest" | "rooms" | "maze" | "warehouse" | [...]
 """
+from typing import TYPE_CHECKING, Any, Optional
+
 from gymnasium.envs.registration import register, registry
 
 from . import dynamics
 from .dynamics import ControlAffineDynamics, Jackal4D, Unicycle3D
 from .worlds import World, get_world, load_world
+
+if TYPE_CHECKING:
+    from gymnasium.envs.registration import EnvSpec
+    from gymnasium.vector import VectorEnv
 
 __version__ = "0.1.0"
 __all__ = [
@@ -25,6 +31,7 @@ __all__ = [
     "load_world",
     "NavEnv",
     "ENV_IDS",
+    "make_vec",
     "__version__",
 ]
 
@@ -54,6 +61,31 @@ for _id, (_kwargs, _seconds) in _ENVS.items():
 # Not in ENV_IDS: making it needs a robot or `gpcbf-gym sim-bridge` on the DDS graph.
 if "gpcbf_gym/JackalROS2-v0" not in registry:
     register(id="gpcbf_gym/JackalROS2-v0", entry_point="gpcbf_gym.envs.ros2.backend:JackalROS2Env")
+
+
+def make_vec(id: "str | EnvSpec", num_envs: int = 1, vectorization_mode: Optional[str] = None,
+             vector_kwargs: Optional[dict[str, Any]] = None, **kwargs: Any) -> "VectorEnv":
+    """``gymnasium.make_vec``, with ``"async"`` sub-envs started by ``spawn`` unless
+    ``vector_kwargs`` names a ``context``.
+
+    A process forked after JAX has started (``fork`` is the POSIX default, and the async vector
+    env builds one env, filter and all, in the parent first) cannot run the filter's JAX code, so
+    the forked sub-envs fail and the parent sees only a dropped pipe. Spawned sub-envs import the
+    main module again: a script that builds one needs the ``if __name__ == "__main__":`` guard.
+
+    :param id: the env id, e.g. ``"gpcbf_gym/SimpleNav-v0"``.
+    :param num_envs: number of sub-envs.
+    :param vectorization_mode: ``"sync"``, ``"async"`` or ``None`` (Gymnasium's choice).
+    :param vector_kwargs: kwargs of the vector env (``context`` defaults to ``"spawn"`` for async).
+    :param kwargs: the rest of ``gymnasium.make_vec``'s arguments (``wrappers=[GPCBF]``, env kwargs).
+    :returns: the vector env.
+    """
+    import gymnasium as gym
+
+    vector_kwargs = dict(vector_kwargs or {})
+    if str(getattr(vectorization_mode, "value", vectorization_mode)) == "async":
+        vector_kwargs.setdefault("context", "spawn")
+    return gym.make_vec(id, num_envs=num_envs, vectorization_mode=vectorization_mode, vector_kwargs=vector_kwargs, **kwargs)
 
 
 def __getattr__(name: str):

@@ -318,3 +318,19 @@ def test_ros2_estimated_clearance_of_the_footprint():
     inside = np.array([[0.1, 0.05]])
     assert _footprint_hits(inside, length, width) and _footprint_clearance(inside, length, width) < 0.0
     assert _footprint_clearance(np.zeros((0, 2)), length, width) == float("inf")
+
+
+def test_make_vec_starts_async_sub_envs_by_spawn():
+    """A sub-env forked after JAX started cannot run the filter: the package's make_vec spawns
+    them instead (unless told otherwise), and the sub-envs step like gym.make_vec's."""
+    sync = gpcbf_gym.make_vec("gpcbf_gym/SimpleNav-v0", num_envs=2, vectorization_mode="sync")
+    assert isinstance(sync, gym.vector.SyncVectorEnv)
+    sync.close()
+    envs = gpcbf_gym.make_vec("gpcbf_gym/SimpleNav-v0", num_envs=1, vectorization_mode="async", lidar_beams=30)
+    try:
+        assert isinstance(envs, gym.vector.AsyncVectorEnv) and envs.context == "spawn"
+        obs, info = envs.reset(seed=0)
+        obs, reward, term, trunc, info = envs.step(np.zeros((1, 2), dtype=np.float32))
+        assert obs.shape == (1, 7 + 30) and np.isfinite(reward).all()
+    finally:
+        envs.close()
