@@ -50,7 +50,10 @@ class CommandParser(argparse.ArgumentParser):
 
 
 def one_line(text: str) -> str:
-    """``text`` with its line breaks and runs of blanks folded into single spaces."""
+    """``text`` with its line breaks and runs of blanks folded into single spaces.
+
+    :param text: a message, possibly over several lines (a YAML error, an exception's str).
+    """
     return " ".join(str(text).split())
 
 
