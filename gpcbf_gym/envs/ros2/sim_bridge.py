@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
 import threading
@@ -216,9 +217,19 @@ def run_bridge(args: argparse.Namespace) -> int:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m gpcbf_gym.envs.ros2.sim_bridge", description=__doc__.splitlines()[0])
+    from gymnasium.error import DependencyNotInstalled
+
+    prog = "python -m gpcbf_gym.envs.ros2.sim_bridge"
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
     add_bridge_arguments(parser)
-    return run_bridge(parser.parse_args(argv))
+    args = parser.parse_args(argv)
+    try:
+        return run_bridge(args)
+    except DependencyNotInstalled as exc:  # the ROS extra is missing: one line naming it (gpcbf-gym's own report)
+        if os.environ.get("GPCBF_DEBUG"):
+            raise
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":
