@@ -62,6 +62,20 @@ def test_filtered_env_passes_both_checkers_with_render():
     env.close()
 
 
+def test_filtered_random_nav_passes_both_checkers():
+    """A new world at every reset: the checkers' resets on different seeds change the world under
+    the filter, which follows it (and their same-seed resets must still give equal infos)."""
+    from gpcbf_gym.wrappers import UncertifiedStartWarning
+
+    env = make("gpcbf_gym/RandomNav-v0", "gpcbf", kind=["forest", "rooms"])
+    with warnings.catch_warnings():
+        # the capped convergence of the cheap config may leave a start uncertified (it warns)
+        warnings.simplefilter("ignore", UncertifiedStartWarning)
+        run_checkers(env)
+    assert env.world_changes >= 2
+    env.close()
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("method", list(METHODS))
 @pytest.mark.parametrize("env_id", ENV_IDS)

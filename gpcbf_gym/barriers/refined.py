@@ -37,6 +37,11 @@ class RefinedBarrier(Barrier):
     :param config: refine settings.
     :param speed_axis: the state axis the ``v − v_min`` constraint applies to (``None``: none;
         ``"auto"``, the default: the state named ``v`` if the dynamics has one).
+    :param fixed_shapes: run every refine, the initial region convergence included, on the
+        ``window_m`` window's compiled kernel (:meth:`converge_region` tiles its box with it)
+        or the full grid's, so no map content ever needs a kernel of another shape. For envs
+        whose world changes at reset: a new world then compiles nothing. Off, the region
+        convergence compiles one kernel per box shape it meets (rounded up to ``quantum``).
     """
 
     #: ℓ is read only by refine/converge, never by a lookup: a map handed over and replaced
@@ -53,6 +58,7 @@ class RefinedBarrier(Barrier):
         dynamics: ControlAffineDynamics = Jackal4D(),
         config: RefineConfig = RefineConfig.paper(),
         speed_axis: Optional[int] | str = "auto",
+        fixed_shapes: bool = False,
     ):
         if speed_axis == "auto":  # the state named "v" (3 for the Jackal; none for Unicycle3D)
             names = tuple(getattr(dynamics, "state_names", None) or ())
@@ -64,6 +70,7 @@ class RefinedBarrier(Barrier):
             raise ValueError(f"speed_axis {speed_axis} is not a state axis beyond (px, py) of {type(dynamics).__name__}")
         self.dynamics = dynamics
         self.config = config
+        self.fixed_shapes = bool(fixed_shapes)
         rest = tuple((config.n_theta if d in dynamics.periodic_dims else config.n_v) for d in range(2, dynamics.state_dim))
         self.grid = StateGrid.from_grid2d(grid2d, dynamics, rest)
         self.grid2d = grid2d
@@ -325,6 +332,8 @@ class RefinedBarrier(Barrier):
         nx, ny = self.grid.shape[:2]
         i0, j0 = self.grid2d.index_of(np.array(box[:2]))
         i1, j1 = self.grid2d.index_of(np.array(box[2:]))
+        if self.fixed_shapes:
+            return self._converge_tiles(int(i0), int(j0), int(i1), int(j1), eps, cap)
         wx = min(nx, int(np.ceil((i1 - i0 + 1) / quantum)) * quantum)
         wy = min(ny, int(np.ceil((j1 - j0 + 1) / quantum)) * quantum)
         if wx * wy >= 0.7 * nx * ny:
@@ -344,6 +353,32 @@ class RefinedBarrier(Barrier):
                 return steps, True
         self._write_back(kernel, oi, oj, window)
         return steps, False
+
+    def _converge_tiles(self, i0: int, j0: int, i1: int, j1: int, eps: float, cap: int) -> tuple[int, bool]:
+        """Converge on the nodes [i0, i1] × [j0, j1] with the window kernel: sweeps over the
+        windows tiling the box, each window refined a chunk of substeps with its neighbours'
+        current h as its frozen halo, until one sweep changes no window by ``eps`` or more.
+        The fixed point is the region convergence's; only compiled shapes are used."""
+        kernel = self._kernel_window
+        wx, wy = kernel.window
+        origins = list(dict.fromkeys(kernel.origin(i0 + a * wx, j0 + b * wy)
+                                     for a in range(-(-(i1 - i0 + 1) // wx)) for b in range(-(-(j1 - j0 + 1) // wy))))
+        chunk = max(self.config.substeps_per_update, 10)
+        steps, converged = 0, False
+        while steps < cap and not converged:
+            n = min(chunk, cap - steps)
+            delta = 0.0
+            for oi, oj in origins:
+                self._h, _, d = kernel(self._h, self._l_dev, oi, oj, self.dt, n, self._l_state)
+                delta = max(delta, float(d)) if math.isfinite(float(d)) else float(d)
+                if not math.isfinite(delta):
+                    raise FloatingPointError(f"refinement produced a non-finite h (max |Δh| = {delta})")
+            steps += n
+            converged = delta < eps
+        h = np.asarray(self._h)
+        for oi, oj in origins:  # overlapping windows (clamped at the grid edge) read the final h
+            self._write_back(kernel, oi, oj, h[oi:oi + wx, oj:oj + wy])
+        return steps, converged
 
     def _origins(self, center, full):
         if full:

@@ -36,7 +36,7 @@ from ..grid2d import Grid2D
 from ..mapping.base import Mapper, MapUpdate
 from ..planning import DStarLitePlanner
 from ..planning import nearest_reachable
-from ..filters.compose import split_config
+from ..filters.compose import env_map_bounds, split_config
 from ..wrappers.safety_filter import ConfiguredFilterWrapper
 from .pd import pd_control
 
@@ -314,7 +314,8 @@ def build_dstar_controller(base_env, config: dict) -> DStarLiteController:
     kw = {k: float(cfg.pop(k)) for k in ("margin", "lookahead", "v_min") if k in cfg}
     if cfg:
         raise TypeError(f"DStarLite got unknown config keys: {sorted(cfg)}")
-    grid = Grid2D.from_bounds(base_env.world.bounds, resolution)
-    plan_grid = Grid2D.from_bounds(base_env.world.bounds, plan_resolution)
+    bounds = env_map_bounds(base_env)  # fixed across the env's worlds: the grids keep their shapes
+    grid = Grid2D.from_bounds(bounds, resolution)
+    plan_grid = Grid2D.from_bounds(bounds, plan_resolution)
     return DStarLiteController(base_env.dynamics, GPSDFMapper(grid, gp_cfg), plan_grid,
                                filter_config=filter_cfg, scheduler_config=sched_cfg, **kw)

@@ -8,7 +8,7 @@ robot's ROS 2 backend provides the same keys), so filters never reach into the s
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -132,6 +132,14 @@ class NavEnv(NormalisedActions, gym.Env):
     every obstacle and wall as the hazard zone, normalised so a collision costs the most. The
     default ``cost_margin=0`` pays collisions only: one unit per episode when a collision ends it.
 
+    ## Map bounds
+    ``map_bounds`` is the ``(xmin, ymin, xmax, ymax)`` box that holds every world this env can
+    simulate: a safety filter sizes its map and value grids by it, so they keep their shapes (and
+    its compiled JAX kernels) when the world changes. Here the world is fixed and
+    ``map_bounds == world.bounds``; ``RandomNavEnv`` declares the box of its largest world.
+    ``world_varies`` (a class attribute, False here) says whether the world can change at reset;
+    where it is True the filters refine only on kernel shapes fixed by ``map_bounds``.
+
     ## Starting State
     The world's ``start`` pose with v = 0. The start is deterministic; the seed drives the LiDAR
     noise, so the same seed gives the same episode.
@@ -158,6 +166,8 @@ class NavEnv(NormalisedActions, gym.Env):
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 40}
+    #: whether ``reset`` can load another world (the world is fixed here)
+    world_varies: ClassVar[bool] = False
 
     def __init__(
         self,
@@ -337,6 +347,11 @@ class NavEnv(NormalisedActions, gym.Env):
         if self.render_mode == "human":
             self.render()
         return self._obs(), float(reward), bool(terminated), False, info
+
+    @property
+    def map_bounds(self) -> tuple[float, float, float, float]:
+        """``(xmin, ymin, xmax, ymax)``, m, holding every world of this env (here: the world's bounds)."""
+        return tuple(float(b) for b in self.world.bounds)
 
     @property
     def state(self) -> np.ndarray:

@@ -46,8 +46,12 @@ class RandomNavEnv(NavEnv):
     ## Following a world change
     ``env.unwrapped.world`` is always the current world, and the reset ``info`` carries it as
     ``info["world"]`` (a frozen ``World``; a new world is a new object, so ``is`` tells a change).
-    A wrapper that sizes a map or grid from the world compares ``info["world"]`` (or
-    ``env.unwrapped.world``) after ``reset`` with the one it built for and rebuilds on a change.
+    ``map_bounds`` is ``(0, 0, W_max, H_max)``, the box every drawn world lies in: the safety-filter
+    wrappers size their grids by it, so a new world changes no array shape and compiles no new
+    JAX kernel. On a world change they rebuild only what the world itself determines (the
+    Oracle's ground-truth map); a learned map starts empty at every reset anyway. A wrapper that
+    sizes a map or grid from the world compares ``info["world"]`` (or ``env.unwrapped.world``)
+    after ``reset`` with the one it built for and rebuilds on a change.
 
     ## Episode End
     As ``NavEnv``: terminated when the last goal is reached or on a collision
@@ -74,6 +78,8 @@ class RandomNavEnv(NavEnv):
     """
 
     _reset_options = ("state", "world")
+    #: every reset loads another world
+    world_varies = True
 
     def __init__(
         self,
@@ -114,6 +120,11 @@ class RandomNavEnv(NavEnv):
         first = self._draw_world(np.random.default_rng(0))
         super().__init__(world=first, **nav_kwargs)
         self.observation_space = nav_observation_space((0.0, 0.0, *self.max_size), self.lidar.beams, self.lidar.range_max)
+
+    @property
+    def map_bounds(self) -> tuple[float, float, float, float]:
+        """``(0, 0, W_max, H_max)``, m: holds every world this env draws (the observation bounds)."""
+        return (0.0, 0.0, float(self.max_size[0]), float(self.max_size[1]))
 
     def _draw_world(self, rng: np.random.Generator) -> World:
         kind = self.kinds[int(rng.integers(len(self.kinds)))] if len(self.kinds) > 1 else self.kinds[0]

@@ -13,7 +13,20 @@ from ..grid2d import Grid2D
 from .cbf_qp import FilterConfig
 from .safety_filter import SafetyFilter, SchedulerConfig
 
-__all__ = ["split_config", "build_gpcbf_filter"]
+__all__ = ["split_config", "build_gpcbf_filter", "env_map_bounds"]
+
+
+def env_map_bounds(base_env: Any) -> tuple[float, float, float, float]:
+    """The box a filter for ``base_env`` sizes its grids by: ``base_env.map_bounds`` where the env
+    declares it (the box holding every world it can simulate, so the grids and their compiled
+    kernels survive a world change), else ``base_env.world.bounds``.
+
+    :param base_env: anything with ``world`` (and optionally ``map_bounds``).
+    """
+    bounds = getattr(base_env, "map_bounds", None)
+    if bounds is None:
+        bounds = base_env.world.bounds
+    return tuple(float(b) for b in bounds)
 
 
 def split_config(cls: type, overrides: dict, base: Any = None) -> Any:
@@ -39,7 +52,8 @@ def build_gpcbf_filter(
 ) -> SafetyFilter:
     """The paper's composition for ``base_env``: GPSDFMapper → RefinedBarrier → CBF-QP.
 
-    :param base_env: anything with ``world`` (its bounds size the grid) and ``dynamics``.
+    :param base_env: anything with ``world`` and ``dynamics``; the grid spans
+        :func:`env_map_bounds` (its ``map_bounds``, else the world's bounds).
     :param config: fields of ``RefineConfig``, ``GPSDFConfig``, ``FilterConfig`` and
         ``SchedulerConfig``, ``map_resolution`` (m), or whole configs as ``refine_config``,
         ``gp_config``, ``filter_config``, ``scheduler_config``.
@@ -59,9 +73,14 @@ def build_gpcbf_filter(
     filter_cfg = split_config(FilterConfig, cfg, cfg.pop("filter_config", None))
     sched_cfg = split_config(SchedulerConfig, cfg, cfg.pop("scheduler_config", None))
     resolution = float(cfg.pop("map_resolution", refine_cfg.xy_resolution))
-    grid = Grid2D.from_bounds(base_env.world.bounds, resolution)
+    grid = Grid2D.from_bounds(env_map_bounds(base_env), resolution)
     mapper = GPSDFMapper(grid, gp_cfg) if make_mapper is None else make_mapper(base_env, grid, cfg)
     if cfg:
         raise TypeError(f"{name} got unknown config keys: {sorted(cfg)}")
-    barrier = RefinedBarrier(grid, base_env.dynamics, refine_cfg) if make_barrier is None else make_barrier(base_env, grid, refine_cfg)
+    if make_barrier is None:
+        # an env whose world changes at reset: every world's convergence on the compiled shapes
+        barrier = RefinedBarrier(grid, base_env.dynamics, refine_cfg,
+                                 fixed_shapes=bool(getattr(base_env, "world_varies", False)))
+    else:
+        barrier = make_barrier(base_env, grid, refine_cfg)
     return SafetyFilter(base_env.dynamics, mapper, barrier, filter_cfg, sched_cfg)

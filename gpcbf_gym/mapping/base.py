@@ -194,6 +194,17 @@ class Mapper(abc.ABC):
         :param points: world positions, last axis (x, y).
         """
 
+    # --- a new world ------------------------------------------------------------------------
+    def follow_world(self, world: World) -> None:
+        """The env's world changed at a reset; ``grid`` stays (it spans the env's ``map_bounds``).
+
+        A mapper learned from scans has nothing of the old world but its map, which
+        :meth:`reset` forgets, so the default does nothing. A mapper built from a world's
+        ground truth overrides it to take the new one.
+
+        :param world: the env's new world.
+        """
+
     # --- pipelined updates (supports_pipelining) -------------------------------------------
     def begin_update(self, scan: dict, state: np.ndarray) -> Optional[MapUpdate]:
         """Start mapping ``scan``; ``sdf`` changes at the next :meth:`flush`.
@@ -251,6 +262,15 @@ class GroundTruthMapper(Mapper):
 
     def reset(self) -> None:
         """The next update hands the (fixed) map over again."""
+        self._fresh = True
+
+    def follow_world(self, world: World) -> None:
+        """Take ``world``'s exact SDF on the same grid (the env drew a new world).
+
+        :param world: the new world.
+        """
+        self.world = world
+        self._sdf = world.signed_distance(self.grid.points()) - self.robot_radius
         self._fresh = True
 
     def update(self, scan: dict, state: np.ndarray) -> MapUpdate:

@@ -1,4 +1,6 @@
 """Gymnasium wrappers: the GP-CBF safety filter in front of any policy."""
-from .safety_filter import GPCBF, TIMING_KEYS, SafetyFilterWrapper, build_gpcbf_filter, filter_timing
+from .safety_filter import (GPCBF, TIMING_KEYS, SafetyFilterWrapper, UncertifiedStartWarning, build_gpcbf_filter,
+                            filter_timing, start_certificate)
 
-__all__ = ["GPCBF", "SafetyFilterWrapper", "build_gpcbf_filter", "TIMING_KEYS", "filter_timing"]
+__all__ = ["GPCBF", "SafetyFilterWrapper", "build_gpcbf_filter", "TIMING_KEYS", "filter_timing",
+           "UncertifiedStartWarning", "start_certificate"]

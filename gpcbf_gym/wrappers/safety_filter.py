@@ -14,6 +14,22 @@ along a wrapper chain) and, with ``timing=True``, in ``info["safety_filter_timin
 ``render()`` draws the env's frame with the certified safe set at the robot's speed, h at the
 robot and the correction (u_nom against u_safe) over it (:mod:`gpcbf_gym.wrappers.rendering`).
 
+Following a world change (an env such as ``RandomNav-v0`` draws a new world at every reset):
+the filter's grids span the env's ``map_bounds`` (:func:`~gpcbf_gym.filters.compose.env_map_bounds`),
+the box holding all its worlds, so they keep their shapes from world to world and a new world
+compiles no new JAX kernel. When ``env.unwrapped.world`` is a new object after ``reset``, the
+wrapper hands it to the filter's mapper (:meth:`~gpcbf_gym.mapping.Mapper.follow_world`: the
+Oracle's ground-truth map takes the new world's SDF; a learned map has nothing to keep, its
+``reset`` forgets the old one); the filter's own reset then clears the map and value function as
+at every reset. Only when the map bounds themselves change (an env without ``map_bounds`` whose
+worlds differ in size), or the filter has no mapper, is the filter rebuilt with ``make_filter``
+(new shapes: that compiles).
+
+A start the filter cannot certify (h < 0 at the start pose at every speed of the barrier's grid:
+the filter can only brake or fall back, i.e. the robot stays put) is reported at reset in
+``info["safety_filter"]`` (``start_certified``, ``start_h_max``) and by an
+:class:`UncertifiedStartWarning`, never a silent freeze.
+
 Action handling (documented, reported, never silent):
 - NaN/inf actions raise ``ValueError`` (or, with ``nan_action="fallback"``, are replaced by the
   safe fallback u* and reported with ``status="nonfinite_action"``);
@@ -24,16 +40,51 @@ from __future__ import annotations
 import os
 import sys
 import time
+import warnings
 from typing import Any, Callable, Optional
 
 import gymnasium as gym
 import numpy as np
 
-from ..filters.compose import build_gpcbf_filter
+from ..filters.compose import build_gpcbf_filter, env_map_bounds
 from ..filters.safety_filter import SafetyFilter, ThreadedScheduler
 
 __all__ = ["SafetyFilterWrapper", "ConfiguredFilterWrapper", "GPCBF", "build_gpcbf_filter", "TIMING_KEYS",
-           "filter_timing"]
+           "filter_timing", "UncertifiedStartWarning", "start_certificate"]
+
+
+class UncertifiedStartWarning(UserWarning):
+    """The filter cannot certify the episode's start: h < 0 at the start pose at every speed, so
+    it can only brake or fall back and the robot does not leave the start."""
+
+
+def start_certificate(barrier: Any, dynamics: Any, state: np.ndarray, n_speeds: int = 11) -> tuple[bool, float]:
+    """Whether some speed certifies the start pose: ``(max_v h(px, py, θ, v) >= 0, that max)``.
+
+    The speeds are the barrier's speed nodes where it has a state grid (``barrier.grid``), else
+    ``n_speeds`` points over the dynamics' speed box; a model without a speed state is judged
+    by h at ``state`` alone.
+
+    :param barrier: a :class:`~gpcbf_gym.barriers.Barrier` with a map. :param dynamics: the model
+        (``state_names``, ``state_lo``, ``state_hi``). :param state: the start state.
+    :param n_speeds: speeds to try without a barrier grid.
+    """
+    state = np.asarray(state, dtype=float)
+    names = tuple(getattr(dynamics, "state_names", None) or ())
+    if "v" not in names:
+        h, _ = barrier.value_and_grad(state)
+        return bool(h >= 0.0), float(h)
+    k = names.index("v")
+    grid = getattr(barrier, "grid", None)
+    coords = getattr(grid, "coordinate_vectors", None)
+    speeds = (np.asarray(coords[k], dtype=float) if coords is not None and len(coords) > k
+              else np.linspace(dynamics.state_lo[k], dynamics.state_hi[k], int(n_speeds)))
+    best = -np.inf
+    x = state.copy()
+    for v in speeds:
+        x[k] = v
+        best = max(best, float(barrier.value_and_grad(x)[0]))
+    return bool(best >= 0.0), float(best)
 
 #: The wall-clock keys of a filter record (s): per call ``qp_time_s`` and ``filter_time_s``, since
 #: construction ``map_time_s`` and ``refine_time_s``, and the last reset's ``init_time_s``. They
@@ -80,6 +131,18 @@ class SafetyFilterWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
     :param timing: also put the wall-clock measurements (:data:`TIMING_KEYS`) in
         ``info["safety_filter_timing"]`` at reset and every step. They are always in
         ``last_timing``; off by default because they make two same-seed runs' infos differ.
+
+    A world change at reset (``env.unwrapped.world`` a new object) is followed as the module
+    docstring says: the mapper takes the new world (:meth:`~gpcbf_gym.mapping.Mapper.follow_world`)
+    when the env's map bounds are unchanged, and ``make_filter`` is called again otherwise (or
+    when the filter has no mapper). ``make_filter`` should size its grids by
+    :func:`~gpcbf_gym.filters.compose.env_map_bounds` so the shapes, and the compiled kernels,
+    stay. ``world_changes`` counts the changes followed.
+
+    The reset's ``info["safety_filter"]`` has ``h``, ``safe_fraction``, ``intervened``,
+    ``fallback``, ``start_certified`` (some speed has h ≥ 0 at the start pose,
+    :func:`start_certificate`) and ``start_h_max`` (that best h); an uncertified start also
+    warns (:class:`UncertifiedStartWarning`).
     """
 
     def __init__(self, env: gym.Env, make_filter: Callable[[Any], SafetyFilter], threaded: bool = False,
@@ -105,6 +168,12 @@ class SafetyFilterWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         gym.utils.RecordConstructorArgs.__init__(self, make_filter=make_filter, threaded=threaded, timing=timing)
         gym.ActionWrapper.__init__(self, env)
         self.safety_filter = make_filter(base)
+        self._make_filter = make_filter
+        # the world and map bounds the filter was built for (a reset on another world follows it)
+        self._world = getattr(base, "world", None)
+        self._bounds = env_map_bounds(base) if self._world is not None else None
+        #: the world changes followed at resets since construction
+        self.world_changes = 0
         self.threaded = bool(threaded)
         self.timing = bool(timing)
         #: the wall-clock measurements of the last reset or step (keys: :data:`TIMING_KEYS`)
@@ -133,17 +202,30 @@ class SafetyFilterWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         obs, info = self.env.reset(seed=seed, options=options)
         self._cache(info)
         t0 = time.perf_counter()
+        base = self.env.unwrapped
+        if getattr(base, "world", None) is not self._world:
+            self._follow_world(base)
         self.safety_filter.reset(self._state, self._scan, t=float(info.get("sim_time", 0.0)))
         init_s = time.perf_counter() - t0
         self.interventions = 0
         self.fallbacks = 0
-        h, _ = self.safety_filter.barrier.value_and_grad(self._state)
+        barrier = self.safety_filter.barrier
+        h, _ = barrier.value_and_grad(self._state)
+        certified, h_max = start_certificate(barrier, self.safety_filter.dynamics, self._state)
         info["safety_filter"] = {
             "h": float(h),
-            "safe_fraction": float(self.safety_filter.barrier.safe_fraction()),
+            "safe_fraction": float(barrier.safe_fraction()),
             "intervened": False,
             "fallback": False,
+            "start_certified": certified,
+            "start_h_max": h_max,
         }
+        if not certified:
+            warnings.warn(
+                f"{type(self).__name__}: the start {np.round(self._state, 3).tolist()} is not certified (h < 0 at every "
+                f"speed, best {h_max:.3f}): the filter can only brake or fall back, so the robot will not leave it. "
+                "Move the start away from the obstacle, or check the map (info['safety_filter']['start_certified'])",
+                UncertifiedStartWarning, stacklevel=2)
         self._last = None
         self._publish_timing(info, {"init_time_s": init_s})
         if self._scheduler is not None:
@@ -152,6 +234,23 @@ class SafetyFilterWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         if self.render_mode == "human":
             self.render()
         return obs, info
+
+    def _follow_world(self, base: Any) -> None:
+        """Make the filter fit ``base.world``, the env's new world (see the class docstring)."""
+        world = base.world
+        bounds = env_map_bounds(base)
+        mapper = getattr(self.safety_filter, "mapper", None)
+        if bounds == self._bounds and mapper is not None:
+            mapper.follow_world(world)
+        else:
+            self.safety_filter = self._make_filter(base)
+            if self._scheduler is not None:
+                self._scheduler = ThreadedScheduler(self.safety_filter)
+        self._world, self._bounds = world, bounds
+        self.world_changes += 1
+        if self._overlay is not None:  # drawn over the old world
+            self._overlay.close()
+            self._overlay = None
 
     def _publish_timing(self, info: dict, timing: dict) -> None:
         f = self.safety_filter
