@@ -321,7 +321,9 @@ class RefinedBarrier(Barrier):
         robot can reach safely ℓ < 0, so h = ℓ < 0 there is already a fixed point of eq. (18) and
         refining it is wasted work. The box is rounded up to a multiple of ``quantum`` nodes so a
         few compiled window shapes serve every episode. Falls back to the full grid when the box
-        covers most of it.
+        covers most of it. With ``fixed_shapes``, the box is
+        tiled with the refine window's kernel instead (:meth:`_converge_tiles`): no new shape,
+        at the price of more sweeps (slower than one box-shaped kernel).
 
         :param box: ``(xmin, ymin, xmax, ymax)`` in m.
         :returns: (substeps taken, whether it converged).
