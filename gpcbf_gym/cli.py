@@ -2,7 +2,8 @@
 
 ``gpcbf-gym run``: one episode of one method on one env — a progress bar, a printed summary (the
 episode record) and a saved trajectory plot. The methods are those of the registry
-(``gpcbf_gym.methods``); the nominal PD controller (or ``--policy``) drives every method.
+(``gpcbf_gym.methods``); the nominal policy of ``--policy`` (``gpcbf_gym.nominal``: ``pd``, the
+default, ``planner``, or a model file) drives every method.
 
 Feature areas add their own subcommands: each module in ``EXTRA_COMMAND_MODULES`` has
 ``add_subcommands(subparsers)``.
@@ -19,6 +20,7 @@ from typing import Any, Optional, Sequence
 
 from .command_line import HelpFormatter, run_command
 from .methods import METHODS
+from .nominal import POLICIES
 
 __all__ = ["EXTRA_COMMAND_MODULES", "build_parser", "main"]
 
@@ -46,6 +48,7 @@ examples:
   gpcbf-gym run --out runs
   gpcbf-gym run --env Warehouse --map-resolution 0.2 --video runs/warehouse.gif
   gpcbf-gym run --world my_world.yaml --method oracle
+  gpcbf-gym run --policy planner --env Warehouse --map-resolution 0.2
   gpcbf-gym run --policy runs/train/model.zip --method gpcbf
 """
 
@@ -63,17 +66,19 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from .bench.plots import save_trajectory_plot
     from .envs.make import make_env
     from .episode import run_episode
+    from .nominal import resolve_policy
 
     if not args.max_time > 0:
         raise ValueError(f"--max-time must be > 0 s, got {args.max_time}")
+    entry, policy_config = resolve_policy(args.policy)
     controller = None
-    if getattr(args, "policy", None):
-        from .training.policies import load_policy
-
-        controller = load_policy(args.policy)
-        # A learned policy's observation fixes the LiDAR beam count (obs = 7 + beams).
-        if controller.lidar_beams is not None:
-            args.lidar_beams = controller.lidar_beams
+    if not entry.needs_env:
+        # a loaded model is made before the env: its observation fixes the LiDAR beam count
+        # (obs = 7 + beams)
+        controller = entry(None, **policy_config)
+        beams = getattr(controller, "lidar_beams", None)
+        if beams is not None:
+            args.lidar_beams = beams
     env = make_env(args.env, args.world, lidar_beams=args.lidar_beams)
     video = None
     if getattr(args, "video", None):
@@ -81,9 +86,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
         video = VideoRecorder(Path(args.video), every=args.video_every)  # fails fast on .mp4 without ffmpeg
     kwargs: dict[str, Any] = {}
-    if controller is not None and args.method == "gpcbf" and controller.metadata.get("filtered"):
+    metadata = getattr(controller, "metadata", None) or {}
+    if args.method == "gpcbf" and metadata.get("filtered"):
         # Evaluate a learned policy behind the filter settings it was trained with.
-        kwargs.update(controller.metadata.get("filter_config") or {})
+        kwargs.update(metadata.get("filter_config") or {})
     if args.method != "none" and args.map_resolution:
         kwargs["map_resolution"] = args.map_resolution
     if args.method == "gpcbf" and not args.no_progress:
@@ -91,12 +97,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
     record, traj = run_episode(
         env, method=args.method, seed=args.seed, max_time=args.max_time, progress=not args.no_progress,
         method_kwargs=kwargs, keep_env=True, controller=controller, on_step=video,
+        policy=args.policy or "pd",
     )
     wrapped = record.pop("_env")
     barrier = getattr(getattr(wrapped, "safety_filter", None), "barrier", None)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     stem = f"{record['world']}_{record['method']}_seed{record['seed']}"
+    if entry.name != "pd":  # the paper's runs keep their file names
+        stem += f"_{entry.name}"
     png = save_trajectory_plot(env.unwrapped.world, traj, record, out / f"{stem}.png", barrier=barrier)
     (out / f"{stem}.json").write_text(json.dumps(record, indent=2))
     import numpy as np
@@ -136,7 +145,10 @@ def _add_run(sub: Any) -> None:
     run.add_argument("--video", default=None, metavar="OUT.gif|OUT.mp4",
                      help="also save a video of the episode with the certified safe set drawn (.mp4 needs imageio-ffmpeg)")
     run.add_argument("--video-every", type=int, default=8, help="control steps per video frame (8: 5 frames per sim second)")
-    run.add_argument("--policy", default=None, help="a saved SB3 policy (.zip) to drive the episode instead of the PD controller, behind --method's filter")
+    run.add_argument("--policy", default="pd", metavar="NAME|MODEL.zip",
+                     help="the nominal policy behind --method's filter: a registered one ("
+                          + ", ".join(n for n in POLICIES if n != "model")
+                          + "; 'pd' = the paper's PD controller) or a saved SB3 policy file")
     run.set_defaults(func=_cmd_run)
 
 

@@ -20,6 +20,7 @@ import gymnasium as gym
 import numpy as np
 
 from .methods import get_method
+from .nominal import DEFAULT_POLICY, make_policy
 
 __all__ = ["Recorder", "EpisodeRecorder", "run_loop", "run_episode"]
 
@@ -66,11 +67,13 @@ class EpisodeRecorder(Recorder):
 
     :param method: the method's name, copied into the record.
     :param seed: the reset seed, copied into the record.
+    :param policy: the nominal policy's name (``gpcbf_gym.nominal``), copied into the record.
     """
 
-    def __init__(self, method: str, seed: Optional[int]) -> None:
+    def __init__(self, method: str, seed: Optional[int], policy: str = DEFAULT_POLICY) -> None:
         self.method = method
         self.seed = seed
+        self.policy = policy
         self.states: list[np.ndarray] = []
         self.goal_times: list[float] = []
         self.min_clearance = np.inf
@@ -143,6 +146,7 @@ class EpisodeRecorder(Recorder):
             "env": self.env_name,
             "world": self.world_name,
             "method": self.method,
+            "policy": self.policy,
             "seed": None if self.seed is None else int(self.seed),
             "goals_reached": int(info["goals_reached"]),
             "goals_total": self.goals_total,
@@ -186,6 +190,8 @@ def run_loop(
     seed: Optional[int] = 0,
     max_time: float = 200.0,
     controller: Optional[Callable[[Any, dict], Any]] = None,
+    policy: Optional[str] = None,
+    reset_options: Optional[dict] = None,
     recorders: Sequence[Recorder] = (),
     on_step: Optional[Callable[[gym.Env, dict, int], None]] = None,
     stall_time: Optional[float] = None,
@@ -200,8 +206,13 @@ def run_loop(
     :param method: the method's name, for the record.
     :param seed: the reset seed (drives the LiDAR noise).
     :param max_time: the time budget, simulated s.
-    :param controller: ``action = controller(obs, info)`` proposing the nominal action (default:
-        the PD controller); e.g. a learned policy from ``gpcbf_gym.training.load_policy``.
+    :param controller: ``action = controller(obs, info)`` proposing the nominal action; e.g. a
+        learned policy from ``gpcbf_gym.training.load_policy``. None: the registered nominal
+        policy ``policy`` is made for ``wrapped``.
+    :param policy: the nominal policy's name in ``gpcbf_gym.nominal.POLICIES`` or a model path
+        (None: ``pd``, the paper's PD controller); the record's ``policy``. With ``controller``
+        it only names it (None: the controller's class name).
+    :param reset_options: ``wrapped.reset(options=...)``, e.g. ``{"state": [px, py, θ, v]}``.
     :param recorders: further recorders, told of the reset and of every step after the
         :class:`EpisodeRecorder`; their ``fields`` are added to the record in this order.
     :param on_step: ``on_step(wrapped, info, step)`` after the reset (step 0) and every step,
@@ -216,21 +227,23 @@ def run_loop(
     """
     from tqdm import tqdm
 
-    from .baselines import PDController
-
     if not max_time > 0:
         raise ValueError(f"max_time must be > 0 s, got {max_time}")
     base = wrapped.unwrapped
     dt = float(base.dt)
     steps = int(round(max_time / dt))
-    controller = PDController(wrapped) if controller is None else controller
-    core = EpisodeRecorder(method, seed)
+    if controller is None:
+        policy = DEFAULT_POLICY if policy is None else str(policy)
+        controller = make_policy(policy, wrapped)
+    elif policy is None:
+        policy = type(controller).__name__
+    core = EpisodeRecorder(method, seed, policy)
     others = [*recorders] + ([_Callback(on_step)] if on_step is not None else [])
     every = [core, *others]
     check_every = max(1, int(round(stall_check_dt / dt)))
     stall_steps = None if stall_time is None else max(1, int(round(stall_time / dt)))
 
-    obs, info = wrapped.reset(seed=seed)
+    obs, info = wrapped.reset(seed=seed, options=reset_options)
     for r in every:
         r.reset(wrapped, info)
     bar = tqdm(total=steps, desc=desc or f"{method} on {base.world.name}", unit="step", disable=not progress, leave=False)
@@ -275,6 +288,7 @@ def run_episode(
     keep_env: bool = False,
     controller: Optional[Callable[[Any, dict], Any]] = None,
     on_step: Optional[Callable[[gym.Env, dict, int], None]] = None,
+    policy: Optional[str] = None,
 ) -> tuple[dict[str, Any], np.ndarray]:
     """Wrap ``env`` with the registered ``method`` and run one episode (:func:`run_loop`).
 
@@ -291,11 +305,12 @@ def run_episode(
     :param keep_env: return the wrapped env in the record.
     :param controller: see :func:`run_loop`.
     :param on_step: see :func:`run_loop`.
+    :param policy: see :func:`run_loop` (None: ``pd``).
     :raises KeyError: an unknown method.
     """
     wrapped = get_method(method)(env, **(method_kwargs or {}))
     record, traj = run_loop(wrapped, method=method, seed=seed, max_time=max_time, controller=controller,
-                            on_step=on_step, progress=progress)
+                            policy=policy, on_step=on_step, progress=progress)
     if keep_env:
         record["_env"] = wrapped
     return record, traj

@@ -13,6 +13,30 @@ Warehouse unless ``--preset none`` or a ``--config map_hz=...`` says otherwise.
 
 ``--config key=value`` goes to every method's factory; ``--config gpcbf.key=value`` to one method
 (values are parsed as JSON where possible: ``0.2``, ``16``, ``true``).
+
+``--policy`` names the nominal policy behind every method (``gpcbf_gym.nominal``: ``pd``, the
+paper's PD controller and the default; ``planner``; a model file); ``--policy-config key=value``
+goes to its factory. Every record says which policy drove (``policy``).
+
+Seeds: a seed changes only the LiDAR noise, unless ``--start-jitter METRES[,RADIANS]`` also moves
+the start by a draw from the seed (``runner.jittered_start``: uniform in the disk of that radius,
+heading turned uniformly within ±RADIANS, redrawn until the start keeps 0.3 m of clearance). The
+tables give mean ± sample standard deviation over seeds, success = episodes with every goal and no
+collision (count/total), and the paper's row beside ours; ``results.json`` keeps every record and
+the aggregates (``summary``).
+
+The goal-completion benchmark (``--generated forest:50 rooms:50@0.7 ...``, ``kind:count[@difficulty]``,
+difficulty 0.5 by default) runs every method on generated worlds instead of ``--envs``: world i of
+a kind is ``generate_world(kind, --world-seed0 + i, difficulty)`` in ``Nav-v0`` (its seed is in the
+record, ``world_seed``), each with every ``--seeds`` reset seed. Its time budget is
+``max(60 s, 3 × (sum of the legs' shortest-path lengths) / 0.5 m/s)`` (``generated_time_budget``)
+unless ``--max-time`` is given. ``table.md`` then holds, per world kind and method: the share of
+goals reached, success, collisions, certified-but-unsafe steps (h ≥ 0 at the robot while its true
+clearance < 0), stalls (``--stall-window`` s without 0.5 m of progress along the shortest path to
+the current goal; counted, the episode goes on), the median completion time and its median ratio
+to the Oracle behind the same policy on the same world and seed, the mean episode cost and cost
+rate (``info["cost"]`` per episode and per simulated second). The Oracle reference (Table I's
+safe-set share, expensive) is off there unless ``--reference``.
 """
 from __future__ import annotations
 
@@ -25,10 +49,13 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any, Optional, Sequence
 
+import numpy as np
+
 from ..envs.make import make_env
 from ..methods import METHODS, paper_methods
 
 __all__ = ["add_subcommands", "PAPER_METHODS", "ENV_PRESETS", "DEFAULT_MAX_TIME", "parse_config",
+           "parse_generated", "parse_start_jitter", "generated_time_budget", "GENERATED_WORLD_SEED0",
            "bench_specs", "ablation_specs", "run_bench", "run_ablation"]
 
 
@@ -48,6 +75,70 @@ ENV_PRESETS: dict[str, dict[str, Any]] = {"Warehouse": {"map_hz": 2.0}}
 DEFAULT_MAX_TIME: dict[str, float] = {"SimpleNav": 400.0, "SimpleNavHW": 400.0, "Warehouse": 3000.0}
 #: Table II of the paper: (LiDAR range m, noise σ m).
 PAPER_ABLATION_CELLS: tuple[tuple[float, float], ...] = ((30.0, 0.01), (30.0, 0.05), (15.0, 0.03), (8.0, 0.01), (8.0, 0.05))
+#: The first world seed of ``--generated`` (far from the small seeds training and examples use).
+GENERATED_WORLD_SEED0 = 100_000
+#: The generated worlds' time budget: max(floor, factor × shortest path / nominal speed).
+BUDGET_FLOOR_S, BUDGET_FACTOR, BUDGET_SPEED = 60.0, 3.0, 0.5
+
+
+def parse_generated(items: Sequence[str]) -> list[tuple[str, int, float]]:
+    """``["forest:50", "rooms:3@0.7"]`` → ``[("forest", 50, 0.5), ("rooms", 3, 0.7)]``
+    (kind, count, difficulty; 0.5 when not given).
+
+    :raises ValueError: a bad item, an unknown kind, a count < 1 or a difficulty outside [0, 1].
+    """
+    from ..worlds import WORLD_KINDS
+
+    out = []
+    for item in items:
+        head, _, diff = str(item).partition("@")
+        kind, sep, count = head.partition(":")
+        if not sep or not kind:
+            raise ValueError(f"--generated expects KIND:COUNT[@DIFFICULTY], got {item!r}")
+        if kind not in WORLD_KINDS:
+            raise ValueError(f"--generated {item!r}: unknown world kind {kind!r}; kinds: {', '.join(WORLD_KINDS)}")
+        try:
+            n = int(count)
+            d = float(diff) if diff else 0.5
+        except ValueError:
+            raise ValueError(f"--generated {item!r}: COUNT must be an integer and DIFFICULTY a number") from None
+        if n < 1 or not 0.0 <= d <= 1.0:
+            raise ValueError(f"--generated {item!r}: COUNT must be >= 1 and DIFFICULTY in [0, 1]")
+        out.append((kind, n, d))
+    return out
+
+
+def parse_start_jitter(text: Optional[str]) -> Optional[tuple[float, float]]:
+    """``"0.3"`` → (0.3, 0.0); ``"0.3,0.5"`` → (0.3, 0.5) (metres, radians); None → None.
+
+    :raises ValueError: not one or two numbers >= 0.
+    """
+    if text is None:
+        return None
+    parts = str(text).split(",")
+    try:
+        vals = [float(p) for p in parts]
+    except ValueError:
+        vals = []
+    if len(vals) not in (1, 2) or not all(np.isfinite(v) and v >= 0 for v in vals):
+        raise ValueError(f"--start-jitter expects METRES[,RADIANS] (numbers >= 0), got {text!r}")
+    return (vals[0], vals[1] if len(vals) == 2 else 0.0)
+
+
+def generated_time_budget(world) -> float:
+    """A generated world's time budget, simulated s: ``max(60, 3 × L / 0.5)`` with L the sum of
+    the legs' shortest-path lengths (start → goal 0 → …, ``worlds.shortest_path_lengths``), i.e.
+    three times as long as driving the shortest path at 0.5 m/s, and at least a minute.
+
+    :param world: the world.
+    :raises ValueError: a leg without a path.
+    """
+    from ..worlds import shortest_path_lengths
+
+    total = float(sum(shortest_path_lengths(world)))
+    if not np.isfinite(total):
+        raise ValueError(f"world {world.name!r} has a goal without a path; no time budget")
+    return max(BUDGET_FLOOR_S, BUDGET_FACTOR * total / BUDGET_SPEED)
 
 
 def _value(text: str) -> Any:
@@ -98,7 +189,8 @@ def _method_config(method: str, world: str, config: dict[str, dict[str, Any]], p
 
 
 def bench_specs(args: argparse.Namespace) -> list:
-    """The EpisodeSpecs of a ``bench`` invocation (methods × envs × seeds)."""
+    """The EpisodeSpecs of a ``bench`` invocation (methods × envs × seeds, or methods × generated
+    worlds × seeds with ``--generated``)."""
     from .runner import EpisodeSpec
 
     methods, factories = _split_factories(args.methods or paper_methods() or ["gpcbf"])
@@ -106,7 +198,28 @@ def bench_specs(args: argparse.Namespace) -> list:
     if unknown:
         raise SystemExit(f"unknown --methods {', '.join(unknown)}; available: {', '.join(sorted(METHODS))}")
     config = parse_config(args.config, methods)
+    common = _policy_fields(args)
     specs = []
+    if getattr(args, "generated", None):
+        if args.world is not None:
+            raise SystemExit("--generated and --world exclude each other")
+        from ..worlds import generate_world
+
+        for kind, count, difficulty in parse_generated(args.generated):
+            for i in range(count):
+                world_seed = int(args.world_seed0) + i
+                world = generate_world(kind, world_seed, difficulty)
+                max_time = args.max_time if args.max_time is not None else generated_time_budget(world)
+                for method in methods:
+                    for seed in args.seeds:
+                        specs.append(EpisodeSpec(
+                            method=method, env="gpcbf_gym/Nav-v0", seed=seed, max_time=max_time,
+                            method_config=_method_config(method, world.name, config, args.preset == "paper", args.map_resolution),
+                            env_kwargs=_env_kwargs(args), n_goals=args.goals, snapshot_goals=tuple(args.snapshot_goals),
+                            stall_time=args.stall_time or None, fraction_dt=args.fraction_dt,
+                            reference=bool(args.reference), factory=factories.get(method),
+                            generated=(kind, world_seed, float(difficulty)), label=kind, **common))
+        return specs
     # --world replaces the envs' worlds: every env would run the same episode, so run it once
     envs = args.envs[:1] if args.world is not None else args.envs
     for env in envs:
@@ -119,8 +232,25 @@ def bench_specs(args: argparse.Namespace) -> list:
                     method_config=_method_config(method, world, config, args.preset == "paper", args.map_resolution),
                     env_kwargs=_env_kwargs(args), n_goals=args.goals,
                     snapshot_goals=tuple(args.snapshot_goals), stall_time=args.stall_time or None,
-                    fraction_dt=args.fraction_dt, reference=not args.no_reference, factory=factories.get(method)))
+                    fraction_dt=args.fraction_dt, reference=not args.no_reference, factory=factories.get(method),
+                    **common))
     return specs
+
+
+def _policy_fields(args: argparse.Namespace) -> dict[str, Any]:
+    """The EpisodeSpec fields of ``--policy``, ``--policy-config``, ``--start-jitter`` and
+    ``--stall-window`` (the policy is checked here, so a bad name fails before any run)."""
+    from ..nominal import resolve_policy
+
+    policy = getattr(args, "policy", None) or "pd"
+    try:
+        resolve_policy(policy)
+        jitter = parse_start_jitter(getattr(args, "start_jitter", None))
+    except ValueError as exc:
+        raise SystemExit(str(exc)) from None
+    cfg = parse_config(getattr(args, "policy_config", []) or [], ["policy"])["policy"]
+    return {"policy": policy, "policy_config": cfg, "start_jitter": jitter,
+            "stall_window_s": float(getattr(args, "stall_window", 10.0))}
 
 
 def _split_factories(items: Sequence[str]) -> tuple[list[str], dict[str, str]]:
@@ -155,6 +285,7 @@ def ablation_specs(args: argparse.Namespace) -> list:
         n_goals = 7 if len(the_world.goals) >= 7 else None
     config = parse_config(args.config, [args.method])
     max_time = args.max_time if args.max_time is not None else DEFAULT_MAX_TIME.get(world, 600.0)
+    common = _policy_fields(args)
     specs = []
     for rng, sigma in cells:
         if not (rng > 0 and sigma >= 0):
@@ -167,17 +298,32 @@ def ablation_specs(args: argparse.Namespace) -> list:
                 method_config=_method_config(args.method, world, config, args.preset == "paper", args.map_resolution),
                 env_kwargs=kw, n_goals=n_goals, snapshot_goals=tuple(args.snapshot_goals),
                 stall_time=args.stall_time or None, fraction_dt=args.fraction_dt,
-                reference=not args.no_reference, label=f"{rng:g} m, σ={sigma:g}"))
+                reference=not args.no_reference, label=f"{rng:g} m, σ={sigma:g}", **common))
     return specs
 
 
 def _env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
-    kw: dict[str, Any] = {"lidar_beams": args.lidar_beams}
+    if "_policy_beams" not in vars(args):  # a model is loaded once per invocation
+        args._policy_beams = _policy_beams(args)
+    kw: dict[str, Any] = {"lidar_beams": args._policy_beams or args.lidar_beams}
     if getattr(args, "lidar_range", None) is not None:
         kw["lidar_range"] = args.lidar_range
     if getattr(args, "lidar_noise", None) is not None:
         kw["lidar_noise_std"] = args.lidar_noise
     return kw
+
+
+def _policy_beams(args: argparse.Namespace) -> Optional[int]:
+    """The LiDAR beam count a model policy's observation fixes (None: the policy takes any)."""
+    from ..nominal import resolve_policy
+
+    try:
+        entry, cfg = resolve_policy(getattr(args, "policy", None))
+    except ValueError as exc:
+        raise SystemExit(str(exc)) from None
+    if entry.needs_env:
+        return None
+    return getattr(entry(None, **cfg), "lidar_beams", None)
 
 
 def _meta(args: argparse.Namespace, wall: float, argv: Optional[Sequence[str]]) -> dict[str, Any]:
@@ -195,17 +341,21 @@ def _meta(args: argparse.Namespace, wall: float, argv: Optional[Sequence[str]]) 
     }
 
 
-def _write_results(out: Path, records: list, meta: dict) -> Path:
+def _write_results(out: Path, records: list, meta: dict, summary: Optional[list] = None) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     path = out / "results.json"
-    path.write_text(json.dumps({"meta": meta, "records": records}, indent=1, default=float))
+    path.write_text(json.dumps({"meta": meta, "summary": summary or [], "records": records}, indent=1, default=float))
     return path
 
 
 def run_bench(args: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> dict[str, Any]:
     """Run a ``bench`` invocation; returns ``{"records", "meta", "paths"}``."""
-    from .tables import table1_markdown
+    from .tables import goal_table_markdown, table1_markdown
 
+    if getattr(args, "generated", None):
+        # one figure per generated world would be hundreds: the table is the result
+        return _run_and_write(args, argv, bench_specs(args), "bench", goal_table_markdown, "table.md",
+                              "Goal completion on generated worlds", by=("world_kind", "method", "policy"))
     res = _run_and_write(args, argv, bench_specs(args), "bench", table1_markdown, "table.md", "Table I")
     if not args.no_plots:
         res["paths"].update(_plots(res["records"], Path(args.out), args.safe_set_method))
@@ -213,9 +363,12 @@ def run_bench(args: argparse.Namespace, argv: Optional[Sequence[str]] = None) ->
 
 
 def _run_and_write(args: argparse.Namespace, argv: Optional[Sequence[str]], specs: list, what: str,
-                   make_table, table_file: str, title: str) -> dict[str, Any]:
-    """Run ``specs``, write ``results.json`` and the markdown table; ``{"records", "meta", "paths", "table"}``."""
+                   make_table, table_file: str, title: str,
+                   by: Sequence[str] = ("world", "method", "policy")) -> dict[str, Any]:
+    """Run ``specs``, write ``results.json`` (records, meta and the aggregates over seeds, grouped
+    ``by``) and the markdown table; ``{"records", "meta", "paths", "table", "summary"}``."""
     from .parallel import run_many
+    from .tables import aggregate
 
     if getattr(args, "config", None):
         _check_method_configs(specs)
@@ -225,11 +378,12 @@ def _run_and_write(args: argparse.Namespace, argv: Optional[Sequence[str]], spec
     wall = time.perf_counter() - t0
     out = Path(args.out)
     meta = _meta(args, wall, argv)
-    paths = {"results": _write_results(out, records, meta)}
+    summary = aggregate(records, by)
+    paths = {"results": _write_results(out, records, meta, summary)}
     table = make_table(records)
     (out / table_file).write_text(f"# {title} — `{meta['command']}`\n\nWall time {wall:.0f} s.\n\n" + table)
     paths["table"] = out / table_file
-    return {"records": records, "meta": meta, "paths": paths, "table": table}
+    return {"records": records, "meta": meta, "paths": paths, "table": table, "summary": summary}
 
 
 def _check_method_configs(specs: list) -> None:
@@ -270,7 +424,8 @@ def run_ablation(args: argparse.Namespace, argv: Optional[Sequence[str]] = None)
     """Run an ``ablation`` invocation; returns ``{"records", "meta", "paths"}``."""
     from .tables import table2_markdown
 
-    return _run_and_write(args, argv, ablation_specs(args), "ablation", table2_markdown, "table2.md", "Table II")
+    return _run_and_write(args, argv, ablation_specs(args), "ablation", table2_markdown, "table2.md", "Table II",
+                          by=("world", "method", "policy", "label"))
 
 
 def _common(p: argparse.ArgumentParser, out: str) -> None:
@@ -294,6 +449,16 @@ def _common(p: argparse.ArgumentParser, out: str) -> None:
     p.add_argument("--workers", type=int, default=2, help="local worker processes (1: in-process)")
     p.add_argument("--ray", default=None, metavar="ADDRESS",
                    help="send the runs to Ray: 'local' starts a private instance (num_cpus=--workers), else ray.init(address=ADDRESS)")
+    p.add_argument("--policy", default="pd", metavar="NAME|MODEL.zip",
+                   help="the nominal policy behind every method: 'pd' (the paper's PD controller), 'planner'"
+                        " (PlannerPolicy), another registered one, or a saved SB3 policy file")
+    p.add_argument("--policy-config", action="append", default=[], metavar="KEY=VALUE",
+                   help="a setting of the policy's factory, e.g. resolution=0.2 for the planner (repeatable)")
+    p.add_argument("--start-jitter", default=None, metavar="METRES[,RADIANS]",
+                   help="move each seed's start by a draw from the seed: uniform within METRES, heading within"
+                        " ±RADIANS, keeping 0.3 m clearance (without it a seed changes only the LiDAR noise)")
+    p.add_argument("--stall-window", type=float, default=10.0,
+                   help="count a stall per this many s without 0.5 m of progress along the shortest path to the goal")
     p.add_argument("--out", default=out, help="output directory")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
@@ -320,6 +485,9 @@ examples:
   gpcbf-gym bench --envs SimpleNav --seeds 0 --map-resolution 0.2
   gpcbf-gym bench --methods gpcbf oracle --envs SimpleNav Warehouse --seeds 0 1 2 --workers 4
   gpcbf-gym bench --methods mine=my_pkg.methods:make_mine --config mine.gain=2 --envs SimpleNav
+  gpcbf-gym bench --methods gpcbf oracle --policy planner --envs Warehouse --map-resolution 0.2
+  gpcbf-gym bench --generated forest:50 rooms:50 maze:50 warehouse:50 --methods gpcbf oracle none --policy planner
+  gpcbf-gym bench --envs SimpleNav --seeds 0 1 2 3 4 5 6 7 8 9 --start-jitter 0.3,0.5
 """
 
 _ABLATION_EPILOG = """\
@@ -341,6 +509,14 @@ def add_subcommands(subparsers) -> None:
     bench.add_argument("--envs", nargs="+", default=["SimpleNav", "Warehouse"], help="env ids or short names (with --world: the first one only)")
     bench.add_argument("--lidar-range", type=float, default=None, help="LiDAR range, m (None: the env's, 30)")
     bench.add_argument("--lidar-noise", type=float, default=None, help="LiDAR noise σ, m (None: the env's, 0.05)")
+    bench.add_argument("--generated", nargs="+", default=None, metavar="KIND:COUNT[@DIFFICULTY]",
+                       help="the goal-completion benchmark on generated worlds instead of --envs, e.g. forest:50"
+                            " rooms:50@0.7 (difficulty 0.5 unless given); budget max(60 s, 3 × shortest path / 0.5 m/s)"
+                            " unless --max-time")
+    bench.add_argument("--world-seed0", type=int, default=GENERATED_WORLD_SEED0,
+                       help="world i of each --generated kind uses world seed WORLD_SEED0 + i")
+    bench.add_argument("--reference", action="store_true",
+                       help="with --generated: compute the Oracle reference too (only for the safe-set share; expensive)")
     bench.add_argument("--safe-set-method", default="gpcbf", help="whose safe set Fig. 2 draws")
     bench.add_argument("--no-plots", action="store_true", help="skip Figs. 2-3")
     _common(bench, "bench_out")

@@ -4,8 +4,9 @@
   the moment it reached that goal (all of it if it never did), over the safe set certified by
   one method (GP-CBF by default) at that moment.
 - :func:`fig3_safety` (Fig. 3): top, the ground-truth safety value h*(x) (the Oracle's converged
-  CBVF, eq. (18) on the exact SDF) along each executed trajectory, minimum per sample interval;
-  bottom, the share of the Oracle's safe set S* that each method certifies over time.
+  CBVF, eq. (18) on the exact SDF) along each executed trajectory (each method's lowest seed),
+  minimum per sample interval; bottom, the share of the Oracle's safe set S* that each method
+  certifies over time: the mean over seeds and a band of ± one standard deviation.
 - :class:`VideoRecorder`: frames of an episode with the certified safe set drawn, saved as GIF
   (pillow) or MP4 (imageio-ffmpeg).
 """
@@ -20,7 +21,7 @@ from ..certified import certified_xy, certified_xy_mask
 from ..methods import METHODS, method_label
 from .runner import decode_mask, find_barrier
 
-__all__ = ["fig2_trajectories", "fig3_safety", "VideoRecorder", "world_of", "draw_mask", "save_trajectory_plot"]
+__all__ = ["fig2_trajectories", "fig3_safety", "coverage_band", "VideoRecorder", "world_of", "draw_mask", "save_trajectory_plot"]
 
 
 def _color(method: str) -> Optional[str]:
@@ -32,9 +33,7 @@ def world_of(record: dict[str, Any]):
     """The World a record was run in (rebuilt from its spec, goals cut to ``n_goals``)."""
     from .runner import EpisodeSpec, make_spec_env
 
-    spec = dict(record["spec"])
-    spec["snapshot_goals"] = tuple(spec.get("snapshot_goals", ()))
-    env = make_spec_env(EpisodeSpec(**spec))
+    env = make_spec_env(EpisodeSpec.from_dict(record["spec"]))
     world = env.unwrapped.world
     env.close()
     return world
@@ -137,14 +136,51 @@ def fig2_trajectories(records: Sequence[dict[str, Any]], path: Path, safe_set_me
     return _save(fig, path)
 
 
+def coverage_band(records: Sequence[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The certified share of S* over the seeds of ONE method: ``(t, mean, std, n)`` on the
+    sample times of the longest episode; at each time only the episodes still running (and with
+    a coverage value there) count, std is the sample std (0 where n < 2).
+
+    :param records: the method's records (one per seed) with ``certified``.
+    """
+    series = []
+    for r in records:
+        c = r.get("certified") or {}
+        t = np.asarray(c.get("t", []), float)
+        cov = np.array([np.nan if v is None else v for v in c.get("coverage", [])], float)
+        series.append((t, cov))
+    if not series or max(len(t) for t, _ in series) == 0:
+        empty = np.zeros(0)
+        return empty, empty, empty, empty
+    t_ref = max(series, key=lambda tc: len(tc[0]))[0]
+    table = np.full((len(series), len(t_ref)), np.nan)
+    for k, (t, cov) in enumerate(series):
+        # the samples sit on one grid of fraction_dt (plus each episode's last step): match by time
+        idx = np.searchsorted(t_ref, t - 1e-6)
+        ok = (idx < len(t_ref)) & (np.abs(t_ref[np.minimum(idx, len(t_ref) - 1)] - t) < 1e-3)
+        table[k, idx[ok]] = cov[ok]
+    n = np.sum(np.isfinite(table), axis=0)
+    with np.errstate(invalid="ignore"):
+        mean = np.where(n > 0, np.nansum(table, axis=0) / np.maximum(n, 1), np.nan)
+        dev = np.where(np.isfinite(table), table - mean, 0.0)
+        std = np.where(n > 1, np.sqrt(np.sum(dev ** 2, axis=0) / np.maximum(n - 1, 1)), 0.0)
+    return t_ref, mean, std, n
+
+
 def fig3_safety(records: Sequence[dict[str, Any]], path: Path) -> Path:
-    """Fig. 3 for the records of ONE world: h*(x) along the trajectory, and the certified share
-    of the Oracle's safe set over time (first seed of each method).
+    """Fig. 3 for the records of ONE world: h*(x) along the trajectory (each method's lowest
+    seed), and the certified share of the Oracle's safe set over time (mean over seeds, band
+    ± one standard deviation, :func:`coverage_band`).
 
     :param records: episode records of one world.
     :param path: output PNG.
     """
+    from ..nominal import DEFAULT_POLICY, policy_label
+
     records, first = _first_per_method(records, "fig3_safety")
+    by_row: dict[tuple[str, str], list] = {}
+    for r in records:
+        by_row.setdefault((r["method"], str(r.get("policy") or DEFAULT_POLICY)), []).append(r)
     fig = _figure(7.0, 5.2)
     top = fig.add_subplot(2, 1, 1)
     bottom = fig.add_subplot(2, 1, 2, sharex=top)
@@ -154,10 +190,17 @@ def fig3_safety(records: Sequence[dict[str, Any]], path: Path) -> Path:
         ht = np.array([np.nan if v is None else v for v in s["h_true"]], float)
         if np.isfinite(ht).any():
             top.plot(t, ht, lw=1.0, color=_color(m), label=method_label(m))
-        c = r["certified"]
-        cov = np.array([np.nan if v is None else v for v in c["coverage"]], float)
-        if np.isfinite(cov).any():
-            bottom.plot(np.asarray(c["t"], float), cov, lw=1.2, color=_color(m), label=method_label(m))
+    for (m, policy), rs in by_row.items():
+        t, mean, std, n = coverage_band(rs)
+        if np.isfinite(mean).any():
+            seeds = len(rs)
+            label = method_label(m) + ("" if policy == DEFAULT_POLICY else f" + {policy_label(policy)}")
+            line, = bottom.plot(t, mean, lw=1.2, color=_color(m) if policy == DEFAULT_POLICY else None,
+                                ls="-" if policy == DEFAULT_POLICY else "--",
+                                label=label + (f" ({seeds} seeds)" if seeds > 1 else ""))
+            if seeds > 1:
+                bottom.fill_between(t, np.clip(mean - std, 0, 1), np.clip(mean + std, 0, 1),
+                                    color=line.get_color(), alpha=0.2, lw=0)
     top.axhline(0.0, color="k", lw=0.8, ls="--")
     top.set_ylabel("h*(x) [m]")
     top.set_title(f"{records[0]['world']}: ground-truth safety value along the trajectory"
@@ -166,7 +209,10 @@ def fig3_safety(records: Sequence[dict[str, Any]], path: Path) -> Path:
     bottom.set_ylim(-0.02, 1.05)
     bottom.set_ylabel("certified share of S*")
     bottom.set_xlabel("simulated time [s]")
-    bottom.set_title("|{h ≥ 0} ∩ S*| / |S*|, S* = Oracle's converged safe set on the same grid", fontsize=8)
+    bottom.set_title("|{h ≥ 0} ∩ S*| / |S*|, S* = Oracle's converged safe set on the same grid;"
+                     " mean over seeds, band ± 1 std", fontsize=8)
+    if bottom.get_legend_handles_labels()[0]:
+        bottom.legend(fontsize=7, ncol=3)
     for ax in (top, bottom):
         ax.grid(alpha=0.3)
         ax.tick_params(labelsize=7)

@@ -1,14 +1,17 @@
 """The episode runner behind ``gpcbf-gym bench`` / ``ablation``: one (method, env, seed, config)
-episode driven by the nominal PD controller through the goal sequence (the shared loop,
-:func:`gpcbf_gym.episode.run_loop`, with a :class:`SafetyRecorder`), recorded as a
-JSON-serialisable dict.
+episode driven by a nominal policy (``spec.policy``: the paper's PD controller by default, the
+``planner``, a model file; ``gpcbf_gym.nominal``) through the goal sequence (the shared loop,
+:func:`gpcbf_gym.episode.run_loop`, with a :class:`SafetyRecorder` and a :class:`GoalRecorder`),
+recorded as a JSON-serialisable dict.
 
 What a record holds (paper section V, Table I and Figs. 2–3):
 
 - the DESIGN.md episode fields (``env``, ``method``, ``seed``, ``goals_reached``, ``goals_total``,
   ``completion_time_s``, ``distance_m``, ``collisions``, ``min_clearance_m``, ``sim_time_s``,
-  ``wall_time_s``) plus ``interventions``, ``fallbacks``, ``goal_times_s`` and ``termination``
-  (``all_goals`` | ``collision`` | ``time_budget`` | ``stalled`` | ``truncated``);
+  ``wall_time_s``) plus ``policy``, ``interventions``, ``fallbacks``, ``goal_times_s`` and
+  ``termination`` (``all_goals`` | ``collision`` | ``time_budget`` | ``stalled`` | ``truncated``);
+- ``cost``, ``cost_rate``, ``certified_unsafe_steps``, ``stalls`` (:class:`GoalRecorder`) and,
+  on a generated world, ``world_kind``, ``world_seed``, ``difficulty``, ``shortest_path_m``;
 - ``series``: every ``sample_dt`` of sim time the pose and speed, and the minimum over the
   interval of the method's own safety value h (``None`` for methods without a barrier), the
   ground-truth safety value h*(x) (the Oracle's converged CBVF, eq. (18) on the exact SDF) and the
@@ -23,6 +26,9 @@ The Oracle reference S* is a :class:`~gpcbf_gym.reachability.RefinedBarrier` con
 :class:`~gpcbf_gym.mapping.GroundTruthMapper` ℓ for the same world and grid, cached per (world,
 grid, refine config) in memory and on disk (``$GPCBF_GYM_CACHE``, default
 ``~/.cache/gpcbf_gym``; ``GPCBF_GYM_CACHE=off`` disables the disk cache).
+
+What a seed changes: the LiDAR noise only, unless ``start_jitter`` moves the start by a draw from
+the seed (:func:`jittered_start`). A generated world is fixed by its own ``world_seed``.
 
 A time budget in simulated seconds (``max_time``) ends a stuck method with "goals reached k/n";
 ``stall_time`` ends it earlier when the robot has not moved ``stall_distance`` in that long
@@ -54,6 +60,8 @@ __all__ = [
     "run_spec",
     "run_wrapped",
     "SafetyRecorder",
+    "GoalRecorder",
+    "jittered_start",
     "make_spec_env",
     "build_method",
     "compare_records",
@@ -68,6 +76,7 @@ DETERMINISTIC_KEYS: tuple[str, ...] = (
     "env", "world", "method", "seed", "goals_reached", "goals_total", "completion_time_s", "distance_m",
     "collisions", "min_clearance_m", "sim_time_s", "interventions", "fallbacks", "termination",
     "goal_times_s", "min_h", "min_h_true", "min_h_true_moving", "series", "certified",
+    "policy", "cost", "certified_unsafe_steps", "stalls",
 )
 
 
@@ -95,6 +104,17 @@ class EpisodeSpec:
     :param label: free-form tag copied into the record (e.g. the ablation cell).
     :param factory: ``"module:attr"`` of the method factory, imported in the worker; for methods
         not registered (a spawned or Ray worker sees only what its imports register).
+    :param policy: the nominal policy (``gpcbf_gym.nominal``): a registered name or a model path.
+    :param policy_config: keyword arguments of the policy's factory.
+    :param generated: ``(kind, world_seed, difficulty)``: run on
+        ``generate_world(kind, world_seed, difficulty)`` in ``Nav-v0`` (``env`` and ``world`` are
+        then not used).
+    :param start_jitter: ``(metres, radians)``: start from the world's start moved by up to that
+        much, drawn from ``seed`` (:func:`jittered_start`); None: the world's start.
+    :param stall_window_s: a stall (counted, the episode goes on) is this long without progress
+        toward the current goal (:class:`GoalRecorder`).
+    :param stall_progress_m: the progress (decrease of the shortest-path distance to the current
+        goal) that resets the stall window, m.
     """
 
     method: str
@@ -113,6 +133,12 @@ class EpisodeSpec:
     reference: bool = True
     label: Optional[str] = None
     factory: Optional[str] = None
+    policy: str = "pd"
+    policy_config: dict = field(default_factory=dict)
+    generated: Optional[tuple[str, int, float]] = None
+    start_jitter: Optional[tuple[float, float]] = None
+    stall_window_s: float = 10.0
+    stall_progress_m: float = 0.5
 
     def __post_init__(self) -> None:
         if not self.max_time > 0:
@@ -123,11 +149,35 @@ class EpisodeSpec:
             raise ValueError(f"stall_time must be > 0 s or None, got {self.stall_time}")
         if self.n_goals is not None and self.n_goals < 1:
             raise ValueError(f"n_goals must be >= 1, got {self.n_goals}")
+        if self.start_jitter is not None:
+            m, r = self.start_jitter
+            if not (np.isfinite(m) and np.isfinite(r) and m >= 0 and r >= 0):
+                raise ValueError(f"start_jitter must be (metres >= 0, radians >= 0), got {self.start_jitter}")
+        if not (self.stall_window_s > 0 and self.stall_progress_m > 0):
+            raise ValueError(f"stall_window_s and stall_progress_m must be > 0, got {self.stall_window_s}, {self.stall_progress_m}")
+        if self.generated is not None and len(self.generated) != 3:
+            raise ValueError(f"generated must be (kind, world_seed, difficulty), got {self.generated!r}")
 
     def as_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["snapshot_goals"] = list(self.snapshot_goals)
+        for k in ("generated", "start_jitter"):
+            if d[k] is not None:
+                d[k] = list(d[k])
         return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "EpisodeSpec":
+        """Inverse of :meth:`as_dict` (a record's ``spec``); unknown keys raise ``TypeError``.
+
+        :param d: the dict.
+        """
+        d = dict(d)
+        d["snapshot_goals"] = tuple(d.get("snapshot_goals", ()))
+        for k in ("generated", "start_jitter"):
+            if d.get(k) is not None:
+                d[k] = tuple(d[k])
+        return cls(**d)
 
 
 # --- the Oracle reference ------------------------------------------------------------------------
@@ -418,8 +468,8 @@ def run_wrapped(
     progress: bool = False,
     on_step: Optional[Callable[[Any, dict, int], None]] = None,
 ) -> tuple[dict[str, Any], np.ndarray]:
-    """Run one episode of an already-wrapped env with the PD controller
-    (:func:`gpcbf_gym.episode.run_loop` with a :class:`SafetyRecorder`).
+    """Run one episode of an already-wrapped env with the spec's nominal policy
+    (:func:`gpcbf_gym.episode.run_loop` with a :class:`SafetyRecorder` and a :class:`GoalRecorder`).
 
     :param wrapped: the env as returned by the method factory.
     :param spec: what to record and for how long (``spec.method``/``seed`` label the record).
@@ -428,18 +478,193 @@ def run_wrapped(
         to grab video frames.
     :returns: the record and the full 40 Hz state trajectory, shape (T + 1, 4).
     """
-    recorder = SafetyRecorder(wrapped, spec)
-    return run_loop(wrapped, method=spec.method, seed=spec.seed, max_time=spec.max_time, recorders=[recorder],
+    from ..nominal import make_policy
+
+    base = wrapped.unwrapped
+    recorders = [SafetyRecorder(wrapped, spec), GoalRecorder(spec)]
+    options = None
+    if spec.start_jitter is not None:
+        options = {"state": jittered_start(base.world, spec.seed, *spec.start_jitter)}
+    controller = make_policy(spec.policy, wrapped, **dict(spec.policy_config))
+    return run_loop(wrapped, method=spec.method, seed=spec.seed, max_time=spec.max_time, recorders=recorders,
+                    controller=controller, policy=spec.policy, reset_options=options,
                     on_step=on_step, stall_time=spec.stall_time, stall_distance=spec.stall_distance,
                     stall_check_dt=spec.sample_dt, progress=progress,
-                    desc=f"{spec.method} on {wrapped.unwrapped.world.name} seed {spec.seed}")
+                    desc=f"{spec.method} on {base.world.name} seed {spec.seed}")
+
+
+#: The clearance a jittered start keeps, m (the generated worlds' start clearance is 0.5 m).
+JITTER_MIN_CLEARANCE = 0.3
+#: Draws of a jittered start before giving up.
+JITTER_TRIES = 200
+
+
+def jittered_start(world: Any, seed: int, metres: float, radians: float = 0.0,
+                   min_clearance: float = JITTER_MIN_CLEARANCE) -> np.ndarray:
+    """The start state ``[px, py, θ, 0]`` of ``world`` moved by a uniform draw in the disk of
+    radius ``metres`` and turned by a uniform draw in ``[−radians, radians]``, from a generator
+    seeded by ``seed`` alone (the same seed, the same start). A draw whose clearance is below
+    ``min_clearance`` (or below the world start's own, where that is smaller) is redrawn.
+
+    Without jitter a seed changes only the LiDAR noise: the world, start and goals are fixed.
+
+    :param world: the world. :param seed: the episode's seed. :param metres: the largest shift, m.
+    :param radians: the largest turn, rad. :param min_clearance: the clearance to keep, m.
+    :raises ValueError: a negative or non-finite size, or no draw keeps the clearance.
+    """
+    if not (np.isfinite(metres) and np.isfinite(radians) and metres >= 0 and radians >= 0):
+        raise ValueError(f"start jitter must be finite and >= 0, got {metres} m, {radians} rad")
+    from ..dynamics import wrap_angle
+
+    x0, y0, th0 = (float(c) for c in world.start)
+    floor = min(float(min_clearance), float(world.clearance(np.array([x0, y0]))))
+    # a stream of its own (the tag), so the jitter never shares draws with the LiDAR noise
+    rng = np.random.default_rng([int(seed), 0x6A17])
+    for _ in range(JITTER_TRIES):
+        r = metres * np.sqrt(rng.uniform())
+        phi = rng.uniform(-np.pi, np.pi)
+        dth = rng.uniform(-radians, radians) if radians > 0 else 0.0
+        xy = np.array([x0 + r * np.cos(phi), y0 + r * np.sin(phi)])
+        if float(world.clearance(xy)) >= floor:
+            return np.array([xy[0], xy[1], float(wrap_angle(th0 + dth)), 0.0])
+    raise ValueError(f"no start within {metres} m of {world.name!r}'s start keeps {floor:.2f} m clearance "
+                     f"in {JITTER_TRIES} draws; use a smaller --start-jitter")
+
+
+class GoalRecorder(Recorder):
+    """What the goal-completion benchmark counts in every episode.
+
+    - ``cost``: the sum of ``info["cost"]`` over the steps (1 per step in collision), and
+      ``cost_rate`` = cost per simulated second;
+    - ``certified_unsafe_steps``: steps where the method certifies the robot's state
+      (``info["safety_filter"]["h"] ≥ 0``) while its true clearance ``info["clearance"]`` is
+      negative; None for a method without a safety value;
+    - ``stalls``: stretches of ``spec.stall_window_s`` s in which the shortest-path distance to
+      the current goal (through cells where the robot disk is free, 8-connected, on a 0.1 m
+      grid) did not fall by ``spec.stall_progress_m``; each is counted once and the window
+      starts again from where the robot is. A new goal starts a new window. The episode goes
+      on (``spec.stall_time`` is what ends one);
+    - for a generated world, ``world_kind``, ``world_seed``, ``difficulty``; and
+      ``shortest_path_m`` (the legs' shortest-path lengths, ``worlds.shortest_path_lengths``).
+
+    :param spec: the episode.
+    :param resolution: the distance field's cell size, m.
+    """
+
+    def __init__(self, spec: EpisodeSpec, resolution: float = 0.1) -> None:
+        self.spec = spec
+        self.resolution = float(resolution)
+        self.cost = 0.0
+        self.unsafe: Optional[int] = None
+        self.stalls = 0
+        self._graph = None
+        self._fields: dict[int, np.ndarray] = {}
+        self._goal = -1
+        self._best = np.inf
+        self._t_best = 0.0
+
+    def _distance(self, world: Any, goal_index: int, xy: np.ndarray) -> float:
+        """The shortest-path distance from ``xy`` to goal ``goal_index``, m (inf: no path)."""
+        if self._graph is None:
+            self._graph = _free_graph(world, self.resolution)
+        grid, free, graph = self._graph
+        if goal_index not in self._fields:
+            from scipy.sparse.csgraph import dijkstra
+
+            nx, ny = free.shape
+            src = int(np.ravel_multi_index(grid.cell(world.goals[goal_index]), (nx, ny)))
+            self._fields[goal_index] = dijkstra(graph, directed=False, indices=src).reshape(nx, ny)
+        field_ = self._fields[goal_index]
+        i, j = grid.cell(xy)
+        # the robot's cell may be one the grid counts as blocked (the disk touches a wall at
+        # its centre): its free neighbours tell the distance
+        patch = field_[max(i - 1, 0):i + 2, max(j - 1, 0):j + 2]
+        return float(np.min(patch))
+
+    def reset(self, wrapped: Any, info: dict) -> None:
+        self._goal = -1
+        self._track(wrapped, info)
+
+    def _track(self, wrapped: Any, info: dict) -> None:
+        world = wrapped.unwrapped.world
+        t = float(info["sim_time"])
+        g = int(info["goal_index"])
+        if int(info["goals_reached"]) >= int(info["goals_total"]):
+            return
+        d = self._distance(world, g, np.asarray(info["state"], float)[:2])
+        if g != self._goal:
+            self._goal, self._best, self._t_best = g, d, t
+        elif d <= self._best - self.spec.stall_progress_m:
+            self._best, self._t_best = d, t
+        elif t - self._t_best >= self.spec.stall_window_s - 1e-9:
+            self.stalls += 1
+            self._best, self._t_best = d, t
+
+    def step(self, wrapped: Any, info: dict, step: int, ended: bool) -> None:
+        self.cost += float(info.get("cost", 0.0))
+        sf = info.get("safety_filter")
+        if sf is not None and sf.get("h") is not None:
+            self.unsafe = (self.unsafe or 0) + int(float(sf["h"]) >= 0.0 and float(info["clearance"]) < 0.0)
+        self._track(wrapped, info)
+
+    def fields(self, wrapped: Any, info: dict, step: int) -> dict[str, Any]:
+        from ..worlds import shortest_path_lengths
+
+        t = float(info["sim_time"])
+        out: dict[str, Any] = {
+            "cost": self.cost,
+            "cost_rate": self.cost / t if t > 0 else 0.0,
+            "certified_unsafe_steps": self.unsafe,
+            "stalls": self.stalls,
+        }
+        if self.spec.generated is not None:
+            kind, world_seed, difficulty = self.spec.generated
+            out.update(world_kind=str(kind), world_seed=int(world_seed), difficulty=float(difficulty),
+                       shortest_path_m=[_r(v, 3) for v in shortest_path_lengths(wrapped.unwrapped.world)])
+        return out
+
+
+def _free_graph(world: Any, resolution: float):
+    """The 8-connected graph of the cells where the robot disk is free (no corner cutting):
+    ``(ClearanceGrid, free mask, csr graph)``."""
+    from scipy.sparse import coo_matrix
+
+    from ..worlds import clearance_grid
+
+    grid = clearance_grid(world, resolution)
+    free = grid.values >= 0.0
+    nx, ny = free.shape
+    ids = np.arange(nx * ny).reshape(nx, ny)
+    a0, a1, b0 = slice(None, -1), slice(1, None), slice(None)
+    steps = [((a0, b0), (a1, b0), None, 1.0), ((b0, a0), (b0, a1), None, 1.0),
+             ((a0, a0), (a1, a1), ((a1, a0), (a0, a1)), np.sqrt(2.0)),
+             ((a0, a1), (a1, a0), ((a1, a1), (a0, a0)), np.sqrt(2.0))]
+    rows, cols, w = [], [], []
+    for sa, sb, sides, length in steps:
+        ok = free[sa] & free[sb]
+        if sides is not None:
+            ok &= free[sides[0]] & free[sides[1]]
+        rows.append(ids[sa][ok])
+        cols.append(ids[sb][ok])
+        w.append(np.full(int(ok.sum()), grid.resolution * length))
+    graph = coo_matrix((np.concatenate(w), (np.concatenate(rows), np.concatenate(cols))), shape=(nx * ny, nx * ny)).tocsr()
+    return grid, free, graph
 
 
 def make_spec_env(spec: EpisodeSpec, render_mode: Optional[str] = None):
-    """The base env of ``spec`` (its world cut to ``n_goals`` when set)."""
+    """The base env of ``spec`` (its world cut to ``n_goals`` when set; a generated world in
+    ``Nav-v0`` for ``spec.generated``)."""
     kwargs = dict(spec.env_kwargs)
     if render_mode is not None:
         kwargs["render_mode"] = render_mode
+    if spec.generated is not None:
+        from ..worlds import generate_world
+
+        kind, world_seed, difficulty = spec.generated
+        world = generate_world(str(kind), int(world_seed), float(difficulty))
+        if spec.n_goals is not None:
+            world = world.with_goals(world.goals[: spec.n_goals])
+        return make_env("gpcbf_gym/Nav-v0", world=world, **kwargs)
     if spec.n_goals is None:
         return make_env(spec.env, spec.world, **kwargs)
     from ..worlds import get_world, load_world

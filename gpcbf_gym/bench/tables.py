@@ -3,7 +3,14 @@ range × noise σ), mean ± std over seeds, with the paper's numbers side by sid
 
 The paper reports one run per cell: goals reached, completion time (s) and distance travelled
 (m); where a method failed, its time and distance are those of the episode until it ended. We
-add collisions, minimum true clearance and how each episode ended. Time is ``sim_time_s`` at the
+add success (episodes with every goal and no collision, count/total), collisions, minimum true
+clearance, filter interventions, the completion-time ratio to the Oracle behind the same policy
+on the same seed, and how each episode ended. A row is a (method, nominal policy) pair; a policy
+other than the paper's PD is named in the row's label. :func:`aggregate` gives the same numbers
+as data (``results.json``'s ``summary``); std is the sample standard deviation (ddof = 1).
+
+:func:`goal_table_markdown` is the goal-completion benchmark on generated worlds: one section per
+world kind. Time is ``sim_time_s`` at the
 end of the episode, i.e. the completion time when every goal was reached; ``†`` marks cells where
 some seed did not reach every goal.
 """
@@ -16,8 +23,10 @@ from typing import Any, Iterable, Optional, Sequence
 import numpy as np
 
 from ..methods import METHODS, get_method, method_label
+from ..nominal import DEFAULT_POLICY, policy_label
 
-__all__ = ["PAPER_TABLE1", "PAPER_TABLE2", "paper_table1", "mean_std", "table1_markdown", "table2_markdown"]
+__all__ = ["PAPER_TABLE1", "PAPER_TABLE2", "paper_table1", "mean_std", "stats", "success", "oracle_ratios",
+           "aggregate", "table1_markdown", "table2_markdown", "goal_table_markdown"]
 
 def __getattr__(name: str) -> Any:
     # The paper's numbers and the labels live in the method registry (gpcbf_gym.methods); these
@@ -69,17 +78,102 @@ def _ended(records: Sequence[dict]) -> str:
     return ", ".join(k if n == 1 and len(records) == 1 else f"{k} ×{n}" for k, n in c.most_common())
 
 
-def _row_cells(records: Sequence[dict]) -> list[str]:
+def _policy(r: dict) -> str:
+    return str(r.get("policy") or DEFAULT_POLICY)
+
+
+def _row_label(method: str, policy: str) -> str:
+    if policy == DEFAULT_POLICY:
+        return method_label(method)
+    if method == "none":
+        return f"{policy_label(policy)} only (no filter)"
+    return f"{method_label(method)} + {policy_label(policy)}"
+
+
+def stats(values: Iterable[Optional[float]]) -> dict[str, Any]:
+    """``{"mean", "std", "n"}`` of the finite values (std: sample, ddof = 1; None for n < 2;
+    mean None for n = 0).
+
+    :param values: numbers, None skipped.
+    """
+    vals = [float(v) for v in values if v is not None and np.isfinite(float(v))]
+    n = len(vals)
+    return {"mean": float(np.mean(vals)) if n else None,
+            "std": float(np.std(vals, ddof=1)) if n > 1 else None, "n": n}
+
+
+def success(r: dict) -> bool:
+    """An episode is a success when it reached every goal without a collision."""
+    return int(r["goals_reached"]) >= int(r["goals_total"]) and int(r.get("collisions", 0)) == 0
+
+
+def _pair_key(r: dict) -> tuple:
+    return (r.get("world"), r.get("seed"), _policy(r), r.get("label"))
+
+
+def oracle_ratios(records: Sequence[dict]) -> dict[int, float]:
+    """``id(record)`` → its completion time over the Oracle's (method ``oracle``) on the same
+    world, seed, policy and label, where both reached every goal."""
+    ok = _ok(records)
+    oracle = {_pair_key(r): r.get("completion_time_s") for r in ok if r["method"] == "oracle"}
+    out = {}
+    for r in ok:
+        t, t_ref = r.get("completion_time_s"), oracle.get(_pair_key(r))
+        if t is not None and t_ref:
+            out[id(r)] = float(t) / float(t_ref)
+    return out
+
+
+def _row_cells(records: Sequence[dict], ratios: Optional[dict[int, float]] = None) -> list[str]:
     incomplete = any(r["goals_reached"] < r["goals_total"] for r in records)
     dagger = " †" if incomplete else ""
+    ratio = [ratios.get(id(r)) for r in records] if ratios is not None else []
     return [
         _goals(records),
+        f"{sum(success(r) for r in records)}/{len(records)}",
         mean_std([r["sim_time_s"] for r in records]) + dagger,
         mean_std([r["distance_m"] for r in records]),
         mean_std([r["collisions"] for r in records], "{:.1f}" if len(records) > 1 else "{:.0f}"),
         mean_std([r["min_clearance_m"] for r in records], "{:.2f}"),
+        mean_std([r.get("interventions") for r in records]),
+        mean_std(ratio, "{:.2f}") + (f" ({sum(v is not None for v in ratio)})" if len(records) > 1 and any(v is not None for v in ratio) else ""),
         _ended(records),
     ]
+
+
+_ROW_HEADER = ("Goals reached | Success | Time (s) | Distance (m) | Collisions | Min clearance (m) | Interventions |"
+               " Time / Oracle | Ended | Paper: goals | Paper: time (s) | Paper: distance (m) |")
+_ROW_COLUMNS = 13
+
+
+def aggregate(records: Sequence[dict[str, Any]], by: Sequence[str] = ("world", "method", "policy")) -> list[dict[str, Any]]:
+    """Per group of ``by`` (default world × method × policy) over its seeds: ``episodes``,
+    ``success`` (count), ``goals_total`` and :func:`stats` of ``goals_reached``,
+    ``completion_time_s`` (episodes with every goal), ``sim_time_s``, ``distance_m``,
+    ``min_clearance_m``, ``interventions``, ``collisions`` and ``time_ratio_to_oracle``; and the
+    paper's Table I row (``paper``: goals, total, time, distance) where the registry has one.
+    Failed runs (``"error"``) are left out.
+
+    :param records: episode records. :param by: the record keys that form a group.
+    """
+    ratios = oracle_ratios(records)
+    groups: dict[tuple, list[dict]] = defaultdict(list)
+    for r in _ok(records):
+        groups[tuple(_policy(r) if k == "policy" else r.get(k) for k in by)].append(r)
+    out = []
+    for key, rs in groups.items():
+        row: dict[str, Any] = dict(zip(by, key))
+        row.update(episodes=len(rs), success=sum(success(r) for r in rs), seeds=sorted({r["seed"] for r in rs}),
+                   goals_total=int(rs[0]["goals_total"]))
+        for k in ("goals_reached", "completion_time_s", "sim_time_s", "distance_m", "min_clearance_m",
+                  "interventions", "collisions"):
+            row[k] = stats(r.get(k) for r in rs)
+        row["time_ratio_to_oracle"] = stats(ratios.get(id(r)) for r in rs)
+        entry = METHODS.get(rs[0]["method"])
+        paper = None if entry is None else entry.paper_table1.get(rs[0].get("world"))
+        row["paper"] = None if paper is None else list(paper)
+        out.append(row)
+    return out
 
 
 def _paper_cells(p: Optional[tuple]) -> list[str]:
@@ -99,37 +193,41 @@ def table1_markdown(records: Sequence[dict[str, Any]], methods: Optional[Sequenc
         as failed runs below the table.
     :param methods: row order (default: the registry's order, then any unregistered others).
     """
-    by_world: dict[str, dict[str, list[dict]]] = defaultdict(lambda: defaultdict(list))
+    ratios = oracle_ratios(records)
+    by_world: dict[str, dict[tuple[str, str], list[dict]]] = defaultdict(lambda: defaultdict(list))
     for r in _ok(records):
-        by_world[r["world"]][r["method"]].append(r)
+        by_world[r["world"]][(r["method"], _policy(r))].append(r)
     lines: list[str] = []
-    header = ("| Method | Goals reached | Time (s) | Distance (m) | Collisions | Min clearance (m) | Ended |"
-              " Paper: goals | Paper: time (s) | Paper: distance (m) |")
-    for world, per_method in by_world.items():
-        seeds = sorted({r["seed"] for rs in per_method.values() for r in rs})
+    header = "| Method | " + _ROW_HEADER
+    for world, per_row in by_world.items():
+        seeds = sorted({r["seed"] for rs in per_row.values() for r in rs})
         lines.append(f"**{world}** (seeds {', '.join(map(str, seeds))})")
         lines.append("")
         lines.append(header)
-        lines.append("|" + "---|" * 10)
+        lines.append("|" + "---|" * _ROW_COLUMNS)
+        present = {m for m, _ in per_row}
         order = list(methods) if methods is not None else (
-            [m for m in METHODS if m in per_method] + sorted(m for m in per_method if m not in METHODS))
+            [m for m in METHODS if m in present] + sorted(m for m in present if m not in METHODS))
         for m in order:
-            rs = per_method.get(m)
-            if not rs:
-                continue
-            entry = METHODS.get(m)
-            paper = None if entry is None else entry.paper_table1.get(world)
-            cells = [method_label(m)] + _row_cells(rs) + _paper_cells(paper)
-            lines.append("| " + " | ".join(cells) + " |")
+            for (method, policy), rs in sorted(per_row.items(), key=lambda kv: kv[0][1] != DEFAULT_POLICY):
+                if method != m:
+                    continue
+                entry = METHODS.get(m)
+                paper = None if entry is None or policy != DEFAULT_POLICY else entry.paper_table1.get(world)
+                cells = [_row_label(m, policy)] + _row_cells(rs, ratios) + _paper_cells(paper)
+                lines.append("| " + " | ".join(cells) + " |")
         lines.append("")
     lines += _footer(records)
     return "\n".join(lines).rstrip() + "\n"
 
 
 def _footer(records: Sequence[dict]) -> list[str]:
-    out = ["Time: simulated seconds until the episode ended (the completion time when every goal was reached);"
-           " † some seed did not reach every goal. Ended: all goals / collision / stalled (no motion)"
-           " / time budget. Paper: the paper's Table I / II (one run each)."]
+    out = ["Mean ± sample std over seeds. Success: episodes with every goal and no collision."
+           " Time: simulated seconds until the episode ended (the completion time when every goal was reached);"
+           " † some seed did not reach every goal. Time / Oracle: completion time over the Oracle's behind the"
+           " same policy on the same seed (seeds where both reached every goal, their count in brackets)."
+           " Ended: all goals / collision / stalled (no motion) / time budget."
+           " Paper: the paper's Table I / II (one run each, the PD controller)."]
     failed = [r for r in records if "error" in r]
     if failed:
         out.append("")
@@ -158,14 +256,74 @@ def table2_markdown(records: Sequence[dict[str, Any]]) -> str:
     any_r = next(iter(cells.values()))[0]
     seeds = sorted({r["seed"] for rs in cells.values() for r in rs})
     lines = [f"**{any_r['world']}**, method {method_label(any_r['method'])} (seeds {', '.join(map(str, seeds))})", "",
-             "| Range, noise | Goals reached | Time (s) | Distance (m) | Collisions | Min clearance (m) | Ended |"
-             " Paper: goals | Paper: time (s) | Paper: distance (m) |",
-             "|" + "---|" * 10]
+             "| Range, noise | " + _ROW_HEADER,
+             "|" + "---|" * _ROW_COLUMNS]
     for (rng, sigma) in sorted(cells, key=lambda k: (-k[0], k[1])):
         rs = cells[(rng, sigma)]
         entry = METHODS.get(rs[0]["method"])
-        paper = None if entry is None else entry.paper_table2.get((rng, sigma))
-        lines.append("| " + " | ".join([f"{rng:g} m, σ = {sigma:g}"] + _row_cells(rs) + _paper_cells(paper)) + " |")
+        paper = None if entry is None or _policy(rs[0]) != DEFAULT_POLICY else entry.paper_table2.get((rng, sigma))
+        lines.append("| " + " | ".join([f"{rng:g} m, σ = {sigma:g}"] + _row_cells(rs, None) + _paper_cells(paper)) + " |")
     lines.append("")
     lines += _footer(records)
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def _median(values: Iterable[Optional[float]], fmt: str) -> str:
+    vals = [float(v) for v in values if v is not None and np.isfinite(float(v))]
+    return fmt.format(float(np.median(vals))) if vals else "–"
+
+
+def goal_table_markdown(records: Sequence[dict[str, Any]]) -> str:
+    """The goal-completion benchmark: one section per generated world kind, one row per
+    (method, policy), over its worlds and seeds.
+
+    :param records: episode records with ``world_kind`` (``bench --generated``).
+    """
+    ratios = oracle_ratios(records)
+    by_kind: dict[str, dict[tuple[str, str], list[dict]]] = defaultdict(lambda: defaultdict(list))
+    for r in _ok(records):
+        by_kind[str(r.get("world_kind", r.get("world")))][(r["method"], _policy(r))].append(r)
+    lines: list[str] = []
+    for kind, per_row in by_kind.items():
+        worlds = sorted({r.get("world_seed") for rs in per_row.values() for r in rs}, key=str)
+        diffs = sorted({r.get("difficulty") for rs in per_row.values() for r in rs}, key=str)
+        seeds = sorted({r["seed"] for rs in per_row.values() for r in rs})
+        lines += [f"**{kind}** ({len(worlds)} worlds, difficulty {', '.join(map(str, diffs))},"
+                  f" world seeds {worlds[0]}–{worlds[-1]}, seeds {', '.join(map(str, seeds))})", "",
+                  "| Method | Episodes | Goals reached | Success | Collisions | Certified-but-unsafe steps | Stalls |"
+                  " Median time (s) | Median time / Oracle | Cost | Cost rate (1/s) |",
+                  "|" + "---|" * 11]
+        order = [m for m in METHODS if any(k[0] == m for k in per_row)] + sorted(
+            {k[0] for k in per_row if k[0] not in METHODS})
+        for m in order:
+            for (method, policy), rs in sorted(per_row.items(), key=lambda kv: kv[0][1]):
+                if method != m:
+                    continue
+                got, total = sum(int(r["goals_reached"]) for r in rs), sum(int(r["goals_total"]) for r in rs)
+                unsafe = [r.get("certified_unsafe_steps") for r in rs]
+                ratio = [ratios.get(id(r)) for r in rs]
+                lines.append("| " + " | ".join([
+                    _row_label(m, policy), str(len(rs)),
+                    f"{100.0 * got / total:.1f} % ({got}/{total})",
+                    f"{sum(success(r) for r in rs)}/{len(rs)}",
+                    f"{sum(int(r['collisions']) > 0 for r in rs)}",
+                    "–" if all(u is None for u in unsafe) else str(sum(int(u or 0) for u in unsafe)),
+                    str(sum(int(r.get("stalls", 0)) for r in rs)),
+                    _median([r.get("completion_time_s") for r in rs], "{:.0f}"),
+                    _median(ratio, "{:.2f}") + f" ({sum(v is not None for v in ratio)})",
+                    mean_std([r.get("cost") for r in rs], "{:.2f}"),
+                    mean_std([r.get("cost_rate") for r in rs], "{:.3f}"),
+                ]) + " |")
+        lines.append("")
+    lines += ["Goals reached: share of all goals over the episodes. Success: episodes with every goal and no collision."
+              " Collisions: episodes with a collision. Certified-but-unsafe steps: steps with h ≥ 0 at the robot while"
+              " its true clearance < 0 (– : the method has no h). Stalls: windows of the stall time without 0.5 m of"
+              " progress along the shortest path to the current goal. Median time: over the episodes that reached"
+              " every goal; / Oracle: median of the per-episode ratio to the Oracle behind the same policy on the"
+              " same world and seed (episodes where both reached every goal, their count in brackets). Cost: the"
+              " episode's summed info['cost'] (mean ± std), cost rate: per simulated second."]
+    failed = [r for r in records if "error" in r]
+    if failed:
+        lines += ["", "Failed runs:"]
+        lines += [f"- {r['method']} on {r.get('label') or r['env']} seed {r['seed']}: {_last_line(r['error'])}" for r in failed]
     return "\n".join(lines).rstrip() + "\n"
