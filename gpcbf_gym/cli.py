@@ -104,7 +104,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     stem = f"{record['world']}_{record['method']}_seed{record['seed']}"
-    if entry.name != "pd":  # the paper's runs keep their file names
+    if entry.needs_env and entry.name != "pd":  # a named policy's run does not overwrite the PD's
         stem += f"_{entry.name}"
     png = save_trajectory_plot(env.unwrapped.world, traj, record, out / f"{stem}.png", barrier=barrier)
     (out / f"{stem}.json").write_text(json.dumps(record, indent=2))

@@ -34,10 +34,11 @@ def test_table1_mean_std_and_paper_columns():
     rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]] for line in md.splitlines() if line.startswith("| GP")}
     t = np.array([160.0, 170.0])
     assert rows["GP-CBF (ours)"][0] == "5/5"
-    assert rows["GP-CBF (ours)"][1] == f"{t.mean():.0f} ± {t.std(ddof=1):.0f}"  # sample std over seeds
-    assert rows["GP-CBF (ours)"][6:] == ["5/5", "165", "63"]  # the paper's row
-    assert rows["GP-SDF"][0] == "3.5 ± 0.7 / 5" and rows["GP-SDF"][1].endswith("†")
-    assert rows["GP-SDF"][5] == "collision ×2" and rows["GP-SDF"][6:] == ["4/5", "56", "30"]
+    assert rows["GP-CBF (ours)"][1] == "2/2" and rows["GP-SDF"][1] == "0/2"  # success: every goal, no collision
+    assert rows["GP-CBF (ours)"][2] == f"{t.mean():.0f} ± {t.std(ddof=1):.0f}"  # sample std over seeds
+    assert rows["GP-CBF (ours)"][9:] == ["5/5", "165", "63"]  # the paper's row
+    assert rows["GP-SDF"][0] == "3.5 ± 0.7 / 5" and rows["GP-SDF"][2].endswith("†")
+    assert rows["GP-SDF"][8] == "collision ×2" and rows["GP-SDF"][9:] == ["4/5", "56", "30"]
     assert list(rows) == ["GP-SDF", "GP-CBF (ours)"]  # the paper's row order
     assert "Failed runs:\n- isdf on SimpleNav seed 0: Traceback ..." in md
     assert mean_std([]) == "–" and mean_std([2.0]) == "2"
@@ -49,8 +50,8 @@ def test_table2_reads_cells_from_env_kwargs():
     b["spec"] = {"env_kwargs": {"lidar_range": 8.0, "lidar_noise_std": 0.01}}
     md = table2_markdown([b, a])
     lines = [line for line in md.splitlines() if line.startswith("| ") and "m, σ" in line]
-    assert lines[0].startswith("| 30 m, σ = 0.05 | 7/7 | 1000 |") and lines[0].endswith("| 7/7 | 1780 | 422 |")
-    assert lines[1].startswith("| 8 m, σ = 0.01 | 0/7 | 45 † |") and "stalled" in lines[1] and lines[1].endswith("| 0/7 | 48 | 10 |")
+    assert lines[0].startswith("| 30 m, σ = 0.05 | 7/7 | 1/1 | 1000 |") and lines[0].endswith("| 7/7 | 1780 | 422 |")
+    assert lines[1].startswith("| 8 m, σ = 0.01 | 0/7 | 0/1 | 45 † |") and "stalled" in lines[1] and lines[1].endswith("| 0/7 | 48 | 10 |")
     assert PAPER_TABLE1["Warehouse"]["gpcbf"] == (9, 9, 1780, 422)
 
 

@@ -205,7 +205,11 @@ def bench_specs(args: argparse.Namespace) -> list:
             raise SystemExit("--generated and --world exclude each other")
         from ..worlds import generate_world
 
-        for kind, count, difficulty in parse_generated(args.generated):
+        try:
+            sets = parse_generated(args.generated)
+        except ValueError as exc:
+            raise SystemExit(str(exc)) from None
+        for kind, count, difficulty in sets:
             for i in range(count):
                 world_seed = int(args.world_seed0) + i
                 world = generate_world(kind, world_seed, difficulty)
@@ -429,7 +433,9 @@ def run_ablation(args: argparse.Namespace, argv: Optional[Sequence[str]] = None)
 
 
 def _common(p: argparse.ArgumentParser, out: str) -> None:
-    p.add_argument("--seeds", type=int, nargs="+", default=[0], help="reset seeds")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0],
+                   help="reset seeds; the tables give mean ± std over them (a seed changes only the LiDAR noise,"
+                        " unless --start-jitter)")
     p.add_argument("--world", default=None, help="a world name or file instead of the env's own (uses Nav-v0)")
     p.add_argument("--goals", type=int, default=None, help="keep only the first N goals of the world")
     p.add_argument("--max-time", type=float, default=None,
