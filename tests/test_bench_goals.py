@@ -231,3 +231,19 @@ def test_jittered_spec_starts_elsewhere():
     assert np.allclose(traj[0], jittered_start(simple_nav(), 4, 0.4, 0.2))
     with pytest.raises(ValueError, match="start_jitter"):
         EpisodeSpec(method="none", start_jitter=(-1.0, 0.0))
+
+
+def test_bench_and_ablation_specs_carry_the_policy_per_method():
+    args = cli.build_parser().parse_args(["bench", "--methods", "gpcbf", "gpcbf@planner", "none@planner", "--envs", "SimpleNav",
+                                          "--seeds", "0", "1", "--start-jitter", "0.2,0.1"])
+    specs = bench_cli.bench_specs(args)
+    assert [(s.method, s.policy, s.seed) for s in specs] == [
+        ("gpcbf", "pd", 0), ("gpcbf", "pd", 1), ("gpcbf", "planner", 0), ("gpcbf", "planner", 1),
+        ("none", "planner", 0), ("none", "planner", 1)]
+    assert all(s.start_jitter == (0.2, 0.1) for s in specs)
+    args = cli.build_parser().parse_args(["ablation", "--env", "SimpleNav", "--policy", "planner", "--ranges", "8",
+                                          "--noises", "0.01"])
+    assert [s.policy for s in bench_cli.ablation_specs(args)] == ["planner"]
+    for bad in (["--methods", "gpcbf@"], ["--methods", "gpcbf@nope"], ["--policy", "nope"], ["--start-jitter", "-1"]):
+        with pytest.raises(SystemExit):
+            bench_cli.bench_specs(cli.build_parser().parse_args(["bench", "--envs", "SimpleNav", *bad]))

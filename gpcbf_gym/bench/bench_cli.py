@@ -193,12 +193,15 @@ def bench_specs(args: argparse.Namespace) -> list:
     worlds × seeds with ``--generated``)."""
     from .runner import EpisodeSpec
 
-    methods, factories = _split_factories(args.methods or paper_methods() or ["gpcbf"])
+    rows, factories = _split_factories(args.methods or paper_methods() or ["gpcbf"])
+    methods = list(dict.fromkeys(m for m, _ in rows))
     unknown = [m for m in methods if m not in METHODS and m not in factories]
     if unknown:
         raise SystemExit(f"unknown --methods {', '.join(unknown)}; available: {', '.join(sorted(METHODS))}")
     config = parse_config(args.config, methods)
-    common = _policy_fields(args)
+    base = _policy_fields(args)
+    # METHOD@POLICY runs that method behind another policy than --policy's
+    pairs = [(m, base if p is None else {**base, **_policy_fields(args, p)}) for m, p in rows]
     specs = []
     if getattr(args, "generated", None):
         if args.world is not None:
@@ -214,7 +217,7 @@ def bench_specs(args: argparse.Namespace) -> list:
                 world_seed = int(args.world_seed0) + i
                 world = generate_world(kind, world_seed, difficulty)
                 max_time = args.max_time if args.max_time is not None else generated_time_budget(world)
-                for method in methods:
+                for method, common in pairs:
                     for seed in args.seeds:
                         specs.append(EpisodeSpec(
                             method=method, env="gpcbf_gym/Nav-v0", seed=seed, max_time=max_time,
@@ -229,7 +232,7 @@ def bench_specs(args: argparse.Namespace) -> list:
     for env in envs:
         world = _world(env, args.world).name
         max_time = args.max_time if args.max_time is not None else DEFAULT_MAX_TIME.get(world, 600.0)
-        for method in methods:
+        for method, common in pairs:
             for seed in args.seeds:
                 specs.append(EpisodeSpec(
                     method=method, env=env, seed=seed, world=args.world, max_time=max_time,
@@ -241,12 +244,13 @@ def bench_specs(args: argparse.Namespace) -> list:
     return specs
 
 
-def _policy_fields(args: argparse.Namespace) -> dict[str, Any]:
-    """The EpisodeSpec fields of ``--policy``, ``--policy-config``, ``--start-jitter`` and
-    ``--stall-window`` (the policy is checked here, so a bad name fails before any run)."""
+def _policy_fields(args: argparse.Namespace, policy: Optional[str] = None) -> dict[str, Any]:
+    """The EpisodeSpec fields of ``--policy`` (or ``policy``), ``--policy-config``,
+    ``--start-jitter`` and ``--stall-window`` (the policy is checked here, so a bad name fails
+    before any run)."""
     from ..nominal import resolve_policy
 
-    policy = getattr(args, "policy", None) or "pd"
+    policy = policy or getattr(args, "policy", None) or "pd"
     try:
         resolve_policy(policy)
         jitter = parse_start_jitter(getattr(args, "start_jitter", None))
@@ -257,17 +261,21 @@ def _policy_fields(args: argparse.Namespace) -> dict[str, Any]:
             "stall_window_s": float(getattr(args, "stall_window", 10.0))}
 
 
-def _split_factories(items: Sequence[str]) -> tuple[list[str], dict[str, str]]:
-    """``["gpcbf", "mine=pkg.mod:Factory"]`` → names, {name: "pkg.mod:Factory"}."""
-    names, factories = [], {}
+def _split_factories(items: Sequence[str]) -> tuple[list[tuple[str, Optional[str]]], dict[str, str]]:
+    """``["gpcbf", "gpcbf@planner", "mine=pkg.mod:Factory"]`` → [(name, policy or None)],
+    {name: "pkg.mod:Factory"}."""
+    rows, factories = [], {}
     for item in items:
         name, sep, path = item.partition("=")
         if sep and ":" not in path:
             raise SystemExit(f"--methods {item!r}: a factory is given as NAME=module:attr")
-        names.append(name)
+        name, at, policy = name.partition("@")
+        if at and not policy:
+            raise SystemExit(f"--methods {item!r}: METHOD@POLICY needs a policy after '@'")
+        rows.append((name, policy or None))
         if sep:
             factories[name] = path
-    return names, factories
+    return rows, factories
 
 
 def ablation_specs(args: argparse.Namespace) -> list:
@@ -511,7 +519,8 @@ def add_subcommands(subparsers) -> None:
                                   epilog=_BENCH_EPILOG)
     bench.add_argument("--methods", nargs="+", default=None,
                        help=f"methods (None: the registered methods with a row in the paper's Table I: {', '.join(paper_methods())});"
-                            " NAME=module:attr benchmarks any factory(env, **config) under NAME")
+                            " NAME=module:attr benchmarks any factory(env, **config) under NAME; METHOD@POLICY runs"
+                            " METHOD behind POLICY instead of --policy's (e.g. gpcbf@planner)")
     bench.add_argument("--envs", nargs="+", default=["SimpleNav", "Warehouse"], help="env ids or short names (with --world: the first one only)")
     bench.add_argument("--lidar-range", type=float, default=None, help="LiDAR range, m (None: the env's, 30)")
     bench.add_argument("--lidar-noise", type=float, default=None, help="LiDAR noise σ, m (None: the env's, 0.05)")
