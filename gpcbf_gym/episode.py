@@ -1,9 +1,9 @@
 """The episode loop that ``gpcbf-gym run``, ``bench``, ``ablation`` and the training evaluation
 share, and the recorder that turns an episode's infos into its record.
 
-:func:`run_loop` drives an already-wrapped env with a controller (default: the nominal PD
-controller) through the goal sequence until every goal is reached, the env terminates (a
-collision) or truncates, the time budget ends, or (with ``stall_time``) the robot stalls. What
+:func:`run_loop` drives an already-wrapped env with a controller (default: the registered
+nominal policy it names, ``gpcbf_gym.nominal``; without a name the paper's PD controller)
+through the goal sequence until every goal is reached, the env terminates (a collision) or truncates, the time budget ends, or (with ``stall_time``) the robot stalls. What
 is recorded is done by recorder objects, each told of the reset and of every step:
 :class:`EpisodeRecorder` (always first) keeps the episode record of DESIGN.md (goals, time,
 distance, collisions, clearance, interventions, fallbacks, how it ended); ``bench`` adds its own
