@@ -21,7 +21,7 @@ import numpy as np
 
 from .methods import get_method
 from .nominal import DEFAULT_POLICY, make_policy
-from .wrappers.safety_filter import filter_timing
+from .wrappers.filter_wrapper import filter_timing
 
 __all__ = ["Recorder", "EpisodeRecorder", "run_loop", "run_episode"]
 

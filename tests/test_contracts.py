@@ -197,3 +197,12 @@ def test_old_package_attribute_still_resolves_with_a_warning():
 
     with pytest.warns(DeprecationWarning, match="gpcbf_gym.barriers"):
         assert reachability.RefinedBarrier is RefinedBarrier
+
+
+def test_old_wrapper_module_path_still_imports_with_a_warning():
+    from gpcbf_gym.wrappers import GPCBF, build_gpcbf_filter, filter_timing
+
+    sys.modules.pop("gpcbf_gym.wrappers.safety_filter", None)
+    with pytest.warns(DeprecationWarning, match="gpcbf_gym.wrappers.filter_wrapper"):
+        old = importlib.import_module("gpcbf_gym.wrappers.safety_filter")
+    assert old.GPCBF is GPCBF and old.build_gpcbf_filter is build_gpcbf_filter and old.filter_timing is filter_timing

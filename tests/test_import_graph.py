@@ -75,7 +75,7 @@ def test_the_module_graph_has_no_cycle():
     graph = import_graph()
     assert len(graph) > 50 and "gpcbf_gym.envs.nav_env" in graph
     # the reader sees relative, absolute and in-function imports
-    assert "gpcbf_gym.filters.compose" in graph["gpcbf_gym.wrappers.safety_filter"]
+    assert "gpcbf_gym.filters.compose" in graph["gpcbf_gym.wrappers.filter_wrapper"]
     assert "gpcbf_gym.training.policies" in graph["gpcbf_gym.nominal"]
     cycle = _cycle(graph)
     assert cycle is None, " -> ".join(cycle)

@@ -37,7 +37,7 @@ from ..mapping.base import Mapper, MapUpdate
 from ..planning import DStarLitePlanner
 from ..planning import nearest_reachable
 from ..filters.compose import env_map_bounds, split_config
-from ..wrappers.safety_filter import ConfiguredFilterWrapper
+from ..wrappers.filter_wrapper import ConfiguredFilterWrapper
 from .pd import pd_control
 
 __all__ = ["DStarLite", "DStarLiteController"]

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from ..wrappers.safety_filter import ConfiguredFilterWrapper
+from ..wrappers.filter_wrapper import ConfiguredFilterWrapper
 
 __all__ = ["GPSDF", "raw_sdf_barrier"]
 

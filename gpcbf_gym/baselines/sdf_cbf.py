@@ -7,7 +7,7 @@ from __future__ import annotations
 from typing import Any
 
 from ..filters.compose import split_config
-from ..wrappers.safety_filter import ConfiguredFilterWrapper
+from ..wrappers.filter_wrapper import ConfiguredFilterWrapper
 
 __all__ = ["SDFCBF", "occupancy_mapper"]
 
