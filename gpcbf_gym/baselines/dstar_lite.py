@@ -31,7 +31,7 @@ import numpy as np
 from ..barriers import SDFBarrier
 from ..filters.cbf_qp import FilterConfig
 from ..filters.safety_filter import FilterInfo, check_parts, hand_over_map
-from ..filters.scheduler import Algorithm1Clock, SchedulerConfig, Tick
+from ..filters.scheduler import Algorithm1Clock, SchedulerConfig, Tick, UpdateCounters
 from ..grid2d import Grid2D
 from ..mapping.base import Mapper, MapUpdate
 from ..planning import DStarLitePlanner
@@ -43,7 +43,7 @@ from .pd import pd_control
 __all__ = ["DStarLite", "DStarLiteController"]
 
 
-class DStarLiteController:
+class DStarLiteController(UpdateCounters):
     """The planner in the place of a safety filter: ``controller(state, u_nom) -> (u, FilterInfo)``.
 
     It keeps Algorithm 1's clock (:class:`~gpcbf_gym.filters.scheduler.Algorithm1Clock`: a map
@@ -103,19 +103,6 @@ class DStarLiteController:
             self._goal_world = goal.copy()
             self._goal_cell = tuple(int(v) for v in self.plan_grid.index_of(goal))
             self.planner = None
-
-    def _reset_counters(self) -> None:
-        self.map_updates = 0
-        self.refine_updates = 0
-        self.map_time_s = 0.0
-        self.refine_time_s = 0.0
-        self.last_map_update: Optional[MapUpdate] = None
-        self._safe_fraction = float("nan")
-
-    @property
-    def safe_fraction(self) -> float:
-        """The share of the (px, py) × speed grid with ℓ ≥ 0 (NaN before reset)."""
-        return self._safe_fraction
 
     # --- Algorithm 1's schedule, with a planner in place of the refine ---------------------
     def reset(self, state: np.ndarray, scan: Optional[dict], t: float = 0.0) -> None:

@@ -27,7 +27,7 @@ import numpy as np
 from ..barriers.base import Barrier
 from ..dynamics import ControlAffineDynamics
 from .cbf_qp import CBFQP, FilterConfig
-from .scheduler import Algorithm1Clock, Schedulable, SchedulerConfig, Tick
+from .scheduler import Algorithm1Clock, Schedulable, SchedulerConfig, Tick, UpdateCounters
 
 if TYPE_CHECKING:
     from ..mapping.base import Mapper, MapUpdate
@@ -96,7 +96,7 @@ def check_parts(mapper: Optional[Mapper], barrier: Barrier) -> None:
                         f"got {type(barrier).__name__}")
 
 
-class SafetyFilter:
+class SafetyFilter(UpdateCounters):
     """``filter(state, u_nom) -> (u_safe, FilterInfo)`` with Algorithm 1's map/refine schedule.
 
     The parts meet through their contracts: what the filter does with a part follows from the
@@ -133,19 +133,6 @@ class SafetyFilter:
         # own publish lock keeps lookups consistent with a concurrent refine).
         self._model_lock = threading.RLock()
         self._reset_counters()
-
-    def _reset_counters(self) -> None:
-        self.map_updates = 0
-        self.refine_updates = 0
-        self.map_time_s = 0.0
-        self.refine_time_s = 0.0
-        self.last_map_update: Optional[MapUpdate] = None
-        self._safe_fraction = float("nan")
-
-    @property
-    def safe_fraction(self) -> float:
-        """The certified fraction of the grid after the newest published refine (NaN before reset)."""
-        return self._safe_fraction
 
     # --- Algorithm 1 -----------------------------------------------------------------------
     def reset(self, state: np.ndarray, scan: Optional[dict], t: float = 0.0) -> None:

@@ -16,8 +16,9 @@ import numpy as np
 
 if TYPE_CHECKING:
     from ..barriers.base import Barrier
+    from ..mapping.base import MapUpdate
 
-__all__ = ["SchedulerConfig", "Tick", "Algorithm1Clock", "Schedulable"]
+__all__ = ["SchedulerConfig", "Tick", "Algorithm1Clock", "Schedulable", "UpdateCounters"]
 
 #: two times within this are the same tick (sim times are sums of float steps)
 TICK_EPS = 1e-9
@@ -219,3 +220,28 @@ class Schedulable(Protocol):
                    tick: Optional[Tick] = None) -> None: ...
 
     def refine(self, state: np.ndarray, pipelined: Optional[bool] = None) -> None: ...
+
+
+class UpdateCounters:
+    """The counters a scheduled filter or controller reports in every ``FilterInfo``: map and
+    refine updates, their wall-clock time, the last map update and the certified fraction."""
+
+    map_updates: int
+    refine_updates: int
+    map_time_s: float
+    refine_time_s: float
+    last_map_update: Optional["MapUpdate"]
+    _safe_fraction: float
+
+    def _reset_counters(self) -> None:
+        self.map_updates = 0
+        self.refine_updates = 0
+        self.map_time_s = 0.0
+        self.refine_time_s = 0.0
+        self.last_map_update = None
+        self._safe_fraction = float("nan")
+
+    @property
+    def safe_fraction(self) -> float:
+        """The certified share of the grid after the newest published update (NaN before reset)."""
+        return self._safe_fraction
