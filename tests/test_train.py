@@ -217,3 +217,367 @@ def test_load_policy_accepts_obs_only_callables_and_obs_info_controllers():
     pd = PDController(env)
     np.testing.assert_array_equal(load_policy(pd)(obs, info), pd(obs, info))
     np.testing.assert_array_equal(load_policy(lambda o: (0.5, -0.5))(obs), np.array([0.5, -0.5], np.float32))
+
+
+# --- the learning task, safe-RL pieces, policies from files ------------------------------------
+
+from gpcbf_gym.training.safe_rl import (  # noqa: E402
+    CollisionCounter,
+    ExecutedActionPPO,
+    ExecutedActionSAC,
+    LagrangeMultiplier,
+    LagrangeUpdateCallback,
+    LagrangianReward,
+    step_collisions,
+)
+from gpcbf_gym.training.task import NavTask, NavTaskConfig, NavTaskObserver  # noqa: E402
+from gpcbf_gym.training.train import DifficultyCurriculum  # noqa: E402
+
+
+def _open_room(goal=(3.0, 5.0)):
+    """6 × 6 m and empty; the robot faces east, the goal is 2 m to its left (north)."""
+    return World(name="open", bounds=(0.0, 0.0, 6.0, 6.0), start=(3.0, 3.0, 0.0), goals=(goal,), obstacles=(), goal_radius=0.4)
+
+
+def test_task_observation_sectors_goal_and_bounds():
+    cfg = NavTaskConfig(sectors=4, range_clip=2.0, goal_clip=4.0)
+    obs_fn = NavTaskObserver(cfg)
+    # beams at 0, 90, 180, 270 degrees (robot frame) and one at 10 degrees: sector 0 takes the min of 0 and 10 degrees
+    scan = {"ranges": np.array([3.0, 1.0, 0.5, 1.5, 0.8]), "angles": np.deg2rad([0.0, 90.0, 180.0, -90.0, 10.0])}
+    info = {"state": np.array([1.0, 1.0, np.pi / 2, 0.5]), "scan": scan, "goal": np.array([1.0, 3.0])}
+    o = obs_fn(info, np.array([0.2, -0.3]))
+    assert o.shape == (cfg.obs_dim,) == (10,) and o.dtype == np.float32
+    np.testing.assert_allclose(o[:4], [0.4, 0.5, 0.25, 0.75])  # min(r, 2) / 2 per sector
+    np.testing.assert_allclose(o[4:7], [0.5, 1.0, 0.0], atol=1e-6)  # 2 m straight ahead
+    np.testing.assert_allclose(o[7:], [0.5, 0.2, -0.3], atol=1e-6)
+    # the same observation from a scan of another beam count: it does not depend on the beams
+    env = gym.make("gpcbf_gym/Nav-v0", world=_open_room(), lidar_beams=90)
+    env2 = gym.make("gpcbf_gym/Nav-v0", world=_open_room(), lidar_beams=360, lidar_noise_std=0.0)
+    t1, t2 = NavTask(env), NavTask(env2)
+    o1, _ = t1.reset(seed=0)
+    o2, _ = t2.reset(seed=0)
+    assert o1.shape == o2.shape == (NavTaskConfig().obs_dim,) and np.all(np.abs(o1) <= 1.0)
+    np.testing.assert_allclose(o1[32:], o2[32:], atol=1e-6)
+    with pytest.raises(ValueError, match="sectors"):
+        NavTaskConfig(sectors=0)
+    with pytest.raises(ValueError, match="unknown NavTaskConfig"):
+        NavTaskConfig.from_dict({"beams": 3})
+    with pytest.raises(KeyError, match="safety_filter"):
+        NavTaskObserver(NavTaskConfig(filter_features=True))(info, np.zeros(2))
+
+
+def test_task_reward_is_progress_bonus_and_penalties_with_action_repeat():
+    cfg = NavTaskConfig(action_repeat=4, progress_weight=2.0, time_penalty=0.01, collision_penalty=3.0)
+    env = NavTask(gym.make("gpcbf_gym/Nav-v0", world=_open_room(goal=(5.0, 3.0)), lidar_beams=16), cfg)
+    _, info = env.reset(seed=0)
+    d0 = float(np.linalg.norm(info["goal"] - info["state"][:2]))
+    _, r, term, trunc, info = env.step(np.array([1.0, 0.0]))
+    d1 = float(np.linalg.norm(info["goal"] - info["state"][:2]))
+    assert info["task"]["substeps"] == 4 and info["sim_time"] == pytest.approx(4 * 0.025)
+    assert r == pytest.approx(2.0 * (d0 - d1) - 0.01) and d1 < d0
+    assert info["cost"] == 0.0 and info["task"]["collisions"] == 0
+    np.testing.assert_allclose(info["task"]["action_executed"], [1.0, 0.0])
+    # truncation after the horizon
+    short = NavTask(gym.make("gpcbf_gym/Nav-v0", world=_open_room(), lidar_beams=16), NavTaskConfig(max_episode_s=0.5))
+    short.reset(seed=0)
+    ends = [short.step(np.zeros(2))[3] for _ in range(5)]
+    assert ends == [False, False, False, False, True]  # 5 × 4 × 0.025 s = 0.5 s
+
+
+def test_task_counts_every_colliding_substep_and_the_counter_sums_them(tmp_path):
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    world = World(name="wall", bounds=(0.0, 0.0, 6.0, 6.0), start=(0.6, 3.0, math.pi), goals=((5.0, 3.0),), obstacles=())
+    seen = []
+
+    class Record(gym.Wrapper):  # the substeps' collisions, from the world's exact clearance
+        def step(self, a):
+            out = self.env.step(a)
+            seen.append(int(world.clearance(np.asarray(out[4]["state"][:2])) < 0.0))
+            return out
+
+    def make():
+        return NavTask(Record(gym.make("gpcbf_gym/Nav-v0", world=world, lidar_beams=8, terminate_on_collision=False, max_episode_steps=400)),
+                       NavTaskConfig(action_repeat=3, max_episode_s=2.0))
+
+    venv = DummyVecEnv([make])
+    model = PPO("MlpPolicy", venv, n_steps=64, device="cpu")
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    counter, stats = CollisionCounter(), SafetyStatsCallback(tmp_path / "episodes.csv")
+    for cb in (counter, stats):
+        cb.init_callback(model)
+        cb.on_training_start({}, {})
+    venv.reset()
+    flagged = 0  # policy steps with info["collision"]: what counting once per step would give
+    for _ in range(40):
+        obs, rewards, dones, infos = venv.step(np.array([[1.0, 0.0]], dtype=np.float32))
+        assert step_collisions(infos[0]) == infos[0]["task"]["collisions"] == int(infos[0]["cost"])
+        flagged += int(infos[0]["collision"])
+        for cb in (counter, stats):
+            cb.update_locals({"infos": infos, "dones": dones, "rewards": rewards})
+            cb.on_step()
+    stats.on_training_end()
+    assert sum(seen) > flagged > 5 and counter.total == sum(seen) == stats.collisions
+
+
+def test_lagrange_multiplier_moves_with_the_cost_and_stays_nonnegative():
+    lag = LagrangeMultiplier(cost_limit=1.0, init=0.5, lr=0.1)
+    ups = [lag.update(5.0) for _ in range(5)]
+    assert all(b > a for a, b in zip([0.5] + ups, ups))  # cost above the limit: λ rises
+    downs = [lag.update(0.0) for _ in range(60)]
+    # below the limit λ falls (after Adam's momentum is spent) and is projected at 0, never below
+    peak = int(np.argmax(downs))
+    assert peak < 10 and downs[-1] == 0.0 and min(downs) >= 0.0
+    assert all(b <= a for a, b in zip(downs[peak:], downs[peak + 1:]))
+    capped = LagrangeMultiplier(cost_limit=0.0, init=0.0, lr=1.0, upper_bound=0.5)
+    assert max(capped.update(10.0) for _ in range(5)) == pytest.approx(0.5)
+    with pytest.raises(ValueError):
+        LagrangeMultiplier(cost_limit=-1.0)
+
+
+def test_lagrangian_reward_and_update_on_a_colliding_training_run(tmp_path):
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    # 0.03 m from the west wall, facing it: any forward motion collides, episodes of 3 s
+    world = World(name="wall", bounds=(0.0, 0.0, 6.0, 6.0), start=(0.36, 3.0, math.pi), goals=((5.0, 3.0),), obstacles=())
+    venv = DummyVecEnv([lambda: NavTask(gym.make("gpcbf_gym/Nav-v0", world=world, lidar_beams=8, terminate_on_collision=False),
+                                        NavTaskConfig(max_episode_s=3.0))] * 2)
+    lag = LagrangeMultiplier(cost_limit=5.0, init=1.0, lr=0.05)
+    wrapped = LagrangianReward(venv, lag)
+    # the reward combination on one synthetic step: (r − λ c) / (1 + λ)
+    wrapped.reset()
+    wrapped.step_async(np.array([[1.0, 0.0], [1.0, 0.0]], dtype=np.float32))
+    _, rewards, _, infos = wrapped.step_wait()
+    for r, info in zip(rewards, infos):
+        assert r == pytest.approx((info["reward_unpenalised"] - 1.0 * info["cost"]) / 2.0, rel=1e-5)
+    cb = LagrangeUpdateCallback(wrapped)
+    model = PPO("MlpPolicy", wrapped, n_steps=40, batch_size=40, n_epochs=1, device="cpu", seed=0)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn(240, callback=cb)
+    assert len(cb.history) >= 2 and all(jc > 5.0 for _, jc, _ in cb.history)
+    lams = [lam for _, _, lam in cb.history]
+    assert lams[0] > 1.0 and lams == sorted(lams)
+
+
+def _filtered_task_env():
+    from gpcbf_gym.wrappers import GPCBF
+
+    return NavTask(GPCBF(gym.make("gpcbf_gym/SimpleNav-v0", lidar_beams=90), map_resolution=0.2, n_theta=16), NavTaskConfig(action_repeat=2))
+
+
+def test_buffer_action_executed_stores_the_filtered_action_ppo(tmp_path):
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    class Keep(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.executed, self.proposed = [], []
+
+        def _on_step(self):
+            self.executed.append(np.stack([i["task"]["action_executed"] for i in self.locals["infos"]]))
+            self.proposed.append(self.locals["clipped_actions"].copy())
+            return True
+
+    for cls, executed in ((ExecutedActionPPO, True), (PPO, False)):
+        model = cls("MlpPolicy", DummyVecEnv([_filtered_task_env]), n_steps=16, batch_size=16, n_epochs=1, device="cpu", seed=0)
+        keep = Keep()
+        model.learn(16, callback=keep)
+        buf = model.rollout_buffer
+        stored = buf.actions.reshape(16, 2)
+        ex, prop = np.concatenate(keep.executed), np.concatenate(keep.proposed)
+        assert np.abs(ex - prop).max() > 0.05  # the filter changed actions (v = 0 at the start)
+        if executed:
+            np.testing.assert_allclose(stored, ex, atol=1e-6)
+            import torch
+
+            # the log-probs are those of the stored actions under the policy that collected them
+            # (one update ran since, so recompute with the stored obs: equal up to the update)
+            _, lp, _ = model.policy.evaluate_actions(torch.as_tensor(buf.observations.reshape(16, -1)), torch.as_tensor(stored))
+            assert np.all(np.isfinite(buf.log_probs)) and lp.shape == (16,)
+        else:
+            assert np.abs(stored - ex).max() > 0.05  # SB3's default: the policy's (unclipped) sample
+
+
+def test_buffer_action_executed_recomputes_the_log_prob():
+    import torch
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    model = ExecutedActionPPO("MlpPolicy", DummyVecEnv([_filtered_task_env]), n_steps=8, batch_size=8, n_epochs=1, device="cpu", seed=1)
+    from stable_baselines3.common.callbacks import CallbackList
+
+    model._setup_learn(8, callback=None)
+    cb = model._init_callback(None)
+    before = {k: v.clone() for k, v in model.policy.state_dict().items()}
+    model.collect_rollouts(model.env, cb, model.rollout_buffer, n_rollout_steps=8)
+    assert all(torch.equal(before[k], v) for k, v in model.policy.state_dict().items())  # no update yet
+    buf = model.rollout_buffer
+    _, lp, _ = model.policy.evaluate_actions(torch.as_tensor(buf.observations.reshape(8, -1)), torch.as_tensor(buf.actions.reshape(8, 2)))
+    np.testing.assert_allclose(buf.log_probs.reshape(8), lp.detach().numpy(), rtol=1e-5, atol=1e-5)
+    assert isinstance(cb, CallbackList)
+
+
+def test_buffer_action_executed_stores_the_filtered_action_sac():
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    model = ExecutedActionSAC("MlpPolicy", DummyVecEnv([_filtered_task_env]), learning_starts=100, buffer_size=100, device="cpu", seed=0)
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Keep(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.executed = []
+
+        def _on_step(self):
+            self.executed.append(self.locals["infos"][0]["task"]["action_executed"].copy())
+            return True
+
+    keep = Keep()
+    model.learn(12, callback=keep)
+    stored = model.replay_buffer.actions[:12, 0]
+    np.testing.assert_allclose(stored, np.stack(keep.executed), atol=1e-6)
+
+
+def test_training_config_rejects_bad_safe_rl_settings():
+    with pytest.raises(ValueError, match="buffer_action"):
+        TrainConfig(buffer_action="both")
+    with pytest.raises(ValueError, match="ppo and sac"):
+        TrainConfig(algo="a2c", buffer_action="executed")
+    with pytest.raises(ValueError, match="unknown NavTaskConfig"):
+        TrainConfig(task={"nope": 1})
+    with pytest.raises(ValueError, match="cost_limit"):
+        TrainConfig(lagrangian={"cost_limit": -1})
+    with pytest.raises(ValueError, match="curriculum"):
+        TrainConfig(curriculum={"start": 2.0})
+
+
+def test_curriculum_raises_the_difficulty_of_every_sub_env(tmp_path):
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    venv = DummyVecEnv([lambda: NavTask(gym.make("gpcbf_gym/RandomNav-v0", kind="forest", difficulty=0.0, lidar_beams=8))] * 2)
+    model = PPO("MlpPolicy", venv, n_steps=16, device="cpu")
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    cur = DifficultyCurriculum(start=0.2, step=0.3, threshold=0.5, window=2)
+    cur.init_callback(model)
+    cur.on_training_start({}, {})
+    assert [e.unwrapped.difficulty_range for e in venv.envs] == [(0.2, 0.2)] * 2
+    for goals in (0, 3, 3):  # the last two episodes reached every goal
+        cur.update_locals({"dones": np.array([True, False]), "infos": [{"goals_reached": goals, "goals_total": 3}, {}]})
+        cur.on_step()
+    assert cur.difficulty == pytest.approx(0.5)
+    assert [e.unwrapped.difficulty_range for e in venv.envs] == [(0.5, 0.5)] * 2
+
+
+@pytest.fixture(scope="module")
+def task_run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("task")
+    cfg = TrainConfig(env="RandomNav", env_kwargs={"kind": "forest", "difficulty": 0.0}, filtered=False, task={"max_episode_s": 10.0},
+                      total_timesteps=256, n_envs=2, lidar_beams=36, checkpoint_freq=0, eval_episodes=1, eval_max_time=3.0,
+                      eval_conditions=("unfiltered",), tensorboard=False, out=str(d),
+                      algo_kwargs={"n_steps": 64, "batch_size": 64, "n_epochs": 1})
+    return d, train(cfg)
+
+
+def test_task_run_saves_the_task_and_the_policy_rebuilds_it_for_any_beam_count(task_run):
+    d, summary = task_run
+    meta = json.loads((d / "model.json").read_text())
+    assert meta["observation"] == "task" and meta["task"] == NavTaskConfig(max_episode_s=10.0).to_dict()
+    assert meta["observation_shape"] == [NavTaskConfig().obs_dim] and meta["buffer_action"] == "policy"
+    policy = load_policy(d / "model.zip")
+    assert policy.lidar_beams == 36
+    for beams in (36, 360):  # trained with 36 beams; the observation is rebuilt from the info
+        env = gym.make("gpcbf_gym/SimpleNav-v0", lidar_beams=beams)
+        obs, info = env.reset(seed=0)
+        actions = []
+        for _ in range(8):
+            a = policy(obs, info)
+            actions.append(a)
+            obs, _, _, _, info = env.step(a)
+        assert all(a.shape == (2,) and np.all(np.abs(a) <= 1.0) for a in actions)
+        assert all(np.array_equal(actions[k], actions[k - k % 4]) for k in range(8))  # held for action_repeat steps
+    ev = summary["evaluation"]
+    assert set(ev) == {"unfiltered"} and 0.0 <= ev["unfiltered"]["goal_fraction"] <= 1.0
+
+
+def test_policy_file_errors_are_one_clear_line(task_run, runs, tmp_path):
+    d, _ = task_run
+    # a sidecar that does not belong to the model
+    (tmp_path / "m.zip").write_bytes((d / "model.zip").read_bytes())
+    meta = json.loads((d / "model.json").read_text())
+    meta["task"]["sectors"] = 16
+    (tmp_path / "m.json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match=r"^\S+m\.json describes a task observation of 22 entries but the model takes shape \(38,\)"):
+        load_policy(tmp_path / "m.zip")
+    # a raw-observation model on an env with another beam count
+    raw = load_policy(runs[True][0] / "model.zip")
+    obs, info = gym.make("gpcbf_gym/SimpleNav-v0", lidar_beams=360).reset(seed=0)
+    with pytest.raises(ValueError, match=r"takes observations of shape \(97,\) \(7 \+ 90 LiDAR beams: make the env with lidar_beams=90\); the env gives \(367,\)"):
+        raw(obs, info)
+    # a corrupt zip
+    (tmp_path / "bad.zip").write_bytes(b"PK\x03\x04 not really a zip")
+    (tmp_path / "bad.json").write_text(json.dumps({"algo": "ppo"}))
+    with pytest.raises(ValueError, match="cannot load .*bad.zip as a PPO model") as e:
+        load_policy(tmp_path / "bad.zip")
+    assert "\n" not in str(e.value)
+    # an unknown algorithm
+    (tmp_path / "bad.json").write_text(json.dumps({"algo": "dqn9"}))
+    with pytest.raises(ValueError, match="unknown algorithm 'dqn9'") as e:
+        load_policy(tmp_path / "bad.zip")
+    assert "\n" not in str(e.value)
+
+
+def test_the_pretrained_policy_loads_and_drives_behind_the_filter():
+    from gpcbf_gym.training.pretrained import PRETRAINED_POLICIES, load_pretrained, pretrained_metadata, pretrained_policy
+
+    meta = pretrained_metadata()
+    assert meta["observation"] == "task" and "evaluation" in meta and "command" in meta
+    policy = load_pretrained()
+    assert policy.algo == meta["algo"] and PRETRAINED_POLICIES[0] == "nav_ppo"
+    env = gym.make("gpcbf_gym/SimpleNav-v0", lidar_beams=90)
+    assert pretrained_policy(env).metadata == meta
+    fp = FilteredPolicy(policy, env, map_resolution=0.2, n_theta=16)
+    obs, info = env.reset(seed=0)
+    fp.reset(obs, info)
+    for _ in range(40):
+        obs, _, term, _, info = env.step(fp(obs, info))
+        assert not info["collision"] and not term
+    with pytest.raises(ValueError, match="unknown pretrained"):
+        load_pretrained("nope")
+
+
+@pytest.mark.slow
+def test_ppo_learns_the_open_room_task_beyond_a_random_policy(tmp_path):
+    """An empty 6 × 6 m room, the goal 2 m to the robot's left: a few thousand steps of PPO on
+    the task reach it clearly more often than uniform random actions."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    cfg = NavTaskConfig(max_episode_s=10.0, goal_timeout_s=0.0)
+
+    def make():
+        return NavTask(gym.make("gpcbf_gym/Nav-v0", world=_open_room(), lidar_beams=16), cfg)
+
+    def success(act, episodes=10, seed=100):
+        env, wins = make(), 0
+        for k in range(episodes):
+            obs, info = env.reset(seed=seed + k)
+            rng = np.random.default_rng(seed + k)
+            while True:
+                obs, _, term, trunc, info = env.step(act(obs, rng))
+                if term or trunc:
+                    wins += int(info["goals_reached"] == 1)
+                    break
+        return wins / episodes
+
+    random_rate = success(lambda obs, rng: rng.uniform(-1.0, 1.0, 2))
+    model = PPO("MlpPolicy", DummyVecEnv([make] * 4), n_steps=128, batch_size=128, n_epochs=5, seed=0, device="cpu")
+    model.learn(6000)
+    learned_rate = success(lambda obs, rng: model.predict(obs, deterministic=True)[0])
+    assert random_rate <= 0.3 and learned_rate >= random_rate + 0.5, (random_rate, learned_rate)

@@ -2,11 +2,17 @@
 
 ``train(TrainConfig(...))`` trains PPO/SAC on any registered env or world file with every
 sub-env behind its own GP-CBF filter (or without it), logging collisions, interventions and
-goals; ``load_policy(path_or_callable)`` and ``FilteredPolicy`` run any policy behind the filter.
+goals; ``NavTask`` is the learning task (observation, shaped reward, action repeat) for
+generated worlds; ``safe_rl`` holds the buffer-action variants and PPO-Lagrangian;
+``load_policy(path_or_callable)`` and ``FilteredPolicy`` run any policy behind the filter, and
+``load_pretrained()`` the policy shipped with the package.
 """
 from .policies import ALGORITHMS, BoxScaledExtractor, FilteredPolicy, PolicyController, detect_algorithm, load_policy, policy_metadata
+from .pretrained import PRETRAINED_POLICIES, load_pretrained, pretrained_metadata, pretrained_policy
+from .task import NavTask, NavTaskConfig, NavTaskObserver
 from .train import (
     FAST_FILTER_CONFIG,
+    DifficultyCurriculum,
     InterventionPenalty,
     SafetyStatsCallback,
     TrainConfig,
@@ -25,6 +31,21 @@ __all__ = [
     "detect_algorithm",
     "load_policy",
     "policy_metadata",
+    "PRETRAINED_POLICIES",
+    "load_pretrained",
+    "pretrained_metadata",
+    "pretrained_policy",
+    "BUFFER_ACTIONS",
+    "CollisionCounter",
+    "ExecutedActionPPO",
+    "ExecutedActionSAC",
+    "LagrangeMultiplier",
+    "LagrangeUpdateCallback",
+    "LagrangianReward",
+    "NavTask",
+    "NavTaskConfig",
+    "NavTaskObserver",
+    "DifficultyCurriculum",
     "FAST_FILTER_CONFIG",
     "InterventionPenalty",
     "SafetyStatsCallback",
@@ -35,3 +56,15 @@ __all__ = [
     "plot_training_curves",
     "train",
 ]
+
+#: Names of ``safe_rl`` (which imports torch and stable-baselines3), loaded on first use.
+_SAFE_RL = ("BUFFER_ACTIONS", "CollisionCounter", "ExecutedActionPPO", "ExecutedActionSAC", "LagrangeMultiplier",
+            "LagrangeUpdateCallback", "LagrangianReward")
+
+
+def __getattr__(name: str):
+    if name in _SAFE_RL:
+        from . import safe_rl
+
+        return getattr(safe_rl, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

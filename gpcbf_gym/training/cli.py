@@ -56,6 +56,19 @@ def add_train_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--torch-threads", type=int, default=d.torch_threads, help="torch CPU threads")
     p.add_argument("--no-tensorboard", action="store_true", help="do not write TensorBoard events")
     p.add_argument("--verbose", type=int, default=d.verbose, help="SB3 verbosity (0, 1 or 2)")
+    p.add_argument("--task", type=_json_dict, default=None,
+                   help="train on the NavTask observation/reward (gpcbf_gym.training.task) with these NavTaskConfig "
+                        "fields as JSON ('{}': its defaults); omitted: the env's raw observation and reward")
+    p.add_argument("--buffer-action", default=d.buffer_action, choices=["policy", "executed"],
+                   help="what the buffer stores behind the filter: the policy's action or the executed (filtered) one (ppo, sac)")
+    p.add_argument("--lagrangian", type=_json_dict, default=None,
+                   help='PPO-Lagrangian on info["cost"]: LagrangeMultiplier kwargs as JSON, e.g. \'{"cost_limit": 0.1, "lr": 0.035}\'')
+    p.add_argument("--curriculum", type=_json_dict, default=None,
+                   help='raise RandomNav difficulty with the goal fraction: DifficultyCurriculum kwargs as JSON, '
+                        'e.g. \'{"start": 0.0, "step": 0.1, "threshold": 0.7}\'')
+    p.add_argument("--eval-conditions", nargs="+", default=list(d.eval_conditions), choices=["filtered", "unfiltered"],
+                   help="final evaluation with and/or without the filter")
+    p.add_argument("--eval-seed", type=int, default=d.eval_seed, help="first evaluation seed (held out from training)")
     return p
 
 
@@ -69,7 +82,9 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         lidar_beams=args.lidar_beams, env_kwargs=args.env_kwargs, seed=args.seed, out=args.out,
         checkpoint_freq=args.checkpoint_freq, eval_episodes=args.eval_episodes, eval_max_time=args.eval_max_time,
         algo_kwargs=args.algo_kwargs, net_arch=tuple(args.net_arch), torch_threads=args.torch_threads,
-        tensorboard=not args.no_tensorboard, verbose=args.verbose,
+        tensorboard=not args.no_tensorboard, verbose=args.verbose, task=args.task, buffer_action=args.buffer_action,
+        lagrangian=args.lagrangian, curriculum=args.curriculum, eval_conditions=tuple(args.eval_conditions),
+        eval_seed=args.eval_seed,
     )
 
 
@@ -84,7 +99,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
     print(f"done in {tr['wall_time_s']:.0f} s ({tr['steps_per_s']:.0f} steps/s): {tr['episodes']} episodes, "
           f"{tr['collisions']} collisions, {tr['interventions']} interventions, {tr['goals_reached_total']} goals")
     for cond, ev in summary["evaluation"].items():
-        print(f"  eval {cond:<10} goals {ev['goals_reached']}/{ev['goals_total']} collisions {ev['collisions']}")
+        print(f"  eval {cond:<10} goal fraction {ev['goal_fraction']:.2f} goals {sum(ev['goals_reached'])}/{sum(ev['goals_total'])} "
+              f"collisions {sum(ev['collisions'])}")
     print(f"  model {summary['model']}")
     return 0
 
@@ -105,6 +121,8 @@ examples:
   gpcbf-gym train --total-timesteps 50000 --out runs/ppo
   gpcbf-gym train --algo sac --no-filter --out runs/sac_unfiltered
   gpcbf-gym train --filter-config '{"map_resolution": 0.1}' --intervention-penalty 0.1
+  gpcbf-gym train --env RandomNav --env-kwargs '{"kind": ["forest", "rooms"], "difficulty": 0.0}' --task '{}' \
+      --no-filter --n-envs 4 --total-timesteps 100000 --eval-conditions unfiltered --eval-episodes 20 --out runs/ppo_task
 """
 
 

@@ -169,6 +169,8 @@ class PolicyController:
     @property
     def lidar_beams(self) -> Optional[int]:
         """LiDAR beams the model expects (NavEnv obs = 7 + beams), or None if unknown."""
+        if self.metadata.get("task") is not None:  # the task observation does not depend on the beams
+            return self.metadata.get("lidar_beams", self.metadata.get("env_kwargs", {}).get("lidar_beams"))
         space = self.observation_space
         if space is None or space.shape is None or len(space.shape) != 1:
             return self.metadata.get("env_kwargs", {}).get("lidar_beams")
@@ -195,7 +197,15 @@ def load_policy(
     :param algo: ``"ppo"``, ``"sac"``, … (default: from the sidecar JSON or the zip).
     :param deterministic: use the policy's mean action (SB3 ``predict(deterministic=True)``).
     :param device: torch device for the model.
-    :raises FileNotFoundError: for a missing file; ``ValueError`` for a file that is not an SB3 zip.
+    A model trained on the :class:`~gpcbf_gym.training.task.NavTask` observation (``"task"`` in
+    its ``model.json``) is rebuilt from the sidecar: the controller computes the task observation
+    (sector count, range and goal normalisation, filter features) from each call's ``info`` and
+    holds the action for ``action_repeat`` steps, so it drives any world and any LiDAR beam count.
+    A model on the raw env observation checks the observation's shape at each call.
+
+    :raises FileNotFoundError: for a missing file; ``ValueError`` (one line) for a file that is
+        not an SB3 zip or cannot be loaded, an unknown algorithm, a sidecar that does not match the
+        model, or (at call time) an observation of another shape.
     """
     if isinstance(path_or_callable, PolicyController):
         return path_or_callable
@@ -206,14 +216,59 @@ def load_policy(
         path = path.with_suffix(".zip")
     if not path.exists():
         raise FileNotFoundError(f"no policy at {path}")
+    meta = policy_metadata(path)
     name = (algo or detect_algorithm(path)).lower()
-    model = algorithm_class(name).load(str(path), device=device)
+    cls = algorithm_class(name)  # an unknown algorithm: one-line ValueError
+    try:
+        model = cls.load(str(path), device=device)
+    except (zipfile.BadZipFile, KeyError, ValueError, EOFError, json.JSONDecodeError, RuntimeError, OSError) as e:
+        raise ValueError(f"cannot load {path} as a {name.upper()} model: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else e!r}") from None
+    shape = tuple(model.observation_space.shape or ())
+    if meta.get("task") is not None:
+        return _task_controller(model, name, meta, shape, path, deterministic)
 
     def act(obs: np.ndarray) -> np.ndarray:
-        action, _ = model.predict(np.asarray(obs, dtype=np.float32), deterministic=deterministic)
+        o = np.asarray(obs, dtype=np.float32)
+        if o.shape != shape:
+            beams = f" (7 + {shape[0] - 7} LiDAR beams: make the env with lidar_beams={shape[0] - 7})" if len(shape) == 1 and shape[0] > 7 else ""
+            raise ValueError(f"policy {path} takes observations of shape {shape}{beams}; the env gives {o.shape}")
+        action, _ = model.predict(o, deterministic=deterministic)
         return action
 
-    return PolicyController(act, model=model, algo=name, metadata=policy_metadata(path))
+    return PolicyController(act, model=model, algo=name, metadata=meta)
+
+
+def _task_controller(model: Any, name: str, meta: dict, shape: tuple, path: Path, deterministic: bool) -> PolicyController:
+    """A controller that rebuilds the NavTask observation from ``info`` and holds each action
+    for the task's ``action_repeat`` env steps (a new episode is told by ``sim_time`` going back)."""
+    from .task import NavTaskConfig, NavTaskObserver
+
+    task = NavTaskConfig.from_dict(meta["task"])
+    if shape != (task.obs_dim,):
+        raise ValueError(f"{path.with_suffix('.json')} describes a task observation of {task.obs_dim} entries "
+                         f"but the model takes shape {shape}: the files do not belong together")
+    observer = NavTaskObserver(task)
+    state: dict[str, Any] = {"t": None, "count": 0, "prev": np.zeros(2, np.float32), "a": np.zeros(2, np.float32)}
+
+    def act(obs: np.ndarray, info: Optional[dict]) -> np.ndarray:
+        if info is None or "scan" not in info or "state" not in info:
+            raise ValueError(f"policy {path} observes the env's info (state, scan, goal); call it as controller(obs, info)")
+        t = float(info.get("sim_time", 0.0))
+        if state["t"] is None or t <= 0.0 or t < state["t"]:
+            state.update(count=0, prev=np.zeros(2, np.float32))
+        state["t"] = t
+        if state["count"] % task.action_repeat == 0:
+            sf = info.get("safety_filter")
+            if task.filter_features and sf is None:
+                raise ValueError(f"policy {path} was trained with the filter's h as an observation: run it behind the GP-CBF filter")
+            o = observer(info, state["prev"], sf)
+            a, _ = model.predict(o, deterministic=deterministic)
+            state["a"] = np.clip(np.asarray(a, np.float32).reshape(2), -1.0, 1.0)
+            state["prev"] = state["a"]
+        state["count"] += 1
+        return state["a"]
+
+    return PolicyController(act, model=model, algo=name, metadata=meta)
 
 
 class FilteredPolicy:

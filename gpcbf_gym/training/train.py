@@ -26,12 +26,16 @@ from typing import Any, Optional
 import gymnasium as gym
 import numpy as np
 
+from .task import step_collisions
+
 __all__ = [
     "FAST_FILTER_CONFIG",
     "TrainConfig",
     "InterventionPenalty",
     "SafetyStatsCallback",
+    "DifficultyCurriculum",
     "make_training_env",
+    "training_algorithm_class",
     "make_vec_env",
     "train",
     "evaluate_policy_episodes",
@@ -76,6 +80,19 @@ class TrainConfig:
     :param torch_threads: torch intra-op threads (1 leaves the other core to the filter's JAX).
     :param tensorboard: also write TensorBoard event files.
     :param verbose: SB3 verbosity (0 silent, 1 prints the logger table).
+    :param task: :class:`~gpcbf_gym.training.task.NavTaskConfig` fields: train on the task
+        observation / shaped reward / action repeat of :class:`~gpcbf_gym.training.task.NavTask`
+        (``{}`` for its defaults); None trains on the env's raw observation and reward.
+    :param buffer_action: ``"policy"`` (the buffer stores the policy's action) or ``"executed"``
+        (the filtered action that was executed; see :mod:`gpcbf_gym.training.safe_rl`).
+    :param lagrangian: PPO-Lagrangian on ``info["cost"]``: ``{"cost_limit": …, "lr": …, "init": …,
+        "upper_bound": …}`` (:class:`~gpcbf_gym.training.safe_rl.LagrangeMultiplier`); None: off.
+    :param curriculum: raise RandomNav's difficulty with the goal fraction:
+        ``{"start": 0.0, "step": 0.1, "max": 1.0, "threshold": 0.7, "window": 40}``
+        (:class:`DifficultyCurriculum`); None: the env's own difficulty.
+    :param eval_conditions: which of ``"filtered"`` / ``"unfiltered"`` the final evaluation runs.
+    :param eval_seed: first evaluation seed (evaluation worlds are drawn from ``eval_seed + k``,
+        disjoint from the training sub-envs' seeds ``seed + i``).
     """
 
     env: str = "gpcbf_gym/SimpleNav-v0"
@@ -100,6 +117,12 @@ class TrainConfig:
     torch_threads: int = 1
     tensorboard: bool = True
     verbose: int = 0
+    task: Optional[dict] = None
+    buffer_action: str = "policy"
+    lagrangian: Optional[dict] = None
+    curriculum: Optional[dict] = None
+    eval_conditions: tuple[str, ...] = ("filtered", "unfiltered")
+    eval_seed: int = 10_000
 
     def __post_init__(self) -> None:
         from .policies import ALGORITHMS
@@ -116,6 +139,29 @@ class TrainConfig:
         if self.checkpoint_freq < 0 or self.eval_episodes < 0 or self.eval_max_time <= 0:
             raise ValueError("checkpoint_freq and eval_episodes must be >= 0, eval_max_time > 0")
         self.net_arch = tuple(int(n) for n in self.net_arch)
+        from .safe_rl import BUFFER_ACTIONS, LagrangeMultiplier
+        from .task import NavTaskConfig
+
+        if self.buffer_action not in BUFFER_ACTIONS:
+            raise ValueError(f"buffer_action must be one of {BUFFER_ACTIONS}, got {self.buffer_action!r}")
+        if self.buffer_action == "executed" and self.algo not in ("ppo", "sac"):
+            raise ValueError(f"buffer_action='executed' is implemented for ppo and sac, not {self.algo!r}")
+        if self.task is not None:
+            NavTaskConfig.from_dict(dict(self.task))  # a bad key or value fails here, not in a sub-env
+        if self.lagrangian is not None:
+            LagrangeMultiplier(**self.lagrangian)
+        if self.curriculum is not None:
+            DifficultyCurriculum(**self.curriculum)
+        self.eval_conditions = tuple(self.eval_conditions)
+        bad = set(self.eval_conditions) - {"filtered", "unfiltered"}
+        if bad:
+            raise ValueError(f"eval_conditions must be 'filtered' and/or 'unfiltered', got {sorted(bad)}")
+
+    def task_config(self):
+        """The :class:`~gpcbf_gym.training.task.NavTaskConfig` (None: the raw env task)."""
+        from .task import NavTaskConfig
+
+        return None if self.task is None else NavTaskConfig.from_dict(dict(self.task))
 
     def env_id(self) -> str:
         """The registered id that will be made."""
@@ -159,7 +205,10 @@ class InterventionPenalty(gym.Wrapper):
 
 
 def make_training_env(config: TrainConfig, rank: int = 0, filtered: Optional[bool] = None, monitor_dir: Optional[str] = None) -> gym.Env:
-    """One training sub-env: ``gym.make`` (with ``max_episode_steps``) → GPCBF → penalty → Monitor.
+    """One training sub-env: ``gym.make`` (with ``max_episode_steps``) → GPCBF → penalty → NavTask → Monitor.
+
+    With a task, the task's reward replaces the env's, and the intervention penalty of each
+    substep (``info["intervention_penalty"]``) is subtracted from it.
 
     Module-level (not a closure) so ``SubprocVecEnv`` can pickle ``functools.partial`` of it.
 
@@ -179,6 +228,11 @@ def make_training_env(config: TrainConfig, rank: int = 0, filtered: Optional[boo
         env = GPCBF(env, **config.filter_config)
         if config.intervention_penalty > 0:
             env = InterventionPenalty(env, config.intervention_penalty)
+    task = config.task_config()
+    if task is not None:
+        from .task import NavTask
+
+        env = NavTask(env, task)
     filename = None if monitor_dir is None else str(Path(monitor_dir) / str(rank))
     return Monitor(env, filename=filename, info_keywords=("goals_reached",))
 
@@ -211,9 +265,9 @@ EPISODE_FIELDS = (
 class SafetyStatsCallback(_BaseCallback):
     """Collisions, interventions and goals during training, logged every step.
 
-    Collisions are counted from each step's ``info["collision"]`` (or ``info["cost"] > 0``) for
-    every sub-env, so a collision that does not end the episode (``terminate_on_collision=False``)
-    still counts. Episode rows go to ``episodes_csv``; running totals go to SB3's logger
+    Collisions are counted on every env step of every sub-env (``safe_rl.step_collisions``: a
+    NavTask step's substeps in collision, else ``info["collision"]`` or ``info["cost"] > 0``), so
+    a collision that does not end the episode (``terminate_on_collision=False``) still counts. Episode rows go to ``episodes_csv``; running totals go to SB3's logger
     (``safety/collisions``, ``safety/interventions``, ``safety/intervention_rate``,
     ``safety/correction_mean``, ``rollout/goals_reached_mean`` …).
 
@@ -252,18 +306,20 @@ class SafetyStatsCallback(_BaseCallback):
         rewards = self.locals.get("rewards")
         for i, info in enumerate(infos):
             ep = self._ep[i]
-            hit = bool(info.get("collision", False)) or float(info.get("cost", 0.0)) > 0.0
-            ep["collisions"] += int(hit)
-            self.collisions += int(hit)
+            hit = step_collisions(info)
+            ep["collisions"] += hit
+            self.collisions += hit
             if "clearance" in info:
                 ep["min_clearance_m"] = min(ep["min_clearance_m"], float(info["clearance"]))
             sf = info.get("safety_filter")
             if sf is not None and "action_nom" in sf:
                 c = float(np.linalg.norm(np.asarray(sf["action_nom"], float) - np.asarray(sf["action_safe"], float)))
-                ep["interventions"] += int(sf["intervened"])
+                # a NavTask step holds several filtered substeps; it reports their interventions
+                n_int = int(info["task"]["interventions"]) if "task" in info else int(sf["intervened"])
+                ep["interventions"] += n_int
                 ep["fallbacks"] += int(sf["fallback"])
                 ep["correction_sum"] += c
-                self.interventions += int(sf["intervened"])
+                self.interventions += n_int
                 self.fallbacks += int(sf["fallback"])
                 self.correction_sum += c
             if rewards is not None:
@@ -327,6 +383,55 @@ class SafetyStatsCallback(_BaseCallback):
         }
 
 
+class DifficultyCurriculum(_BaseCallback):
+    """Raise RandomNav's ``difficulty`` by ``step`` whenever the goal fraction (goals reached /
+    goals of the world) of the last ``window`` finished episodes averages at least ``threshold``.
+
+    Sets every sub-env's difficulty through ``NavTask.set_difficulty`` (``env_method``), so it
+    works for in-process and subprocess vector envs; logs ``curriculum/difficulty``.
+
+    :param start: difficulty at the start. :param step: increment. :param max: the last level.
+    :param threshold: mean goal fraction that promotes. :param window: episodes averaged.
+    """
+
+    def __init__(self, start: float = 0.0, step: float = 0.1, max: float = 1.0, threshold: float = 0.7,
+                 window: int = 40, verbose: int = 0) -> None:
+        if not (0.0 <= start <= max <= 1.0) or not step > 0 or not (0.0 < threshold <= 1.0) or window < 1:
+            raise ValueError("curriculum needs 0 <= start <= max <= 1, step > 0, 0 < threshold <= 1, window >= 1")
+        super().__init__(verbose)
+        self.difficulty = float(start)
+        self.step_size, self.max, self.threshold, self.window = float(step), float(max), float(threshold), int(window)
+        self._recent: list[float] = []
+        self.history: list[tuple[int, float]] = []
+
+    def _on_training_start(self) -> None:
+        self.training_env.env_method("set_difficulty", self.difficulty)
+        self.history.append((self.num_timesteps, self.difficulty))
+
+    def _on_step(self) -> bool:
+        for done, info in zip(self.locals["dones"], self.locals["infos"]):
+            if done:
+                self._recent = (self._recent + [int(info.get("goals_reached", 0)) / max(int(info.get("goals_total", 1)), 1)])[-self.window:]
+        if len(self._recent) >= self.window and np.mean(self._recent) >= self.threshold and self.difficulty < self.max:
+            self.difficulty = min(self.difficulty + self.step_size, self.max)
+            self.training_env.env_method("set_difficulty", self.difficulty)
+            self.history.append((self.num_timesteps, self.difficulty))
+            self._recent = []
+        self.logger.record("curriculum/difficulty", self.difficulty)
+        return True
+
+
+def training_algorithm_class(config: TrainConfig) -> type:
+    """The SB3 class to train: the algorithm's, or its executed-action variant (``buffer_action``)."""
+    from .policies import algorithm_class
+
+    if config.buffer_action == "executed":
+        from .safe_rl import ExecutedActionPPO, ExecutedActionSAC
+
+        return {"ppo": ExecutedActionPPO, "sac": ExecutedActionSAC}[config.algo]
+    return algorithm_class(config.algo)
+
+
 def _default_algo_kwargs(config: TrainConfig) -> dict[str, Any]:
     if config.algo == "ppo":
         # 1024 steps per update over all sub-envs: ~2 updates per 1000-step episode.
@@ -381,21 +486,33 @@ def train(config: TrainConfig) -> dict[str, Any]:
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
     from stable_baselines3.common.logger import configure
 
-    from .policies import BoxScaledExtractor, algorithm_class
+    from .policies import BoxScaledExtractor
 
     torch.set_num_threads(max(int(config.torch_threads), 1))
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "monitor").mkdir(exist_ok=True)
     venv = make_vec_env(config, monitor_dir=str(out / "monitor"))
+    lagrange_cb = None
+    if config.lagrangian is not None:
+        from .safe_rl import LagrangeMultiplier, LagrangeUpdateCallback, LagrangianReward
+
+        venv = LagrangianReward(venv, LagrangeMultiplier(**config.lagrangian))
+        lagrange_cb = LagrangeUpdateCallback(venv)
     algo_kwargs = {**_default_algo_kwargs(config), **config.algo_kwargs}
     policy_kwargs = {"features_extractor_class": BoxScaledExtractor, "net_arch": list(config.net_arch)}
-    model = algorithm_class(config.algo)("MlpPolicy", venv, seed=config.seed, device="cpu", verbose=config.verbose,
-                                     policy_kwargs=policy_kwargs, **algo_kwargs)
+    model = training_algorithm_class(config)("MlpPolicy", venv, seed=config.seed, device="cpu", verbose=config.verbose,
+                                             policy_kwargs=policy_kwargs, **algo_kwargs)
     formats = ["csv"] + (["tensorboard"] if config.tensorboard else []) + (["stdout"] if config.verbose else [])
     model.set_logger(configure(str(out), formats))
     stats = SafetyStatsCallback(out / "episodes.csv")
     callbacks: list = [stats]
+    if lagrange_cb is not None:
+        callbacks.append(lagrange_cb)
+    curriculum = None
+    if config.curriculum is not None:
+        curriculum = DifficultyCurriculum(**config.curriculum)
+        callbacks.append(curriculum)
     if config.checkpoint_freq > 0:
         callbacks.append(CheckpointCallback(max(config.checkpoint_freq // config.n_envs, 1), str(out / "checkpoints"), name_prefix=config.algo))
     t0 = time.perf_counter()
@@ -404,6 +521,7 @@ def train(config: TrainConfig) -> dict[str, Any]:
     venv.close()
     model_path = out / "model.zip"
     model.save(str(model_path))
+    task = config.task_config()
     meta = {
         "algo": config.algo,
         "env": config.env_id(),
@@ -412,6 +530,12 @@ def train(config: TrainConfig) -> dict[str, Any]:
         "filtered": config.filtered,
         "filter_config": config.filter_config,
         "observation_shape": list(venv.observation_space.shape),
+        "observation": "task" if task is not None else "env",
+        "task": None if task is None else task.to_dict(),
+        "lidar_beams": int(config.lidar_beams),
+        "buffer_action": config.buffer_action,
+        "lagrangian": config.lagrangian,
+        "curriculum_final_difficulty": None if curriculum is None else curriculum.difficulty,
         "total_timesteps": config.total_timesteps,
         "seed": config.seed,
     }
@@ -420,20 +544,22 @@ def train(config: TrainConfig) -> dict[str, Any]:
     evaluation: dict[str, Any] = {}
     if config.eval_episodes > 0:
         t1 = time.perf_counter()
-        evaluation = {
-            "filtered": evaluate_policy_episodes(model_path, config, filtered=True, episodes=config.eval_episodes),
-            "unfiltered": evaluate_policy_episodes(model_path, config, filtered=False, episodes=config.eval_episodes),
-            "wall_time_s": time.perf_counter() - t1,
-        }
+        evaluation = {cond: evaluate_policy_episodes(model_path, config, filtered=cond == "filtered",
+                                                     episodes=config.eval_episodes, seed=config.eval_seed)
+                      for cond in config.eval_conditions}
+        evaluation["wall_time_s"] = time.perf_counter() - t1
         (out / "eval.json").write_text(json.dumps(evaluation, indent=2))
     summary = {
         "config": {**asdict(config), "net_arch": list(config.net_arch)},
-        "training": {**stats.summary(), "wall_time_s": train_wall, "steps_per_s": config.total_timesteps / max(train_wall, 1e-9)},
+        "training": {**stats.summary(), "wall_time_s": train_wall, "steps_per_s": config.total_timesteps / max(train_wall, 1e-9),
+                     "lagrange": None if lagrange_cb is None else [list(h) for h in lagrange_cb.history],
+                     "curriculum": None if curriculum is None else [list(h) for h in curriculum.history]},
         "model": str(model_path),
         "evaluation": {
             cond: {
                 "goals_reached": [r["goals_reached"] for r in recs],
                 "goals_total": [r["goals_total"] for r in recs],
+                "goal_fraction": float(np.mean([r["goals_reached"] / max(r["goals_total"], 1) for r in recs])),
                 "collisions": [r["collisions"] for r in recs],
                 "min_clearance_m": [r["min_clearance_m"] for r in recs],
             }
