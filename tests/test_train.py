@@ -581,3 +581,25 @@ def test_ppo_learns_the_open_room_task_beyond_a_random_policy(tmp_path):
     model.learn(6000)
     learned_rate = success(lambda obs, rng: model.predict(obs, deterministic=True)[0])
     assert random_rate <= 0.3 and learned_rate >= random_rate + 0.5, (random_rate, learned_rate)
+
+
+def test_train_plot_draws_the_four_panels(runs, task_run, tmp_path):
+    out = cli.main(["train-plot", f"filtered={runs[True][0]}", f"task={task_run[0]}", "--out", str(tmp_path / "c.png"), "--window", "2"])
+    assert out == 0 and (tmp_path / "c.png").stat().st_size > 10_000
+
+
+def test_filtered_task_training_with_executed_actions_and_the_lagrangian(tmp_path):
+    cfg = TrainConfig(task={"action_repeat": 2, "filter_features": True}, buffer_action="executed",
+                      lagrangian={"cost_limit": 0.0}, total_timesteps=64, n_envs=1, max_episode_steps=64,
+                      checkpoint_freq=0, eval_episodes=1, eval_max_time=1.0, eval_conditions=("filtered",), tensorboard=False,
+                      out=str(tmp_path), algo_kwargs={"n_steps": 32, "batch_size": 32, "n_epochs": 1})
+    summary = train(cfg)
+    tr = summary["training"]
+    assert tr["collisions"] == 0 and tr["interventions"] > 0 and tr["lagrange"] is not None
+    meta = json.loads((tmp_path / "model.json").read_text())
+    assert meta["buffer_action"] == "executed" and meta["task"]["filter_features"] and meta["observation_shape"] == [40]
+    assert summary["evaluation"]["filtered"]["collisions"] == [0]
+    env = gym.make("gpcbf_gym/SimpleNav-v0", lidar_beams=90)
+    obs, info = env.reset(seed=0)
+    with pytest.raises(ValueError, match="behind the GP-CBF filter"):
+        load_policy(tmp_path / "model.zip")(obs, info)

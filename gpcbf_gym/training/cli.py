@@ -1,8 +1,8 @@
 """``gpcbf-gym train`` and ``gpcbf-gym train-plot`` (and the top-level ``train.py``).
 
 ``train`` exposes every :class:`~gpcbf_gym.training.TrainConfig` field as an option;
-``train-plot`` draws the training curves (return, goals, cumulative collisions) of one or more
-run directories into one PNG.
+``train-plot`` draws the training curves (goals per episode, return, cumulative collisions and
+interventions) of one or more run directories into one PNG.
 """
 from __future__ import annotations
 
@@ -136,7 +136,7 @@ def add_subcommands(subparsers) -> None:
                               epilog=_TRAIN_EPILOG)
     add_train_arguments(p)
     p.set_defaults(func=_cmd_train)
-    q = subparsers.add_parser("train-plot", help="plot training curves (return, goals, collisions) of run directories")
+    q = subparsers.add_parser("train-plot", help="plot training curves (goals, return, collisions, interventions) of run directories")
     q.add_argument("runs", nargs="+", help="run directories, optionally labelled: 'with filter=runs/a'")
     q.add_argument("--out", default="docs/train_curve.png", help="output PNG")
     q.add_argument("--window", type=int, default=5, help="moving-average window, episodes")
