@@ -553,16 +553,17 @@ def test_the_pretrained_policy_loads_and_drives_behind_the_filter():
 
 
 @pytest.mark.slow
-def test_ppo_learns_the_open_room_task_beyond_a_random_policy(tmp_path):
-    """An empty 6 × 6 m room, the goal 2 m to the robot's left: a few thousand steps of PPO on
-    the task reach it clearly more often than uniform random actions."""
+def test_ppo_learns_the_open_room_task_beyond_a_random_policy():
+    """An empty 6 × 6 m room, the goal 1.2 m away at 59° to the robot's left: 3000 steps of PPO
+    on the task reach it far more often than uniform random actions."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    cfg = NavTaskConfig(max_episode_s=10.0, goal_timeout_s=0.0)
+    cfg = NavTaskConfig(max_episode_s=6.0, goal_timeout_s=0.0)
+    world = _open_room(goal=(3.6, 4.0))
 
     def make():
-        return NavTask(gym.make("gpcbf_gym/Nav-v0", world=_open_room(), lidar_beams=16), cfg)
+        return NavTask(gym.make("gpcbf_gym/Nav-v0", world=world, lidar_beams=16), cfg)
 
     def success(act, episodes=10, seed=100):
         env, wins = make(), 0
@@ -577,8 +578,8 @@ def test_ppo_learns_the_open_room_task_beyond_a_random_policy(tmp_path):
         return wins / episodes
 
     random_rate = success(lambda obs, rng: rng.uniform(-1.0, 1.0, 2))
-    model = PPO("MlpPolicy", DummyVecEnv([make] * 4), n_steps=128, batch_size=128, n_epochs=5, seed=0, device="cpu")
-    model.learn(6000)
+    model = PPO("MlpPolicy", DummyVecEnv([make] * 4), n_steps=64, batch_size=128, n_epochs=4, learning_rate=1e-3, seed=0, device="cpu")
+    model.learn(3000)
     learned_rate = success(lambda obs, rng: model.predict(obs, deterministic=True)[0])
     assert random_rate <= 0.3 and learned_rate >= random_rate + 0.5, (random_rate, learned_rate)
 

@@ -68,6 +68,7 @@ def add_train_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         'e.g. \'{"start": 0.0, "step": 0.1, "threshold": 0.7}\'')
     p.add_argument("--eval-conditions", nargs="+", default=list(d.eval_conditions), choices=["filtered", "unfiltered"],
                    help="final evaluation with and/or without the filter")
+    p.add_argument("--init-model", default=None, help="continue training from this saved model (.zip) instead of a fresh network")
     p.add_argument("--eval-seed", type=int, default=d.eval_seed, help="first evaluation seed (held out from training)")
     return p
 
@@ -84,7 +85,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         algo_kwargs=args.algo_kwargs, net_arch=tuple(args.net_arch), torch_threads=args.torch_threads,
         tensorboard=not args.no_tensorboard, verbose=args.verbose, task=args.task, buffer_action=args.buffer_action,
         lagrangian=args.lagrangian, curriculum=args.curriculum, eval_conditions=tuple(args.eval_conditions),
-        eval_seed=args.eval_seed,
+        eval_seed=args.eval_seed, init_model=args.init_model,
     )
 
 

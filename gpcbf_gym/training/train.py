@@ -91,6 +91,8 @@ class TrainConfig:
         ``{"start": 0.0, "step": 0.1, "max": 1.0, "threshold": 0.7, "window": 40}``
         (:class:`DifficultyCurriculum`); None: the env's own difficulty.
     :param eval_conditions: which of ``"filtered"`` / ``"unfiltered"`` the final evaluation runs.
+    :param init_model: a saved model (``.zip`` of the same algorithm and observation) to continue
+        training from instead of a fresh network; ``algo_kwargs`` still apply.
     :param eval_seed: first evaluation seed (evaluation worlds are drawn from ``eval_seed + k``,
         disjoint from the training sub-envs' seeds ``seed + i``).
     """
@@ -123,6 +125,7 @@ class TrainConfig:
     curriculum: Optional[dict] = None
     eval_conditions: tuple[str, ...] = ("filtered", "unfiltered")
     eval_seed: int = 10_000
+    init_model: Optional[str] = None
 
     def __post_init__(self) -> None:
         from .policies import ALGORITHMS
@@ -501,8 +504,14 @@ def train(config: TrainConfig) -> dict[str, Any]:
         lagrange_cb = LagrangeUpdateCallback(venv)
     algo_kwargs = {**_default_algo_kwargs(config), **config.algo_kwargs}
     policy_kwargs = {"features_extractor_class": BoxScaledExtractor, "net_arch": list(config.net_arch)}
-    model = training_algorithm_class(config)("MlpPolicy", venv, seed=config.seed, device="cpu", verbose=config.verbose,
-                                             policy_kwargs=policy_kwargs, **algo_kwargs)
+    cls = training_algorithm_class(config)
+    if config.init_model is not None:
+        model = cls.load(config.init_model, env=venv, device="cpu", seed=config.seed, verbose=config.verbose, **algo_kwargs)
+        if model.observation_space.shape != venv.observation_space.shape:
+            raise ValueError(f"init_model {config.init_model} takes observations of shape {model.observation_space.shape}, "
+                             f"the training env gives {venv.observation_space.shape}")
+    else:
+        model = cls("MlpPolicy", venv, seed=config.seed, device="cpu", verbose=config.verbose, policy_kwargs=policy_kwargs, **algo_kwargs)
     formats = ["csv"] + (["tensorboard"] if config.tensorboard else []) + (["stdout"] if config.verbose else [])
     model.set_logger(configure(str(out), formats))
     stats = SafetyStatsCallback(out / "episodes.csv")
@@ -516,7 +525,8 @@ def train(config: TrainConfig) -> dict[str, Any]:
     if config.checkpoint_freq > 0:
         callbacks.append(CheckpointCallback(max(config.checkpoint_freq // config.n_envs, 1), str(out / "checkpoints"), name_prefix=config.algo))
     t0 = time.perf_counter()
-    model.learn(total_timesteps=config.total_timesteps, callback=CallbackList(callbacks), progress_bar=False)
+    model.learn(total_timesteps=config.total_timesteps, callback=CallbackList(callbacks), progress_bar=False,
+                reset_num_timesteps=config.init_model is None)
     train_wall = time.perf_counter() - t0
     venv.close()
     model_path = out / "model.zip"
@@ -537,6 +547,7 @@ def train(config: TrainConfig) -> dict[str, Any]:
         "lagrangian": config.lagrangian,
         "curriculum_final_difficulty": None if curriculum is None else curriculum.difficulty,
         "total_timesteps": config.total_timesteps,
+        "init_model": config.init_model,
         "seed": config.seed,
     }
     model_path.with_suffix(".json").write_text(json.dumps(meta, indent=2, default=str))
