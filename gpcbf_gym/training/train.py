@@ -1,9 +1,11 @@
 """Safe RL: train a navigation policy with stable-baselines3 behind the GP-CBF safety filter.
 
-Each training sub-env is ``gym.make(env) → GPCBF → InterventionPenalty → Monitor``: the policy
+Each training sub-env is ``gym.make(env) → GPCBF → InterventionPenalty → [NavTask] → Monitor``
+(``TrainConfig.task`` selects the learning task of :mod:`gpcbf_gym.training.task`): the policy
 proposes an action, the filter (mapper → refineCBF value function → the QP of eq. (20)) replaces
-it by the minimally modified safe one, and the env executes that. SB3 stores the *policy's*
-action in its buffer (the shield is part of the environment from the learner's view). Every
+it by the minimally modified safe one, and the env executes that. By default SB3 stores the
+*policy's* action in its buffer (the shield is part of the environment from the learner's
+view); ``buffer_action="executed"`` stores the executed one (:mod:`gpcbf_gym.training.safe_rl`). Every
 sub-env of the vector env builds its own filter, so maps and value functions never mix.
 
 :class:`SafetyStatsCallback` counts collisions from ``info["collision"]`` / ``info["cost"]`` on
@@ -59,7 +61,8 @@ class TrainConfig:
     :param env: a registered env id or short name (``SimpleNav``, ``Warehouse`` …).
     :param world: a built-in world name or a world file; selects ``gpcbf_gym/Nav-v0``.
     :param algo: ``"ppo"`` or ``"sac"`` (any name in ``policies.ALGORITHMS`` works).
-    :param total_timesteps: env steps summed over the sub-envs.
+    :param total_timesteps: training steps summed over the sub-envs: env steps, or with a
+        ``task`` policy steps of ``action_repeat`` env steps each.
     :param n_envs: sub-envs of the vector env, each with its own filter.
     :param vec_env: ``"dummy"`` (in-process, the default on a 2-core machine) or ``"subproc"``.
     :param filtered: put the GP-CBF filter in front of the policy.
