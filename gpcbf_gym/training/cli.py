@@ -1,8 +1,8 @@
 """``gpcbf-gym train`` and ``gpcbf-gym train-plot`` (and the top-level ``train.py``).
 
 ``train`` exposes every :class:`~gpcbf_gym.training.TrainConfig` field as an option;
-``train-plot`` draws the training curves (return, goals, cumulative collisions) of one or more
-run directories into one PNG.
+``train-plot`` draws the training curves (goals per episode, return, cumulative collisions and
+interventions) of one or more run directories into one PNG.
 """
 from __future__ import annotations
 
@@ -57,6 +57,20 @@ def add_train_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--torch-threads", type=int, default=d.torch_threads, help="torch CPU threads")
     p.add_argument("--no-tensorboard", action="store_true", help="do not write TensorBoard events")
     p.add_argument("--verbose", type=int, default=d.verbose, help="SB3 verbosity (0, 1 or 2)")
+    p.add_argument("--task", type=_json_dict, default=None,
+                   help="train on the NavTask observation/reward (gpcbf_gym.training.task) with these NavTaskConfig "
+                        "fields as JSON ('{}': its defaults); omitted: the env's raw observation and reward")
+    p.add_argument("--buffer-action", default=d.buffer_action, choices=["policy", "executed"],
+                   help="what the buffer stores behind the filter: the policy's action or the executed (filtered) one (ppo, sac)")
+    p.add_argument("--lagrangian", type=_json_dict, default=None,
+                   help='PPO-Lagrangian on info["cost"]: LagrangeMultiplier kwargs as JSON, e.g. \'{"cost_limit": 0.1, "lr": 0.035}\'')
+    p.add_argument("--curriculum", type=_json_dict, default=None,
+                   help='raise RandomNav difficulty with the goal fraction: DifficultyCurriculum kwargs as JSON, '
+                        'e.g. \'{"start": 0.0, "step": 0.1, "threshold": 0.7}\'')
+    p.add_argument("--eval-conditions", nargs="+", default=list(d.eval_conditions), choices=["filtered", "unfiltered"],
+                   help="final evaluation with and/or without the filter")
+    p.add_argument("--init-model", default=None, help="continue training from this saved model (.zip) instead of a fresh network")
+    p.add_argument("--eval-seed", type=int, default=d.eval_seed, help="first evaluation seed (held out from training)")
     return p
 
 
@@ -70,7 +84,9 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         lidar_beams=args.lidar_beams, env_kwargs=args.env_kwargs, seed=args.seed, out=args.out,
         checkpoint_freq=args.checkpoint_freq, eval_episodes=args.eval_episodes, eval_max_time=args.eval_max_time,
         algo_kwargs=args.algo_kwargs, net_arch=tuple(args.net_arch), torch_threads=args.torch_threads,
-        tensorboard=not args.no_tensorboard, verbose=args.verbose,
+        tensorboard=not args.no_tensorboard, verbose=args.verbose, task=args.task, buffer_action=args.buffer_action,
+        lagrangian=args.lagrangian, curriculum=args.curriculum, eval_conditions=tuple(args.eval_conditions),
+        eval_seed=args.eval_seed, init_model=args.init_model,
     )
 
 
@@ -85,7 +101,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
     print(f"done in {tr['wall_time_s']:.0f} s ({tr['steps_per_s']:.0f} steps/s): {tr['episodes']} episodes, "
           f"{tr['collisions']} collisions, {tr['interventions']} interventions, {tr['goals_reached_total']} goals")
     for cond, ev in summary["evaluation"].items():
-        print(f"  eval {cond:<10} goals {ev['goals_reached']}/{ev['goals_total']} collisions {ev['collisions']}")
+        print(f"  eval {cond:<10} goal fraction {ev['goal_fraction']:.2f} goals {sum(ev['goals_reached'])}/{sum(ev['goals_total'])} "
+              f"collisions {sum(ev['collisions'])}")
     print(f"  model {summary['model']}")
     return 0
 
@@ -113,6 +130,8 @@ examples:
   gpcbf-gym train --total-timesteps 50000 --out runs/ppo
   gpcbf-gym train --algo sac --no-filter --out runs/sac_unfiltered
   gpcbf-gym train --filter-config '{"map_resolution": 0.1}' --intervention-penalty 0.1
+  gpcbf-gym train --env RandomNav --env-kwargs '{"kind": ["forest", "rooms"], "difficulty": 0.0}' --task '{}' \
+      --no-filter --n-envs 4 --total-timesteps 100000 --eval-conditions unfiltered --eval-episodes 20 --out runs/ppo_task
 """
 
 
@@ -126,10 +145,11 @@ def add_subcommands(subparsers) -> None:
                               epilog=_TRAIN_EPILOG)
     add_train_arguments(p)
     p.set_defaults(func=_cmd_train)
-    q = subparsers.add_parser("train-plot", help="plot training curves (return, goals, collisions) of run directories",
-                              description="Plot the training curves (episode return, goals, cumulative collisions) of "
-                                          "one or more run directories (each with the episodes.csv that gpcbf-gym train "
-                                          "writes) into one PNG, by default beside the first run's log.")
+    q = subparsers.add_parser("train-plot", help="plot training curves (goals, return, collisions, interventions) of run directories",
+                              description="Plot the training curves (goals per episode, episode return, cumulative "
+                                          "collisions, cumulative interventions) of one or more run directories (each "
+                                          "with the episodes.csv that gpcbf-gym train writes) into one PNG, by default "
+                                          "beside the first run's log.")
     q.add_argument("runs", nargs="+", help="run directories, optionally labelled: 'with filter=runs/a'")
     q.add_argument("--out", default=None, help="output PNG (None: train_curve.png in the first run directory)")
     q.add_argument("--window", type=int, default=5, help="moving-average window, episodes")
