@@ -6,6 +6,7 @@ this registry; each entry is one :func:`register_policy` call:
 
 - ``pd`` (the default): the paper's naive PD goal-sequence controller (``PDController``);
 - ``planner``: :class:`~gpcbf_gym.policies.PlannerPolicy`, D* Lite on its own scan map;
+- ``pretrained``: the PPO policy shipped with the package (``gpcbf_gym.training.load_pretrained``);
 - a model file path (``--policy runs/train/model.zip``): a saved SB3 policy
   (``gpcbf_gym.training.load_policy``), the ``model`` entry.
 
@@ -154,8 +155,16 @@ def _model(env: Any, path: str, **config: Any) -> Controller:
     return load_policy(path, **config)
 
 
+def _pretrained(env: Any, name: str = "nav_ppo", **config: Any) -> Controller:
+    from .training.pretrained import load_pretrained
+
+    return load_pretrained(name, **config)
+
+
 register_policy("pd", _pd, label="PD", description="the paper's PD goal-sequence controller (default)")
 register_policy("planner", _planner, label="planner",
                 description="PlannerPolicy: D* Lite on its own scan map, path tracking, stall recovery")
 register_policy("model", _model, label="model", needs_env=False,
                 description="a saved SB3 policy; given as --policy PATH.zip")
+register_policy("pretrained", _pretrained, label="pretrained", needs_env=False,
+                description="the PPO policy shipped with the package (trained on generated worlds)")

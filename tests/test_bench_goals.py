@@ -22,7 +22,7 @@ def _cache(tmp_path_factory, monkeypatch):
 
 # --- the policy registry -------------------------------------------------------------------------
 def test_policy_registry_resolves_names_and_model_paths():
-    assert list(POLICIES)[:3] == ["pd", "planner", "model"]
+    assert list(POLICIES)[:4] == ["pd", "planner", "model", "pretrained"]
     assert resolve_policy(None)[0].name == "pd" and resolve_policy("planner") == (POLICIES["planner"], {})
     entry, cfg = resolve_policy("runs/x/model.zip")  # a model file, by its suffix
     assert entry.name == "model" and not entry.needs_env and cfg == {"path": "runs/x/model.zip"}
@@ -45,6 +45,17 @@ def test_run_policy_planner_drives_and_is_recorded(tmp_path):
     assert record["policy"] == "planner" and record["distance_m"] > 0.3 and record["sim_time_s"] == pytest.approx(3.0)
     assert cli.main(["run", "--policy", "no-such-policy", "--method", "none", "--out", str(tmp_path), "--no-progress"]) != 0
 
+
+
+def test_run_policy_pretrained_drives_a_world_file_with_the_shipped_model(tmp_path):
+    world = tmp_path / "room.yaml"
+    world.write_text("name: room\nbounds: [0, 0, 6, 5]\nstart: [1, 1, 0]\ngoals: [[5, 4]]\n"
+                     "obstacles:\n  - {type: circle, center: [3, 2.5], radius: 0.5}\n")
+    argv = ["run", "--method", "none", "--policy", "pretrained", "--world", str(world), "--max-time", "3",
+            "--out", str(tmp_path), "--no-progress"]
+    assert cli.main(argv) == 0
+    record = json.loads(next(tmp_path.glob("room_none_seed0*.json")).read_text())
+    assert record["policy"] == "pretrained" and record["distance_m"] > 0.3 and record["collisions"] == 0
 
 class _Still:
     """Full brake, no turn: a policy that never moves the robot."""
