@@ -17,7 +17,7 @@ import numpy as np
 from .base import parse_scan
 from .gp_sdf_config import GPSDFConfig
 
-__all__ = ["BeamSamples", "beam_samples"]
+__all__ = ["BeamSamples", "beam_samples", "shadowed"]
 
 
 class BeamSamples(NamedTuple):
@@ -43,6 +43,7 @@ def beam_samples(config: GPSDFConfig, scan: dict, state: np.ndarray | None, rng:
     """
     c = config
     n, origin, world_ang, r, hit = parse_scan(scan, state)
+    ang_all, r_all = world_ang, r  # every usable beam casts its shadow (a no-return one at range_max)
     world_ang, r = world_ang[hit], r[hit]  # a beam without a return gives no surface point here
     dirs = np.stack([np.cos(world_ang), np.sin(world_ang)], -1)
     noise = float(scan.get("noise_std", 0.0) or 0.0)
@@ -65,7 +66,56 @@ def beam_samples(config: GPSDFConfig, scan: dict, state: np.ndarray | None, rng:
     t_near = free_end[:, None] - nd * rng.random((len(r), kn))
     t = np.concatenate([t_far, t_near], 1)
     free = o + t[..., None] * dirs[:, None, :]
+    if c.occlusion_margin > 0:
+        free = free[~shadowed(world_ang, t, ang_all, r_all, c.occlusion_margin)]
     pts = np.concatenate([hits, free.reshape(-1, 2)])
     occ = np.zeros(len(pts), bool)
     occ[: len(hits)] = True
     return BeamSamples(n, n - len(r), noise, hits, pts, occ, np.where(occ, c.occupied_weight, 1.0))
+
+
+def shadowed(angles: np.ndarray, t: np.ndarray, all_angles: np.ndarray, all_ranges: np.ndarray,
+             margin: float) -> np.ndarray:
+    """Which free samples lie within ``margin`` (laterally) of another beam's shadow.
+
+    The shadow of a beam j is the part of its ray beyond its hit, which no beam of the scan saw.
+    A free sample at range t on beam i lies within ``margin`` of it when some beam j passes
+    within ``margin`` of the sample (t·sin|θ_j − θ_i| < margin, |θ_j − θ_i| < π/2) and its
+    range r_j is shorter than t. The BHM's RBFs spread a free sample's evidence over about their
+    width, so such a sample would certify part of the unseen shadow: beside an occlusion edge, and
+    along a surface seen at a grazing angle (a thin wall's end or a sliver seen edge-on, which
+    few or no beams hit). Near a surface seen head-on the neighbouring ranges are longer than the
+    samples in front of it, so nothing is dropped there.
+
+    :param angles: ``(B,)`` world angles of the beams the samples lie on.
+    :param t: ``(B, K)`` ranges of the samples along them.
+    :param all_angles: ``(A,)`` world angles of every usable beam of the scan.
+    :param all_ranges: ``(A,)`` their ranges (where each shadow starts).
+    :param margin: the lateral distance, m.
+    :returns: ``(B, K)`` bool, True for a sample to drop.
+    """
+    if not len(angles) or not t.size:
+        return np.zeros(t.shape, bool)
+    two_pi = 2.0 * np.pi
+    a = np.mod(all_angles, two_pi)
+    order = np.argsort(a, kind="stable")
+    a, r = a[order], all_ranges[order]
+    # three copies around the circle, so a window never wraps; the minimum over a window is a
+    # range-minimum query on a sparse table (doubling windows), vectorised over the samples
+    ext_a = np.concatenate([a - two_pi, a, a + two_pi])
+    table = [np.tile(r, 3)]
+    while 2 ** len(table) <= len(ext_a):
+        prev, w = table[-1], 2 ** (len(table) - 1)
+        table.append(np.minimum(prev[:-w], prev[w:]))
+    theta = np.broadcast_to(np.mod(angles, two_pi)[:, None], t.shape)
+    half = np.arcsin(np.minimum(1.0, margin / np.maximum(t, 1e-12)))  # angular half-width
+    lo = np.searchsorted(ext_a, theta - half, side="left")
+    hi = np.searchsorted(ext_a, theta + half, side="right")  # the sample's own beam is inside
+    hi = np.maximum(hi, lo + 1)
+    k = np.floor(np.log2(hi - lo)).astype(np.int64)
+    nearest = np.full(t.shape, np.inf)
+    for level in np.unique(k):
+        sel = k == level
+        row = table[level]
+        nearest[sel] = np.minimum(row[lo[sel]], row[hi[sel] - 2 ** level])
+    return nearest < t

@@ -29,6 +29,9 @@ from .gp_sdf_config import GPSDFConfig
 
 __all__ = ["HitCap", "node_bound", "model_bound"]
 
+#: the largest 3σ + snap the near hit cap's stencil covers without a step, m (σ up to ~0.14 m)
+_MAX_MARGIN = 0.5
+
 
 def node_bound(config: GPSDFConfig, robot_radius: float, free: np.ndarray, reaching, old: np.ndarray,
                cap: np.ndarray) -> np.ndarray:
@@ -90,31 +93,40 @@ def model_bound(config: GPSDFConfig, robot_radius: float, origin, points: np.nda
 
 
 class HitCap:
-    """An upper bound on ℓ_sdf from the measured hits: ℓ(x) ≤ |x − hit| + 3σ + snap − radius.
+    """An upper bound on ℓ_sdf from the measured hits, applied over eq. (15) and over the monotone
+    rule, which may never lift a node above it.
 
-    A hit is a measured surface point (within its noise), so the true clearance of a disk at x is
-    at most its distance to the hit, plus the noise, minus the radius: a bound from the
-    measurements themselves, applied over eq. (15) and over the monotone rule, which may never
-    lift a node above it. It removes what the BHM's RBFs smooth away: a pole thinner than the
-    hinge spacing, hit by a few beams among many free samples, forms no q = τ contour, and its
-    centre would be certified clear. Hits are snapped to grid nodes (``snap``, half a node
-    diagonal, added); only nodes not hit before are stamped, and only nodes within
-    ``distance_cap`` of a hit (beyond it the cap cannot bind).
+    A hit is a measured surface point: the true one lies along the beam within 3σ of it (σ the
+    range noise std), and the hit is snapped to a grid node (``snap``, half a node diagonal). With
+    ``hit_cap="near"`` (the default) the cap takes the obstacle at the NEAR end of that interval,
+    ℓ(x) ≤ |x − hit| − 3σ − snap − radius: no node is certified farther from a measured surface
+    point than the measurement allows, so where the q = τ contour is smoothed back from the
+    surface (a thin wall's end, a convex corner, a pole thinner than the hinge spacing, all
+    within the BHM's RBF width), the measured hits still bound the map from below the truth.
+    ``hit_cap="far"`` takes the far end, ℓ(x) ≤ |x − hit| + 3σ + snap − radius: the truest upper
+    bound of the clearance itself, which lets ℓ over-estimate by up to 3σ + snap wherever the
+    contour is smoothed away. Only nodes not hit before are stamped, and only nodes within
+    ``distance_cap`` (plus the margin, for the near cap) of a hit: beyond it the cap cannot bind.
 
     :param grid: the mapper's output grid.
-    :param config: ``distance_cap``.
+    :param config: ``distance_cap`` and ``hit_cap``.
     :param robot_radius: subtracted from the clearance, m.
     """
 
     def __init__(self, grid: Grid2D, config: GPSDFConfig, robot_radius: float) -> None:
         self.grid, self.robot_radius = grid, robot_radius
+        self.near = config.hit_cap == "near"
+        self.distance_cap = config.distance_cap
         dx, dy = grid.spacing
-        ri, rj = int(np.ceil(config.distance_cap / dx)), int(np.ceil(config.distance_cap / dy))
+        self.snap = 0.5 * float(np.hypot(dx, dy))  # a hit's distance to its nearest node, at most
+        # the near cap reaches distance_cap − radius only at distance_cap + margin from the hit:
+        # the stencil is wide enough for a margin up to _MAX_MARGIN, so the cap has no step there
+        reach = config.distance_cap + (_MAX_MARGIN if self.near else 0.0)
+        ri, rj = int(np.ceil(reach / dx)), int(np.ceil(reach / dy))
         di, dj = np.meshgrid(np.arange(-ri, ri + 1), np.arange(-rj, rj + 1), indexing="ij")
         dd = np.hypot(di * dx, dj * dy)
-        keep = dd <= config.distance_cap + 0.5 * max(dx, dy)
+        keep = dd <= reach + 0.5 * max(dx, dy)
         self._stencil = (di[keep], dj[keep], dd[keep], ri, rj)
-        self.snap = 0.5 * float(np.hypot(dx, dy))  # a hit's distance to its nearest node, at most
         self.reset()
 
     def reset(self) -> None:
@@ -145,7 +157,14 @@ class HitCap:
         ii = ij[:, 0:1] + di[None, :]
         jj = ij[:, 1:2] + dj[None, :]
         ok = (ii >= 0) & (ii < nx) & (jj >= 0) & (jj < ny)
-        value = np.broadcast_to(dd + (3.0 * noise_std + self.snap - self.robot_radius), ii.shape)
+        margin = 3.0 * noise_std + self.snap
+        if self.near:
+            value = dd - margin - self.robot_radius
+            # beyond distance_cap + margin the cap is above every ℓ (≤ distance_cap − radius)
+            ok &= (dd <= self.distance_cap + margin + 0.5 * max(g.spacing))[None, :]
+        else:
+            value = dd + margin - self.robot_radius
+        value = np.broadcast_to(value, ii.shape)
         np.minimum.at(self.cap.reshape(-1), ii[ok] * ny + jj[ok], value[ok])
         box = (max(int(ij[:, 0].min()) - ri, 0), min(int(ij[:, 0].max()) + ri + 1, nx),
                max(int(ij[:, 1].min()) - rj, 0), min(int(ij[:, 1].max()) + rj + 1, ny))

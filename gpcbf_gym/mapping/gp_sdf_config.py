@@ -55,6 +55,17 @@ class GPSDFConfig:
         local domains make the work local; without this a scan in a large world touches many
         local domains, most of them only with grazing, far, low-information beams.
         8 m covers the refine engine's window with margin.
+    :param occlusion_margin: free samples within this lateral distance of another beam's shadow
+        (its ray beyond its hit, unseen) are dropped, m (0: none). The RBFs spread a free sample's
+        evidence over their width (``rbf_scale`` · hinge spacing = 0.3 m), and beside an
+        occlusion edge or a surface seen at a grazing angle that certifies unseen space; see
+        :func:`~gpcbf_gym.mapping.beams.shadowed`.
+    :param hit_cap: which end of a measured hit's noise interval bounds ℓ from above (see
+        :class:`~gpcbf_gym.mapping.bound.HitCap`): ``"near"`` (ℓ(x) ≤ |x − hit| − 3σ − snap −
+        radius, the default) keeps ℓ below the clearance the hits themselves imply, also where
+        the BHM's RBFs smooth the q = τ contour back from a thin wall's end or a convex corner;
+        ``"far"`` (+3σ + snap) only bounds ℓ by the loosest clearance the hits allow, and lets ℓ
+        over-estimate by up to 3σ + snap there.
     :param monotone: enforce Assumption 2 (the safe set only grows).
     :param seed: seed of the free-sample positions.
     """
@@ -80,6 +91,8 @@ class GPSDFConfig:
     beta: float = 2.0
     distance_cap: float = 1.5
     max_range_used: float | None = 8.0
+    occlusion_margin: float = 0.3
+    hit_cap: str = "near"
     monotone: bool = True
     seed: int = 0
 
@@ -93,13 +106,15 @@ class GPSDFConfig:
             raise ValueError(f"tau must be in (0.5, 1) so that unobserved space (q = 0.5) is unsafe, got {self.tau}")
         if self.max_range_used is not None and not self.max_range_used > 0:
             raise ValueError(f"max_range_used must be positive or None, got {self.max_range_used}")
+        if self.hit_cap not in ("near", "far"):
+            raise ValueError(f"hit_cap must be 'near' or 'far', got {self.hit_cap!r}")
         if self.hinges_per_cell < 2 or self.max_surface_points < 1:
             raise ValueError("hinges_per_cell must be ≥ 2 and max_surface_points ≥ 1")
         positive = ("cell_half_width", "rbf_scale", "prior_var", "surface_resolution", "lam", "noise_var",
                     "softmin_temperature", "invalid_position_var", "occupied_weight", "near_distance")
         for name in positive:  # a NaN, zero or negative one made the bound unsound or divided by zero
             check_number(name, getattr(self, name), positive=True)
-        for name in ("beta", "free_gap", "position_std_floor"):
+        for name in ("beta", "free_gap", "position_std_floor", "occlusion_margin"):
             check_number(name, getattr(self, name))
         for name in ("bhm_iterations", "free_samples_per_beam", "near_samples_per_beam"):
             check_integer(name, getattr(self, name), 0)

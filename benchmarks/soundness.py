@@ -1,0 +1,328 @@
+"""Soundness of ℓ_sdf (Lemma 2 / Theorem 2) over generated worlds, measured along episodes.
+
+For every (world kind, seed, LiDAR noise σ, nominal policy) the robot drives a ``RandomNav-v0``
+env for ``--seconds`` of simulated time. The GP-SDF mapper is fed the env's scans as the GP-CBF
+filter feeds it (``fuse`` at ``map_hz``, ``refresh`` at ``refine_hz``), and every ``--period``
+seconds its map as last built is compared with the world's exact clearance at every node:
+
+* ``over``: share of certified nodes (ℓ ≥ 0) where ℓ > the exact clearance (over-estimate);
+* ``coll``: share of certified nodes whose exact clearance is < 0 (truly in collision);
+* ``max_over``: the largest ℓ − clearance over certified nodes, m;
+* ``free_share``: certified nodes / truly free nodes (clearance > 0): what a fix costs.
+
+The trajectory: the map depends on the poses the scans are taken from, not on how they were
+chosen, so instead of the full filter (an HJ refine per world, minutes of compile per grid
+shape) the nominal policy drives behind a braking shield on the EXACT clearance: an action is
+taken if braking after it (at the same turn rate) stops the robot with > 0.05 m of clearance,
+else the last verified brake-and-turn. The trajectories are collision-free like the filtered
+ones, and come as close to obstacles as the filter lets the robot come. ``--filtered`` drives a real ``GPCBF``-wrapped env instead (slow).
+
+Each over-estimating node is recorded with its *range*: the distance from the nearest pose a
+scan was taken from, i.e. the closest range of the evidence on it, and with ``--plot`` the
+over-estimates are plotted against it (``docs/soundness_range.png``).
+
+Usage::
+
+    python benchmarks/soundness.py --quick
+    python benchmarks/soundness.py --kinds forest rooms maze warehouse --seeds 0-4 \\
+        --sigmas 0.01 0.05 0.1 --policies random pd planner --seconds 30 --period 5 --workers 2
+
+The last line printed is one JSON object: per (kind, σ) the worst snapshot's over / coll /
+max_over and the mean free_share, the overall worst, and whether the issue's target (over ≤ 1 %,
+coll ≤ 0.1 % at every snapshot) holds.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+KINDS = ("forest", "rooms", "maze", "warehouse")
+
+
+def _policy(name: str, env, seed: int):
+    from gpcbf_gym.policies import PDController, PlannerPolicy
+
+    if name == "pd":
+        return PDController(env)
+    if name == "planner":
+        return PlannerPolicy(env)
+    if name == "random":
+        rng = np.random.default_rng(seed)
+        return lambda obs, info: rng.uniform(-1.0, 1.0, 2).astype(np.float32)
+    raise ValueError(f"unknown policy {name!r}; use random, pd or planner")
+
+
+def _shield(base, world, state: np.ndarray, action: np.ndarray, last: list) -> np.ndarray:
+    """The action if, after one step of it, braking (a = a_min) with the same turn rate stops the
+    robot with > 0.05 m of exact clearance all along; else the last verified brake-and-turn,
+    which is safe by the previous check (``last`` holds its ω)."""
+    dyn, dt = base.dynamics, base.dt
+    u = np.asarray(base.action_to_control(action), dtype=float)
+    x = dyn.exact_step(np.asarray(state, float), u, dt)
+    pts = [x[:2]]
+    brake = np.array([float(dyn.u_lo[0]), u[1]])
+    for _ in range(int(np.ceil(float(dyn.state_hi[3]) / (-float(dyn.u_lo[0]) * dt))) + 1):
+        if x[3] <= 0:
+            break
+        x = dyn.exact_step(x, brake, dt)
+        pts.append(x[:2])
+    if float(np.min(world.clearance(np.asarray(pts)))) > 0.05:
+        last[0] = u[1]
+        return action
+    return np.asarray(base.control_to_action(np.array([float(dyn.u_lo[0]), last[0]])), dtype=np.float32)
+
+
+def _stamp(grid, hit_nodes: np.ndarray, scan: dict) -> None:
+    """Mark the grid nodes the scan's hits snap to."""
+    o = np.asarray(scan["origin"], float)
+    h = np.asarray(scan["hit"], bool)
+    a = np.asarray(scan["angles"], float)[h] + o[2]
+    pts = o[:2] + np.asarray(scan["ranges"], float)[h, None] * np.stack([np.cos(a), np.sin(a)], -1)
+    lo, hi = np.asarray(grid.lo), np.asarray(grid.hi)
+    pts = pts[np.all((pts >= lo) & (pts <= hi), axis=1)]
+    if len(pts):
+        ij = grid.index_of(pts)
+        hit_nodes[ij[:, 0], ij[:, 1]] = True
+
+
+def _classify(world, grid, P: np.ndarray, err: np.ndarray, near: np.ndarray, hit_nodes: np.ndarray,
+              poses: list) -> list:
+    """Per over-estimating node: [node range, ℓ − clearance, range of its nearest obstacle point p*
+    from the nearest pose, incidence there (deg, 90 = grazing), distance from p* to the nearest hit]."""
+    if not len(P):
+        return []
+    from scipy.ndimage import distance_transform_edt
+
+    e = 1e-3
+    sd = world.signed_distance(P)
+    g = np.stack([world.signed_distance(P + [e, 0]) - world.signed_distance(P - [e, 0]),
+                  world.signed_distance(P + [0, e]) - world.signed_distance(P - [0, e])], -1) / (2 * e)
+    g /= np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-9)
+    pstar = P - g * sd[:, None]
+    ps = np.asarray(poses)
+    D = np.linalg.norm(pstar[:, None] - ps[None], axis=-1)
+    k = D.argmin(1)
+    view = pstar - ps[k]
+    view /= np.maximum(np.linalg.norm(view, axis=1, keepdims=True), 1e-9)
+    inc = np.degrees(np.arccos(np.clip(np.abs(np.sum(view * g, 1)), 0, 1)))
+    dist = distance_transform_edt(~hit_nodes, sampling=grid.spacing) if hit_nodes.any() else np.full(grid.shape, np.inf)
+    lo, hi = np.asarray(grid.lo), np.asarray(grid.hi)
+    ij = grid.index_of(np.clip(pstar, lo, hi))
+    dh = dist[ij[:, 0], ij[:, 1]]
+    return np.round(np.stack([near, err, D.min(1), inc, dh], -1), 3).tolist()
+
+
+def run_episode(job: dict) -> dict:
+    """One (kind, seed, σ, policy) episode; returns its snapshots and over-estimate samples."""
+    os.environ.setdefault("JAX_PLATFORMS", "cpu")
+    import gymnasium as gym
+
+    import gpcbf_gym  # noqa: F401  (registers the envs)
+    from gpcbf_gym.grid2d import Grid2D
+    from gpcbf_gym.mapping import GPSDFConfig, GPSDFMapper
+    from gpcbf_gym.worlds import generate_world
+
+    kind, seed, sigma, pol = job["kind"], job["seed"], job["sigma"], job["policy"]
+    world = generate_world(kind, seed, job["difficulty"])
+    env = gym.make("gpcbf_gym/RandomNav-v0", kind=kind, lidar_noise_std=sigma,
+                   max_size=(world.bounds[2], world.bounds[3]))
+    cfg = GPSDFConfig.paper(**job.get("gp", {}))
+    if job["filtered"]:
+        from gpcbf_gym.wrappers import GPCBF
+
+        env = GPCBF(env, **job.get("gp", {}))
+    obs, info = env.reset(seed=seed, options={"world": world})
+    base = env.unwrapped
+    if job["filtered"]:
+        mapper = env.safety_filter.mapper
+    else:
+        grid = Grid2D.from_bounds(world.bounds, 0.1)
+        mapper = GPSDFMapper(grid, cfg)
+    grid = mapper.grid
+    nodes = grid.points()
+    true = world.clearance(nodes)
+    truly_free = int(np.sum(true > 0))
+    near = np.full(grid.shape, np.inf)  # closest distance of a scan pose to each node
+    hit_nodes = np.zeros(grid.shape, bool)  # nodes a beam's hit was snapped to
+    poses = []
+    policy = _policy(pol, env, seed)
+    dt = base.dt
+    n_steps = int(round(job["seconds"] / dt))
+    map_every = max(1, int(round(1.0 / (job["map_hz"] * dt))))
+    refine_every = max(1, int(round(1.0 / (job["refine_hz"] * dt))))
+    snap_every = max(1, int(round(job["period"] / dt)))
+    snaps, samples, collisions = [], [], 0
+    last_turn = [float(base.dynamics.u_hi[1])]  # the shield's verified brake-and-turn rate
+    t0 = time.perf_counter()
+    for k in range(n_steps + 1):
+        if not job["filtered"]:
+            if k % map_every == 0:
+                pose = np.asarray(info["scan"]["origin"], float)
+                near = np.minimum(near, np.hypot(nodes[..., 0] - pose[0], nodes[..., 1] - pose[1]))
+                _stamp(grid, hit_nodes, info["scan"])
+                poses.append(pose[:2])
+                mapper.fuse(info["scan"], np.asarray(info["state"]))
+            if k % refine_every == 0:
+                mapper.refresh()
+        else:
+            pose = np.asarray(info["state"], float)
+            near = np.minimum(near, np.hypot(nodes[..., 0] - pose[0], nodes[..., 1] - pose[1]))
+        if k > 0 and k % snap_every == 0:
+            sdf = mapper.sdf
+            cert = sdf >= 0
+            nc = int(cert.sum())
+            err = sdf - true
+            over = cert & (err > 0)
+            snaps.append({"t": round(k * dt, 3), "certified": nc,
+                          "over": float(over.sum() / max(nc, 1)),
+                          "coll": float(np.sum(cert & (true < 0)) / max(nc, 1)),
+                          "max_over": float(err[cert].max()) if nc else 0.0,
+                          "free_share": float(nc / max(truly_free, 1))})
+            samples.extend(_classify(world, grid, nodes[over], err[over], near[over], hit_nodes, poses))
+        if k == n_steps:
+            break
+        action = np.asarray(policy(obs, info), dtype=np.float32)
+        if not job["filtered"]:
+            action = _shield(base, world, np.asarray(info["state"]), action, last_turn)
+        obs, _, term, trunc, info = env.step(action)
+        collisions += bool(info.get("collision", False))
+        if term or trunc:
+            obs, info = env.reset(seed=seed, options={"world": world, "state": np.asarray(info["state"])})
+    env.close()
+    return {"kind": kind, "seed": seed, "sigma": sigma, "policy": pol, "world": world.name,
+            "snapshots": snaps, "samples": samples, "collisions": collisions,
+            "wall_s": round(time.perf_counter() - t0, 2)}
+
+
+def _seeds(spec: list[str]) -> list[int]:
+    out = []
+    for s in spec:
+        if "-" in s:
+            a, b = s.split("-")
+            out.extend(range(int(a), int(b) + 1))
+        else:
+            out.append(int(s))
+    return out
+
+
+def summarize(records: list[dict]) -> dict:
+    """Worst snapshot per (kind, σ) and overall, and whether the target holds."""
+    table, worst = {}, {"over": 0.0, "coll": 0.0, "max_over": 0.0}
+    for r in records:
+        key = f"{r['kind']}/{r['sigma']}"
+        t = table.setdefault(key, {"episodes": 0, "snapshots": 0, "over": 0.0, "coll": 0.0, "max_over": 0.0,
+                                   "free_share_sum": 0.0, "episodes_over_1pct": 0})
+        t["episodes"] += 1
+        bad = False
+        for s in r["snapshots"]:
+            t["snapshots"] += 1
+            t["free_share_sum"] += s["free_share"]
+            for m in ("over", "coll", "max_over"):
+                t[m] = max(t[m], s[m])
+                worst[m] = max(worst[m], s[m])
+            bad |= s["over"] > 0.01 or s["coll"] > 0.001
+        t["episodes_over_1pct"] += bad
+    for t in table.values():
+        t["free_share"] = round(t.pop("free_share_sum") / max(t["snapshots"], 1), 4)
+        for m in ("over", "coll", "max_over"):
+            t[m] = round(t[m], 5)
+    ok = worst["over"] <= 0.01 and worst["coll"] <= 0.001
+    return {"table": table, "worst": {m: round(v, 5) for m, v in worst.items()}, "target_met": ok}
+
+
+def plot(records: list[dict], path: str) -> None:
+    """Over-estimate against range of the evidence, all over-estimating nodes of all snapshots."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    s = np.array([x[:2] for r in records for x in r["samples"]], float).reshape(-1, 2)
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    if len(s):
+        ax[0].scatter(s[:, 0], s[:, 1], s=2, alpha=0.3)
+        edges = np.arange(0.0, max(9.0, s[:, 0].max() + 0.5), 0.5)
+        h, _ = np.histogram(s[:, 0], edges)
+        ax[1].bar(edges[:-1], h, width=0.5, align="edge")
+    ax[0].set_xlabel("range of the closest evidence (m)")
+    ax[0].set_ylabel("ℓ − exact clearance (m)")
+    ax[0].set_title("over-estimating certified nodes")
+    ax[1].set_xlabel("range of the closest evidence (m)")
+    ax[1].set_ylabel("over-estimating node-snapshots")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--kinds", nargs="+", default=list(KINDS))
+    ap.add_argument("--seeds", nargs="+", default=["0-4"], help="ints or ranges a-b")
+    ap.add_argument("--sigmas", nargs="+", type=float, default=[0.01, 0.05, 0.1])
+    ap.add_argument("--policies", nargs="+", default=["random", "pd", "planner"])
+    ap.add_argument("--seconds", type=float, default=30.0)
+    ap.add_argument("--period", type=float, default=5.0, help="snapshot period, s of sim time")
+    ap.add_argument("--difficulty", type=float, default=0.5)
+    ap.add_argument("--map-hz", type=float, default=10.0)
+    ap.add_argument("--refine-hz", type=float, default=3.0)
+    ap.add_argument("--gp", type=str, default="{}", help="GPSDFConfig overrides as JSON")
+    ap.add_argument("--filtered", action="store_true", help="drive a GPCBF-wrapped env (slow)")
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--quick", action="store_true", help="smoke run: 1 seed, forest and rooms, σ=0.05, 10 s")
+    ap.add_argument("--plot", type=str, nargs="?", const="docs/soundness_range.png", default=None)
+    ap.add_argument("--records", type=str, default=None, help="write every episode's record here (JSON)")
+    a = ap.parse_args(argv)
+    if a.quick:
+        a.kinds, a.seeds, a.sigmas, a.policies, a.seconds = ["forest", "rooms"], ["0"], [0.05], ["random", "pd"], 10.0
+    gp = json.loads(a.gp)
+    jobs = [{"kind": k, "seed": s, "sigma": sg, "policy": p, "seconds": a.seconds, "period": a.period,
+             "difficulty": a.difficulty, "map_hz": a.map_hz, "refine_hz": a.refine_hz, "gp": gp,
+             "filtered": a.filtered}
+            for k in a.kinds for s in _seeds(a.seeds) for sg in a.sigmas for p in a.policies]
+    t0 = time.perf_counter()
+    if a.workers > 1:
+        import multiprocessing as mp
+
+        from gpcbf_gym.bench.parallel import WORKER_ENV
+
+        os.environ.update(WORKER_ENV)
+        with ProcessPoolExecutor(a.workers, mp_context=mp.get_context("spawn")) as pool:
+            records = list(pool.map(run_episode, jobs))
+    else:
+        records = [run_episode(j) for j in jobs]
+    for r in records:
+        w = max(r["snapshots"], key=lambda s: s["over"], default=None)
+        print(f"{r['world']:>22} σ={r['sigma']:<5} {r['policy']:>8}: worst over {w and w['over']:.4f} "
+              f"coll {max((s['coll'] for s in r['snapshots']), default=0):.4f} "
+              f"max_over {max((s['max_over'] for s in r['snapshots']), default=0):.3f} "
+              f"free {w and w['free_share']:.3f} collisions {r['collisions']}", file=sys.stderr)
+    if a.records:
+        with open(a.records, "w") as f:
+            json.dump(records, f)
+    if a.plot:
+        plot(records, a.plot)
+    out = summarize(records)
+    s = np.array([x for r in records for x in r["samples"]], float).reshape(-1, 5)
+    if len(s):  # where the over-estimates are: the nearest obstacle point p* measured or not
+        unseen = s[:, 4] > 0.2
+        out["over_nodes"] = {"n": len(s), "p_star_unobserved": round(float(unseen.mean()), 3),
+                             "node_range_median": round(float(np.median(s[:, 0])), 2),
+                             "p_star_range_quartiles": np.percentile(s[:, 2], [25, 50, 75]).round(2).tolist(),
+                             "incidence_deg_quartiles": np.percentile(s[:, 3], [25, 50, 75]).round(1).tolist()}
+    out.update({"gp_overrides": gp, "episodes": len(records), "seconds": a.seconds, "period": a.period,
+                "wall_s": round(time.perf_counter() - t0, 1),
+                "collisions": sum(r["collisions"] for r in records)})
+    print(json.dumps(out))
+    return out
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,84 @@
+"""ℓ_sdf stays below the exact clearance on generated worlds it was never tuned on.
+
+A handful of scans from fixed poses (the start of a PD episode) in two generated worlds whose
+geometry defeats the BHM's smoothing: a thin wall's end seen from a few metres (rooms) and a
+sliver seen edge-on and an occlusion shadow (forest). After every scan at most 1 % of the
+certified nodes may over-estimate the exact clearance and at most 0.1 % may truly be in
+collision, while a fair share of the free space is still certified.
+"""
+import numpy as np
+import pytest
+
+from _scans import make_scan
+from gpcbf_gym.grid2d import Grid2D
+from gpcbf_gym.mapping import GPSDFConfig, GPSDFMapper
+from gpcbf_gym.mapping.beams import shadowed
+from gpcbf_gym.worlds import generate_world
+
+CASES = {
+    ("forest", 2): ([(4.46, 4.93, 0.87), (5.12, 5.6, 0.79), (5.68, 6.76, 1.95), (5.42, 7.36, 1.8),
+                     (5.53, 8.0, 0.98)], 0.3),
+    ("rooms", 1): ([(9.41, 13.1, 3.14), (9.17, 13.04, -2.84), (8.52, 12.82, -2.8), (7.68, 12.52, -2.8),
+                    (6.78, 12.19, -2.8)], 0.15),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_certified_nodes_do_not_over_estimate_on_generated_worlds(case):
+    poses, min_free_share = CASES[case]
+    world = generate_world(case[0], case[1], 0.5)
+    grid = Grid2D.from_bounds(world.bounds, 0.1)
+    true = world.clearance(grid.points())
+    mapper = GPSDFMapper(grid)
+    rng = np.random.default_rng(0)
+    for p in poses:
+        assert world.clearance(np.array(p[:2])) > 0
+        mapper.update(make_scan(world, p, noise_std=0.05, rng=rng), np.r_[p, 0.0])
+        sdf = mapper.sdf
+        cert = sdf >= 0
+        n = cert.sum()
+        assert n > 0
+        over = np.sum(cert & (sdf > true)) / n
+        coll = np.sum(cert & (true < 0)) / n
+        assert over <= 0.01 and coll <= 0.001, (p, over, coll)
+    assert cert.sum() / np.sum(true > 0) >= min_free_share
+
+
+def test_shadowed_matches_its_definition():
+    """A sample is dropped iff a beam within the margin (laterally) is shorter than its range."""
+    rng = np.random.default_rng(1)
+    ang = np.sort(rng.uniform(-np.pi, np.pi, 60))
+    r = rng.uniform(0.5, 5.0, 60)
+    t = rng.uniform(0.05, 5.0, (60, 6))
+    got = shadowed(ang, t, ang, r, 0.3)
+    d = np.abs((ang[None, :] - ang[:, None] + np.pi) % (2 * np.pi) - np.pi)
+    want = np.array([[np.any((d[b] <= np.arcsin(min(1.0, 0.3 / t[b, k]))) & (r < t[b, k])) for k in range(6)]
+                     for b in range(60)])
+    np.testing.assert_array_equal(got, want)
+    # a circle of equal ranges (a robot inside a round room) casts no shadow on its samples
+    assert not shadowed(ang, np.full((60, 3), 2.0), ang, np.full(60, 2.5), 0.3).any()
+
+
+def test_near_hit_cap_keeps_the_map_below_every_hit():
+    """With the default near cap, no node is above |x − hit| − 3σ − snap − radius for a hit."""
+    world = generate_world("rooms", 1, 0.5)
+    grid = Grid2D.from_bounds(world.bounds, 0.1)
+    pose = CASES[("rooms", 1)][0][0]
+    scan = make_scan(world, pose, noise_std=0.05)
+    m = GPSDFMapper(grid)
+    m.update(scan, np.r_[pose, 0.0])
+    hits = scan["points"][scan["hit"]]
+    lo, hi = np.asarray(grid.lo), np.asarray(grid.hi)
+    hits = hits[np.all((hits >= lo) & (hits <= hi), axis=1)]  # the cap ignores hits off the grid
+    snapped = grid.points()[tuple(grid.index_of(hits).T)]
+    X = grid.points().reshape(-1, 2)
+    d = np.min(np.linalg.norm(X[:, None] - snapped[None], axis=-1), axis=1).reshape(grid.shape)
+    near = d <= m.config.distance_cap
+    bound = d - 3 * 0.05 - 0.5 * np.hypot(*grid.spacing) - m.robot_radius
+    assert np.all(m.sdf[near] <= bound[near] + 1e-9)
+
+
+@pytest.mark.parametrize("kw", [{"hit_cap": "middle"}, {"occlusion_margin": -0.1}, {"occlusion_margin": float("nan")}])
+def test_config_rejects_bad_soundness_options(kw):
+    with pytest.raises(ValueError):
+        GPSDFConfig.paper(**kw)
