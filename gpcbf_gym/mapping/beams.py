@@ -67,7 +67,9 @@ def beam_samples(config: GPSDFConfig, scan: dict, state: np.ndarray | None, rng:
     t = np.concatenate([t_far, t_near], 1)
     free = o + t[..., None] * dirs[:, None, :]
     if c.occlusion_margin > 0:
-        free = free[~shadowed(world_ang, t, ang_all, r_all, c.occlusion_margin)]
+        # a neighbour counts as an occluder only if it is shorter by more than the range noise
+        # (3σ): a surface seen head-on, with noisy ranges, casts no shadow on its own free side
+        free = free[~shadowed(world_ang, t, ang_all, r_all, c.occlusion_margin, 3.0 * noise)]
     pts = np.concatenate([hits, free.reshape(-1, 2)])
     occ = np.zeros(len(pts), bool)
     occ[: len(hits)] = True
@@ -75,13 +77,13 @@ def beam_samples(config: GPSDFConfig, scan: dict, state: np.ndarray | None, rng:
 
 
 def shadowed(angles: np.ndarray, t: np.ndarray, all_angles: np.ndarray, all_ranges: np.ndarray,
-             margin: float) -> np.ndarray:
+             margin: float, slack: float = 0.0) -> np.ndarray:
     """Which free samples lie within ``margin`` (laterally) of another beam's shadow.
 
     The shadow of a beam j is the part of its ray beyond its hit, which no beam of the scan saw.
     A free sample at range t on beam i lies within ``margin`` of it when some beam j passes
     within ``margin`` of the sample (t·sin|θ_j − θ_i| < margin, |θ_j − θ_i| < π/2) and its
-    range r_j is shorter than t. The BHM's RBFs spread a free sample's evidence over about their
+    range r_j is shorter than t − ``slack``. The BHM's RBFs spread a free sample's evidence over about their
     width, so such a sample would certify part of the unseen shadow: beside an occlusion edge, and
     along a surface seen at a grazing angle (a thin wall's end or a sliver seen edge-on, which
     few or no beams hit). Near a surface seen head-on the neighbouring ranges are longer than the
@@ -92,6 +94,8 @@ def shadowed(angles: np.ndarray, t: np.ndarray, all_angles: np.ndarray, all_rang
     :param all_angles: ``(A,)`` world angles of every usable beam of the scan.
     :param all_ranges: ``(A,)`` their ranges (where each shadow starts).
     :param margin: the lateral distance, m.
+    :param slack: how much shorter an occluding range must be, m (the caller's range noise, so
+        that noise alone makes no shadow).
     :returns: ``(B, K)`` bool, True for a sample to drop.
     """
     if not len(angles) or not t.size:
@@ -118,4 +122,4 @@ def shadowed(angles: np.ndarray, t: np.ndarray, all_angles: np.ndarray, all_rang
         sel = k == level
         row = table[level]
         nearest[sel] = np.minimum(row[lo[sel]], row[hi[sel] - 2 ** level])
-    return nearest < t
+    return nearest + slack < t

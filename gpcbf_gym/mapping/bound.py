@@ -116,6 +116,7 @@ class HitCap:
     def __init__(self, grid: Grid2D, config: GPSDFConfig, robot_radius: float) -> None:
         self.grid, self.robot_radius = grid, robot_radius
         self.near = config.hit_cap == "near"
+        self.near_sigmas = config.hit_cap_sigmas
         self.distance_cap = config.distance_cap
         dx, dy = grid.spacing
         self.snap = 0.5 * float(np.hypot(dx, dy))  # a hit's distance to its nearest node, at most
@@ -157,13 +158,13 @@ class HitCap:
         ii = ij[:, 0:1] + di[None, :]
         jj = ij[:, 1:2] + dj[None, :]
         ok = (ii >= 0) & (ii < nx) & (jj >= 0) & (jj < ny)
-        margin = 3.0 * noise_std + self.snap
         if self.near:
+            margin = self.near_sigmas * noise_std + self.snap
             value = dd - margin - self.robot_radius
             # beyond distance_cap + margin the cap is above every ℓ (≤ distance_cap − radius)
             ok &= (dd <= self.distance_cap + margin + 0.5 * max(g.spacing))[None, :]
         else:
-            value = dd + margin - self.robot_radius
+            value = dd + 3.0 * noise_std + self.snap - self.robot_radius
         value = np.broadcast_to(value, ii.shape)
         np.minimum.at(self.cap.reshape(-1), ii[ok] * ny + jj[ok], value[ok])
         box = (max(int(ij[:, 0].min()) - ri, 0), min(int(ij[:, 0].max()) + ri + 1, nx),

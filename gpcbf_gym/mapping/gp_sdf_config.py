@@ -93,6 +93,7 @@ class GPSDFConfig:
     max_range_used: float | None = 8.0
     occlusion_margin: float = 0.3
     hit_cap: str = "near"
+    hit_cap_sigmas: float = 1.0
     monotone: bool = True
     seed: int = 0
 
@@ -114,7 +115,7 @@ class GPSDFConfig:
                     "softmin_temperature", "invalid_position_var", "occupied_weight", "near_distance")
         for name in positive:  # a NaN, zero or negative one made the bound unsound or divided by zero
             check_number(name, getattr(self, name), positive=True)
-        for name in ("beta", "free_gap", "position_std_floor", "occlusion_margin"):
+        for name in ("beta", "free_gap", "position_std_floor", "occlusion_margin", "hit_cap_sigmas"):
             check_number(name, getattr(self, name))
         for name in ("bhm_iterations", "free_samples_per_beam", "near_samples_per_beam"):
             check_integer(name, getattr(self, name), 0)
