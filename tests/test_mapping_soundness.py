@@ -60,7 +60,8 @@ def test_shadowed_matches_its_definition():
 
 
 def test_near_hit_cap_keeps_the_map_below_every_hit():
-    """With the default near cap, no node is above |x − hit| − 3σ − snap − radius for a hit."""
+    """With the default near cap, a newly certified node is at most |x − hit| − σ − snap −
+    radius for every hit."""
     world = generate_world("rooms", 1, 0.5)
     grid = Grid2D.from_bounds(world.bounds, 0.1)
     pose = CASES[("rooms", 1)][0][0]
@@ -74,7 +75,7 @@ def test_near_hit_cap_keeps_the_map_below_every_hit():
     X = grid.points().reshape(-1, 2)
     d = np.min(np.linalg.norm(X[:, None] - snapped[None], axis=-1), axis=1).reshape(grid.shape)
     near = d <= m.config.distance_cap
-    bound = d - 3 * 0.05 - 0.5 * np.hypot(*grid.spacing) - m.robot_radius
+    bound = d - m.config.hit_cap_sigmas * 0.05 - 0.5 * np.hypot(*grid.spacing) - m.robot_radius
     assert np.all(m.sdf[near] <= bound[near] + 1e-9)
 
 

@@ -34,7 +34,7 @@ _MAX_MARGIN = 0.5
 
 
 def node_bound(config: GPSDFConfig, robot_radius: float, free: np.ndarray, reaching, old: np.ndarray,
-               cap: np.ndarray) -> np.ndarray:
+               cap: np.ndarray, entry: np.ndarray | None = None) -> np.ndarray:
     """Eq. (15) on one cell's own nodes, with the monotone rule and the hit cap.
 
     :param config: ``distance_cap`` and ``monotone``.
@@ -44,6 +44,7 @@ def node_bound(config: GPSDFConfig, robot_radius: float, free: np.ndarray, reach
         in the own box's coordinates, and the GP's bound there (NaN: not evaluated).
     :param old: the nodes' previous ℓ (the monotone rule's reference).
     :param cap: the hit cap on the nodes.
+    :param entry: the entry cap on the nodes (applied before the monotone rule), or None.
     :returns: the nodes' new ℓ.
     """
     c = config
@@ -56,6 +57,8 @@ def node_bound(config: GPSDFConfig, robot_radius: float, free: np.ndarray, reach
     # where q certifies, every reaching field was evaluated: a NaN there is a fault of the
     # field (e.g. a NaN config value), and fmin would have turned it into the cap: unsafe
     new = np.where(free & ~nan, dist, -c.distance_cap) - robot_radius
+    if entry is not None:
+        np.minimum(new, entry, out=new)  # a node enters the safe set only below its hits
     if c.monotone:
         new = np.where(old >= 0.0, np.maximum(new, old), new)
     np.minimum(new, cap, out=new)  # measured hits bound everything
@@ -93,23 +96,29 @@ def model_bound(config: GPSDFConfig, robot_radius: float, origin, points: np.nda
 
 
 class HitCap:
-    """An upper bound on ℓ_sdf from the measured hits, applied over eq. (15) and over the monotone
-    rule, which may never lift a node above it.
+    """Two bounds on ℓ_sdf from the measured hits: the cap (``cap``) and the entry cap (``entry``).
 
-    A hit is a measured surface point: the true one lies along the beam within 3σ of it (σ the
-    range noise std), and the hit is snapped to a grid node (``snap``, half a node diagonal). With
-    ``hit_cap="near"`` (the default) the cap takes the obstacle at the NEAR end of that interval,
-    ℓ(x) ≤ |x − hit| − 3σ − snap − radius: no node is certified farther from a measured surface
-    point than the measurement allows, so where the q = τ contour is smoothed back from the
-    surface (a thin wall's end, a convex corner, a pole thinner than the hinge spacing, all
-    within the BHM's RBF width), the measured hits still bound the map from below the truth.
-    ``hit_cap="far"`` takes the far end, ℓ(x) ≤ |x − hit| + 3σ + snap − radius: the truest upper
-    bound of the clearance itself, which lets ℓ over-estimate by up to 3σ + snap wherever the
-    contour is smoothed away. Only nodes not hit before are stamped, and only nodes within
-    ``distance_cap`` (plus the margin, for the near cap) of a hit: beyond it the cap cannot bind.
+    A hit is a measured surface point: the true one lies along the beam within a few σ of it (σ
+    the range noise std), and the hit is snapped to a grid node (``snap``, half a node diagonal).
+
+    * ``cap``, ℓ(x) ≤ |x − hit| + 3σ + snap − radius: the clearance the hit allows at most. It is
+      applied over eq. (15) and over the monotone rule, which may never lift a node above it: it
+      removes what the BHM's RBFs smooth away (a pole thinner than the hinge spacing, hit by a
+      few beams among many free samples, forms no q = τ contour, and its centre would be
+      certified clear).
+    * ``entry`` (``hit_cap="near"``, the default), ℓ(x) ≤ |x − hit| − k·σ − snap − radius with
+      k = ``hit_cap_sigmas``: the near end of the hit's interval, applied when a node enters the
+      safe set (not over the monotone rule, so Assumption 2 still holds). Where the q = τ
+      contour is smoothed back from the surface (a thin wall's end, a convex corner, both within
+      the RBF width) eq. (15) measures the distance to the smoothed contour, and the far cap
+      would let ℓ over-estimate by up to 3σ + snap there; the entry cap keeps every newly
+      certified node below the clearance its hits imply. ``hit_cap="far"`` leaves it +inf.
+
+    Only nodes not hit before are stamped, and only nodes within ``distance_cap`` (plus the
+    margin, for the entry cap) of a hit: beyond it the caps cannot bind.
 
     :param grid: the mapper's output grid.
-    :param config: ``distance_cap`` and ``hit_cap``.
+    :param config: ``distance_cap``, ``hit_cap`` and ``hit_cap_sigmas``.
     :param robot_radius: subtracted from the clearance, m.
     """
 
@@ -128,11 +137,13 @@ class HitCap:
         dd = np.hypot(di * dx, dj * dy)
         keep = dd <= reach + 0.5 * max(dx, dy)
         self._stencil = (di[keep], dj[keep], dd[keep], ri, rj)
+        self._far = dd[keep] <= config.distance_cap + 0.5 * max(dx, dy)  # the cap's own stencil
         self.reset()
 
     def reset(self) -> None:
-        """No hits: the cap is +inf everywhere."""
+        """No hits: both caps are +inf everywhere."""
         self.cap = np.full(self.grid.shape, np.inf)
+        self.entry = np.full(self.grid.shape, np.inf)
         self._hit = np.zeros(self.grid.shape, bool)
         self._box: Box | None = None  # where the cap changed since the last apply
 
@@ -158,15 +169,16 @@ class HitCap:
         ii = ij[:, 0:1] + di[None, :]
         jj = ij[:, 1:2] + dj[None, :]
         ok = (ii >= 0) & (ii < nx) & (jj >= 0) & (jj < ny)
+        flat = ii * ny + jj
+        far = ok & self._far[None, :]
+        np.minimum.at(self.cap.reshape(-1), flat[far],
+                      np.broadcast_to(dd + (3.0 * noise_std + self.snap - self.robot_radius), ii.shape)[far])
         if self.near:
             margin = self.near_sigmas * noise_std + self.snap
-            value = dd - margin - self.robot_radius
-            # beyond distance_cap + margin the cap is above every ℓ (≤ distance_cap − radius)
-            ok &= (dd <= self.distance_cap + margin + 0.5 * max(g.spacing))[None, :]
-        else:
-            value = dd + 3.0 * noise_std + self.snap - self.robot_radius
-        value = np.broadcast_to(value, ii.shape)
-        np.minimum.at(self.cap.reshape(-1), ii[ok] * ny + jj[ok], value[ok])
+            # beyond distance_cap + margin the entry cap is above every ℓ (≤ distance_cap − radius)
+            near = ok & (dd <= self.distance_cap + margin + 0.5 * max(g.spacing))[None, :]
+            np.minimum.at(self.entry.reshape(-1), flat[near],
+                          np.broadcast_to(dd - (margin + self.robot_radius), ii.shape)[near])
         box = (max(int(ij[:, 0].min()) - ri, 0), min(int(ij[:, 0].max()) + ri + 1, nx),
                max(int(ij[:, 1].min()) - rj, 0), min(int(ij[:, 1].max()) + rj + 1, ny))
         self._box = union_box(self._box, box)

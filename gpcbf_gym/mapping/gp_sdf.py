@@ -326,7 +326,8 @@ class GPSDFMapper(Mapper):
             fs = self._field_of(nb)[x0 - k0 : x1 - k0, y0 - l0 : y1 - l0]
             reaching.append(((x0 - i0, x1 - i0, y0 - j0, y1 - j0), fs))
         old = self._sdf[i0:i1, j0:j1]
-        new = node_bound(self.config, self.robot_radius, free, reaching, old, self._hits.cap[i0:i1, j0:j1])
+        new = node_bound(self.config, self.robot_radius, free, reaching, old, self._hits.cap[i0:i1, j0:j1],
+                         self._hits.entry[i0:i1, j0:j1])
         if np.array_equal(new, old):
             return False
         self._sdf[i0:i1, j0:j1] = new

@@ -60,12 +60,13 @@ class GPSDFConfig:
         evidence over their width (``rbf_scale`` · hinge spacing = 0.3 m), and beside an
         occlusion edge or a surface seen at a grazing angle that certifies unseen space; see
         :func:`~gpcbf_gym.mapping.beams.shadowed`.
-    :param hit_cap: which end of a measured hit's noise interval bounds ℓ from above (see
-        :class:`~gpcbf_gym.mapping.bound.HitCap`): ``"near"`` (ℓ(x) ≤ |x − hit| − 3σ − snap −
-        radius, the default) keeps ℓ below the clearance the hits themselves imply, also where
-        the BHM's RBFs smooth the q = τ contour back from a thin wall's end or a convex corner;
-        ``"far"`` (+3σ + snap) only bounds ℓ by the loosest clearance the hits allow, and lets ℓ
-        over-estimate by up to 3σ + snap there.
+    :param hit_cap: ``"near"`` (the default): a node enters the safe set only with ℓ(x) ≤
+        |x − hit| − ``hit_cap_sigmas``·σ − snap − radius for every hit so far, the near end of
+        the hit's noise interval, also where the BHM's RBFs smooth the q = τ contour back from a
+        thin wall's end or a convex corner; ``"far"``: only the cap |x − hit| + 3σ + snap −
+        radius, which lets ℓ over-estimate by up to 3σ + snap there (see
+        :class:`~gpcbf_gym.mapping.bound.HitCap`).
+    :param hit_cap_sigmas: k of the near (entry) cap, in range-noise stds (default 1).
     :param monotone: enforce Assumption 2 (the safe set only grows).
     :param seed: seed of the free-sample positions.
     """
