@@ -55,6 +55,18 @@ class GPSDFConfig:
         local domains make the work local; without this a scan in a large world touches many
         local domains, most of them only with grazing, far, low-information beams.
         8 m covers the refine engine's window with margin.
+    :param occlusion_margin: free samples within this lateral distance of another beam's shadow
+        (its ray beyond its hit, unseen) are dropped, m (0: none). The RBFs spread a free sample's
+        evidence over their width (``rbf_scale`` · hinge spacing = 0.3 m), and beside an
+        occlusion edge or a surface seen at a grazing angle that certifies unseen space; see
+        :func:`~gpcbf_gym.mapping.beams.shadowed`.
+    :param hit_cap: ``"near"`` (the default): a node enters the safe set only with ℓ(x) ≤
+        |x − hit| − ``hit_cap_sigmas``·σ − snap − radius for every hit so far, the near end of
+        the hit's noise interval, also where the BHM's RBFs smooth the q = τ contour back from a
+        thin wall's end or a convex corner; ``"far"``: only the cap |x − hit| + 3σ + snap −
+        radius, which lets ℓ over-estimate by up to 3σ + snap there (see
+        :class:`~gpcbf_gym.mapping.bound.HitCap`).
+    :param hit_cap_sigmas: k of the near (entry) cap, in range-noise stds (default 1).
     :param monotone: enforce Assumption 2 (the safe set only grows).
     :param seed: seed of the free-sample positions.
     """
@@ -80,6 +92,9 @@ class GPSDFConfig:
     beta: float = 2.0
     distance_cap: float = 1.5
     max_range_used: float | None = 8.0
+    occlusion_margin: float = 0.3
+    hit_cap: str = "near"
+    hit_cap_sigmas: float = 1.0
     monotone: bool = True
     seed: int = 0
 
@@ -93,13 +108,15 @@ class GPSDFConfig:
             raise ValueError(f"tau must be in (0.5, 1) so that unobserved space (q = 0.5) is unsafe, got {self.tau}")
         if self.max_range_used is not None and not self.max_range_used > 0:
             raise ValueError(f"max_range_used must be positive or None, got {self.max_range_used}")
+        if self.hit_cap not in ("near", "far"):
+            raise ValueError(f"hit_cap must be 'near' or 'far', got {self.hit_cap!r}")
         if self.hinges_per_cell < 2 or self.max_surface_points < 1:
             raise ValueError("hinges_per_cell must be ≥ 2 and max_surface_points ≥ 1")
         positive = ("cell_half_width", "rbf_scale", "prior_var", "surface_resolution", "lam", "noise_var",
                     "softmin_temperature", "invalid_position_var", "occupied_weight", "near_distance")
         for name in positive:  # a NaN, zero or negative one made the bound unsound or divided by zero
             check_number(name, getattr(self, name), positive=True)
-        for name in ("beta", "free_gap", "position_std_floor"):
+        for name in ("beta", "free_gap", "position_std_floor", "occlusion_margin", "hit_cap_sigmas"):
             check_number(name, getattr(self, name))
         for name in ("bhm_iterations", "free_samples_per_beam", "near_samples_per_beam"):
             check_integer(name, getattr(self, name), 0)
