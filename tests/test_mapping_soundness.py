@@ -4,7 +4,8 @@ A handful of scans from fixed poses (the start of a PD episode) in two generated
 geometry defeats the BHM's smoothing: a thin wall's end seen from a few metres (rooms) and a
 sliver seen edge-on and an occlusion shadow (forest). After every scan at most 1 % of the
 certified nodes may over-estimate the exact clearance and at most 0.1 % may truly be in
-collision, while a fair share of the free space is still certified.
+collision, while a fair share of the free space is still certified. The setting is
+``GPSDFConfig.sound()``; the paper's bound (the default) fails these cases.
 """
 import numpy as np
 import pytest
@@ -29,7 +30,7 @@ def test_certified_nodes_do_not_over_estimate_on_generated_worlds(case):
     world = generate_world(case[0], case[1], 0.5)
     grid = Grid2D.from_bounds(world.bounds, 0.1)
     true = world.clearance(grid.points())
-    mapper = GPSDFMapper(grid)
+    mapper = GPSDFMapper(grid, GPSDFConfig.sound())
     rng = np.random.default_rng(0)
     for p in poses:
         assert world.clearance(np.array(p[:2])) > 0
@@ -42,6 +43,23 @@ def test_certified_nodes_do_not_over_estimate_on_generated_worlds(case):
         coll = np.sum(cert & (true < 0)) / n
         assert over <= 0.01 and coll <= 0.001, (p, over, coll)
     assert cert.sum() / np.sum(true > 0) >= min_free_share
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_the_paper_bound_over_estimates_on_the_same_scans(case):
+    """The same poses with the default (paper's) bound: the cases above are ones it fails."""
+    poses, _ = CASES[case]
+    world = generate_world(case[0], case[1], 0.5)
+    grid = Grid2D.from_bounds(world.bounds, 0.1)
+    true = world.clearance(grid.points())
+    mapper = GPSDFMapper(grid, GPSDFConfig.paper())
+    rng = np.random.default_rng(0)
+    worst = 0.0
+    for p in poses:
+        mapper.update(make_scan(world, p, noise_std=0.05, rng=rng), np.r_[p, 0.0])
+        cert = mapper.sdf >= 0
+        worst = max(worst, np.sum(cert & (mapper.sdf > true)) / max(1, cert.sum()))
+    assert worst > 0.01
 
 
 def test_shadowed_matches_its_definition():
@@ -60,13 +78,13 @@ def test_shadowed_matches_its_definition():
 
 
 def test_near_hit_cap_keeps_the_map_below_every_hit():
-    """With the default near cap, a newly certified node is at most |x − hit| − σ − snap −
+    """With the near cap, a newly certified node is at most |x − hit| − σ − snap −
     radius for every hit."""
     world = generate_world("rooms", 1, 0.5)
     grid = Grid2D.from_bounds(world.bounds, 0.1)
     pose = CASES[("rooms", 1)][0][0]
     scan = make_scan(world, pose, noise_std=0.05)
-    m = GPSDFMapper(grid)
+    m = GPSDFMapper(grid, GPSDFConfig.sound())
     m.update(scan, np.r_[pose, 0.0])
     hits = scan["points"][scan["hit"]]
     lo, hi = np.asarray(grid.lo), np.asarray(grid.hi)

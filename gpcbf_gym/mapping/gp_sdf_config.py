@@ -56,14 +56,14 @@ class GPSDFConfig:
         local domains, most of them only with grazing, far, low-information beams.
         8 m covers the refine engine's window with margin.
     :param occlusion_margin: free samples within this lateral distance of another beam's shadow
-        (its ray beyond its hit, unseen) are dropped, m (0: none). The RBFs spread a free sample's
+        (its ray beyond its hit, unseen) are dropped, m (0, the default: none; :meth:`sound`: 0.3). The RBFs spread a free sample's
         evidence over their width (``rbf_scale`` · hinge spacing = 0.3 m), and beside an
         occlusion edge or a surface seen at a grazing angle that certifies unseen space; see
         :func:`~gpcbf_gym.mapping.beams.shadowed`.
-    :param hit_cap: ``"near"`` (the default): a node enters the safe set only with ℓ(x) ≤
+    :param hit_cap: ``"near"`` (:meth:`sound`): a node enters the safe set only with ℓ(x) ≤
         |x − hit| − ``hit_cap_sigmas``·σ − snap − radius for every hit so far, the near end of
         the hit's noise interval, also where the BHM's RBFs smooth the q = τ contour back from a
-        thin wall's end or a convex corner; ``"far"``: only the cap |x − hit| + 3σ + snap −
+        thin wall's end or a convex corner; ``"far"`` (the default, the paper's bound): only the cap |x − hit| + 3σ + snap −
         radius, which lets ℓ over-estimate by up to 3σ + snap there (see
         :class:`~gpcbf_gym.mapping.bound.HitCap`).
     :param hit_cap_sigmas: k of the near (entry) cap, in range-noise stds (default 1).
@@ -92,8 +92,8 @@ class GPSDFConfig:
     beta: float = 2.0
     distance_cap: float = 1.5
     max_range_used: float | None = 8.0
-    occlusion_margin: float = 0.3
-    hit_cap: str = "near"
+    occlusion_margin: float = 0.0
+    hit_cap: str = "far"
     hit_cap_sigmas: float = 1.0
     monotone: bool = True
     seed: int = 0
@@ -125,6 +125,14 @@ class GPSDFConfig:
     def paper(cls, **overrides) -> "GPSDFConfig":
         """The paper's numbers (section IV-A, V) and those of its erl_gp_sdf code."""
         return replace(cls(), **overrides)
+
+    @classmethod
+    def sound(cls, **overrides) -> "GPSDFConfig":
+        """The paper's numbers with the bound tightened where generated worlds showed it
+        over-estimating (docs/soundness.md): the near hit cap and occlusion-shadow trimming.
+        It certifies less free space; ``GPCBF(env, hit_cap="near", occlusion_margin=0.3)`` is
+        the same setting on a filter."""
+        return replace(cls(), **{"hit_cap": "near", "occlusion_margin": 0.3, **overrides})
 
     @property
     def cell_size(self) -> float:
