@@ -6,6 +6,7 @@ this registry; each entry is one :func:`register_policy` call:
 
 - ``pd`` (the default): the paper's naive PD goal-sequence controller (``PDController``);
 - ``planner``: :class:`~gpcbf_gym.policies.PlannerPolicy`, D* Lite on its own scan map;
+- ``random``, ``adversarial``: stress policies for safety claims (``gpcbf_gym.policies.stress``);
 - ``pretrained``: the PPO policy shipped with the package (``gpcbf_gym.training.load_pretrained``);
 - a model file path (``--policy runs/train/model.zip``): a saved SB3 policy
   (``gpcbf_gym.training.load_policy``), the ``model`` entry.
@@ -155,6 +156,18 @@ def _model(env: Any, path: str, **config: Any) -> Controller:
     return load_policy(path, **config)
 
 
+def _random(env: Any, seed: int = 0, **config: Any) -> Controller:
+    from .policies import RandomPolicy
+
+    return RandomPolicy(env, seed=seed, **config)
+
+
+def _adversarial(env: Any, **config: Any) -> Controller:
+    from .policies import AdversarialPolicy
+
+    return AdversarialPolicy(env, **config)
+
+
 def _pretrained(env: Any, name: str = "nav_ppo", **config: Any) -> Controller:
     from .training.pretrained import load_pretrained
 
@@ -168,3 +181,7 @@ register_policy("model", _model, label="model", needs_env=False,
                 description="a saved SB3 policy; given as --policy PATH.zip")
 register_policy("pretrained", _pretrained, label="pretrained", needs_env=False,
                 description="the PPO policy shipped with the package (trained on generated worlds)")
+register_policy("random", _random, label="random",
+                description="uniform random actions from a seeded generator (a stress test of the filter)")
+register_policy("adversarial", _adversarial, label="adversarial",
+                description="full throttle at the nearest observed obstacle (a stress test of the filter)")

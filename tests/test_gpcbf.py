@@ -12,6 +12,7 @@ import gymnasium as gym
 
 import gpcbf_gym  # noqa: F401  (registers the envs)
 from gpcbf_gym.baselines import PDController
+from gpcbf_gym.policies import AdversarialPolicy, RandomPolicy
 from gpcbf_gym.mapping import GPSDFMapper
 from gpcbf_gym.wrappers import GPCBF
 
@@ -23,16 +24,6 @@ def make(**kw):
     cfg = dict(FAST)
     cfg.update(kw)
     return GPCBF(gym.make("gpcbf_gym/SimpleNav-v0"), **cfg)
-
-
-def adversarial(obs, info):
-    """Full throttle at the nearest observed obstacle point."""
-    s, st = info["scan"], info["state"]
-    pts = s["points"][s["hit"]]
-    q = pts[np.argmin(np.linalg.norm(pts - st[:2], axis=1))]
-    bearing = np.arctan2(q[1] - st[1], q[0] - st[0]) - st[2]
-    bearing = (bearing + np.pi) % (2 * np.pi) - np.pi
-    return np.array([1.0, np.clip(3.0 * bearing, -1.0, 1.0)], dtype=np.float32)
 
 
 def rollout(env, policy, seed, seconds=EPISODE_S):
@@ -69,8 +60,8 @@ def envs_by_noise():
 
 POLICIES = {
     "pd": lambda env, seed: PDController(env),
-    "random": lambda env, seed: (lambda rng: (lambda o, i: rng.uniform(-1, 1, 2).astype(np.float32)))(np.random.default_rng(seed)),
-    "adversarial": lambda env, seed: adversarial,
+    "random": lambda env, seed: RandomPolicy(env, seed=seed),
+    "adversarial": lambda env, seed: AdversarialPolicy(env),
 }
 
 
