@@ -141,8 +141,7 @@ def test_ablation_cli_grid_sets_lidar_range_and_noise(tmp_path):
     assert all(r["spec"]["env_kwargs"]["lidar_range"] == 8.0 and r["goals_total"] == 2 for r in recs)
     table = (tmp_path / "table2.md").read_text()
     assert "| 8 m, σ = 0.01 | 0/2 |" in table and "| 8 m, σ = 0.05 | 0/2 |" in table
-    with pytest.raises(SystemExit):
-        cli.main(["ablation", "--method", "none", "--ranges", "8", "--out", str(tmp_path)])
+    assert cli.main(["ablation", "--method", "none", "--ranges", "8", "--out", str(tmp_path)]) == 2
 
 
 def test_run_video_gif_frames(tmp_path):

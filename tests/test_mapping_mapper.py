@@ -411,10 +411,11 @@ def test_hits_bound_the_map_where_the_bhm_smooths_a_thin_pole_away():
     def certified_in_collision(m):
         return int(np.count_nonzero((m.sdf >= 0.0) & (true < 0.0)))
 
-    # the BHM alone: no hit cap and no trimming of the free samples beside the pole's shadow
-    m, bare = mapped(), mapped(GPSDFConfig.paper(occlusion_margin=0.0), cap=False)
+    # the BHM alone: no hit cap (and, at the default, no trimming of the free samples beside the pole's shadow)
+    m, bare = mapped(), mapped(cap=False)
     assert bare.query(np.array([[5.0, 5.0]]))[0] > 1.0  # what the BHM alone certifies there
-    assert mapped(cap=False).query(np.array([[5.0, 5.0]]))[0] < 0.0  # the trimming alone removes it
+    # the shadow trimming of GPSDFConfig.sound() alone removes it too
+    assert mapped(GPSDFConfig.sound(hit_cap="far"), cap=False).query(np.array([[5.0, 5.0]]))[0] < 0.0
     assert m.query(np.array([[5.0, 5.0]]))[0] < 0.0
     assert certified_in_collision(m) < certified_in_collision(bare)  # 37 < 45 (README)
     assert certified_in_collision(mapped(GPSDFConfig.paper(hinges_per_cell=20))) == 0  # the finer lattice's remedy
