@@ -46,7 +46,7 @@ def rollout(env, seconds, seed=0, policy=None):
     return infos
 
 
-@pytest.mark.parametrize("name", sorted(CONFIGS))
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n == "isdf" else n for n in sorted(CONFIGS)])
 def test_short_episode_fills_info_schema(name):
     env = make(name)
     infos = rollout(env, 4.0)

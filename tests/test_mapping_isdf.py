@@ -49,6 +49,7 @@ def test_error_falls_below_bound(run):
     assert np.mean(errors[-3:]) < errors[0], errors  # it improves as scans accumulate
 
 
+@pytest.mark.slow
 def test_unobserved_is_unsafe_and_sdf_rule(run):
     world, grid, m, _ = run
     cap = m.config.distance_cap
