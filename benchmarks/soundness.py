@@ -24,6 +24,7 @@ over-estimates are plotted against it (``docs/soundness_range.png``).
 Usage::
 
     python benchmarks/soundness.py --quick
+    python benchmarks/soundness.py --seeds 0-49 --cycle --gp sound --workers 2   # 50 worlds per kind
     python benchmarks/soundness.py --kinds forest rooms maze warehouse --seeds 0-4 \\
         --sigmas 0.01 0.05 0.1 --policies random pd planner --seconds 30 --period 5 --workers 2
 
@@ -273,7 +274,12 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--difficulty", type=float, default=0.5)
     ap.add_argument("--map-hz", type=float, default=10.0)
     ap.add_argument("--refine-hz", type=float, default=3.0)
-    ap.add_argument("--gp", type=str, default="{}", help="GPSDFConfig overrides as JSON")
+    ap.add_argument("--gp", type=str, default="{}",
+                    help="GPSDFConfig overrides as JSON, or 'sound' for GPSDFConfig.sound()")
+    ap.add_argument("--cycle", action="store_true",
+                    help="one episode per (kind, seed): seed i gets σ = sigmas[i mod n_σ] and policy "
+                         "policies[(i div n_σ) mod n_policies], instead of every σ × policy (more worlds "
+                         "for the same time)")
     ap.add_argument("--filtered", action="store_true", help="drive a GPCBF-wrapped env (slow)")
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--quick", action="store_true", help="smoke run: 1 seed, forest and rooms, σ=0.05, 10 s")
@@ -282,11 +288,18 @@ def main(argv: list[str] | None = None) -> dict:
     a = ap.parse_args(argv)
     if a.quick:
         a.kinds, a.seeds, a.sigmas, a.policies, a.seconds = ["forest", "rooms"], ["0"], [0.05], ["random", "pd"], 10.0
-    gp = json.loads(a.gp)
+    from gpcbf_gym.mapping.gp_sdf_config import SOUND_OVERRIDES
+
+    gp = dict(SOUND_OVERRIDES) if a.gp == "sound" else json.loads(a.gp)
+    seeds = _seeds(a.seeds)
+    if a.cycle:
+        combos = [(k, s, a.sigmas[i % len(a.sigmas)], a.policies[(i // len(a.sigmas)) % len(a.policies)])
+                  for k in a.kinds for i, s in enumerate(seeds)]
+    else:
+        combos = [(k, s, sg, p) for k in a.kinds for s in seeds for sg in a.sigmas for p in a.policies]
     jobs = [{"kind": k, "seed": s, "sigma": sg, "policy": p, "seconds": a.seconds, "period": a.period,
              "difficulty": a.difficulty, "map_hz": a.map_hz, "refine_hz": a.refine_hz, "gp": gp,
-             "filtered": a.filtered}
-            for k in a.kinds for s in _seeds(a.seeds) for sg in a.sigmas for p in a.policies]
+             "filtered": a.filtered} for k, s, sg, p in combos]
     t0 = time.perf_counter()
     if a.workers > 1:
         import multiprocessing as mp
@@ -317,7 +330,8 @@ def main(argv: list[str] | None = None) -> dict:
                              "node_range_median": round(float(np.median(s[:, 0])), 2),
                              "p_star_range_quartiles": np.percentile(s[:, 2], [25, 50, 75]).round(2).tolist(),
                              "incidence_deg_quartiles": np.percentile(s[:, 3], [25, 50, 75]).round(1).tolist()}
-    out.update({"gp_overrides": gp, "episodes": len(records), "seconds": a.seconds, "period": a.period,
+    out.update({"gp_overrides": gp, "episodes": len(records), "worlds_per_kind": len(seeds),
+                "cycle": a.cycle, "seconds": a.seconds, "period": a.period,
                 "wall_s": round(time.perf_counter() - t0, 1),
                 "collisions": sum(r["collisions"] for r in records)})
     print(json.dumps(out))

@@ -216,4 +216,23 @@ register_method(
     paper_table2={(30.0, 0.01): (7, 7, 1120, 284), (30.0, 0.05): (7, 7, 1780, 422), (15.0, 0.03): (7, 7, 1701, 580),
                   (8.0, 0.01): (0, 7, 48, 10), (8.0, 0.05): (0, 7, 47, 7)},
     build_filter=_filter_builder("GPCBF"))
+
+
+def _gpcbf_sound(env: gym.Env, **config: Any) -> gym.Env:
+    """GP-CBF with the mapper's bound tightened for untuned worlds (``GPSDFConfig.sound()``)."""
+    from .mapping.gp_sdf_config import SOUND_OVERRIDES
+    from .wrappers import GPCBF
+
+    return GPCBF(env, **{**SOUND_OVERRIDES, **config})
+
+
+def _build_gpcbf_sound(base: Any, config: dict) -> Any:
+    from .mapping.gp_sdf_config import SOUND_OVERRIDES
+
+    return _filter_builder("GPCBF")(base, {**SOUND_OVERRIDES, **config})
+
+
+# Not a paper row: the same method with GPSDFConfig.sound(), for side-by-side runs (docs/soundness.md).
+register_method("gpcbf_sound", _gpcbf_sound, label="GP-CBF (sound ℓ)", color="#8c564b", maps=True,
+                build_filter=_build_gpcbf_sound)
 register_method("none", no_filter, label="PD only (no filter)", color="#7f7f7f")

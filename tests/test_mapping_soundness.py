@@ -1,8 +1,10 @@
 """ℓ_sdf stays below the exact clearance on generated worlds it was never tuned on.
 
-A handful of scans from fixed poses (the start of a PD episode) in two generated worlds whose
-geometry defeats the BHM's smoothing: a thin wall's end seen from a few metres (rooms) and a
-sliver seen edge-on and an occlusion shadow (forest). After every scan at most 1 % of the
+A handful of scans from fixed poses (the start of a PD episode) in three generated worlds whose
+geometry defeats the BHM's smoothing: a thin wall's end seen from a few metres (rooms), a
+sliver seen edge-on and an occlusion shadow (forest), and a shelf face seen edge-on from 2–7 m
+by a robot turning in place at the end of the aisle (warehouse: every heading shifts the beams,
+and some scan grazes the face). After every scan at most 1 % of the
 certified nodes may over-estimate the exact clearance and at most 0.1 % may truly be in
 collision, while a fair share of the free space is still certified. The setting is
 ``GPSDFConfig.sound()``; the paper's bound (the default) fails these cases.
@@ -21,6 +23,7 @@ CASES = {
                      (5.53, 8.0, 0.98)], 0.3),
     ("rooms", 1): ([(9.41, 13.1, 3.14), (9.17, 13.04, -2.84), (8.52, 12.82, -2.8), (7.68, 12.52, -2.8),
                     (6.78, 12.19, -2.8)], 0.15),
+    ("warehouse", 0): ([(9.15, 2.02, th) for th in np.linspace(0.0, 2.0 * np.pi, 40, endpoint=False)], 0.05),
 }
 
 
@@ -75,6 +78,28 @@ def test_shadowed_matches_its_definition():
     np.testing.assert_array_equal(got, want)
     # a circle of equal ranges (a robot inside a round room) casts no shadow on its samples
     assert not shadowed(ang, np.full((60, 3), 2.0), ang, np.full(60, 2.5), 0.3).any()
+    # a margin per sample (growing with range) is the scalar one, sample by sample
+    m = 0.3 + 0.04 * t
+    want = np.array([[np.any((d[b] <= np.arcsin(min(1.0, m[b, k] / t[b, k]))) & (r < t[b, k])) for k in range(6)]
+                     for b in range(60)])
+    np.testing.assert_array_equal(shadowed(ang, t, ang, r, m), want)
+
+
+def test_flat_occlusion_margin_misses_the_edge_on_shelf():
+    """The warehouse case with a margin that does not grow with range (0.3 m flat): a shelf face
+    seen edge-on from far certifies nodes beyond the true clearance."""
+    poses, _ = CASES[("warehouse", 0)]
+    world = generate_world("warehouse", 0, 0.5)
+    grid = Grid2D.from_bounds(world.bounds, 0.1)
+    true = world.clearance(grid.points())
+    mapper = GPSDFMapper(grid, GPSDFConfig.sound(occlusion_margin_per_m=0.0))
+    rng = np.random.default_rng(0)
+    worst = 0.0
+    for p in poses:
+        mapper.update(make_scan(world, p, noise_std=0.05, rng=rng), np.r_[p, 0.0])
+        cert = mapper.sdf >= 0
+        worst = max(worst, np.sum(cert & (mapper.sdf > true)) / max(1, cert.sum()))
+    assert worst > 0.01
 
 
 def test_near_hit_cap_keeps_the_map_below_every_hit():
@@ -97,7 +122,8 @@ def test_near_hit_cap_keeps_the_map_below_every_hit():
     assert np.all(m.sdf[near] <= bound[near] + 1e-9)
 
 
-@pytest.mark.parametrize("kw", [{"hit_cap": "middle"}, {"occlusion_margin": -0.1}, {"occlusion_margin": float("nan")}])
+@pytest.mark.parametrize("kw", [{"hit_cap": "middle"}, {"occlusion_margin": -0.1}, {"occlusion_margin": float("nan")},
+                                {"occlusion_margin_per_m": -0.01}])
 def test_config_rejects_bad_soundness_options(kw):
     with pytest.raises(ValueError):
         GPSDFConfig.paper(**kw)

@@ -123,3 +123,20 @@ def test_an_outside_method_replays_a_bag(registered, tmp_path, capsys):
     assert summary["method"] == "counting (replay)" and summary["scans"] == 6 and summary["odometry"] == 6
     assert summary["map_updates"] >= 1 and 0.0 < summary["safe_fraction"] < 1.0
     assert summary["distance_m"] > 0.0 and summary["min_clearance_m"] > 0.0 and summary["collisions"] == 0
+
+
+def test_gpcbf_sound_is_gpcbf_with_the_sound_bound():
+    """The registered ``gpcbf_sound`` wraps and replays with GPSDFConfig.sound()'s mapper, and a
+    caller's key still wins over the preset."""
+    from gpcbf_gym.mapping import GPSDFConfig
+
+    coarse = {"map_resolution": 0.5, "n_theta": 8, "n_v": 3}
+    sound = GPSDFConfig.sound()
+    env = methods.get_method("gpcbf_sound")(gym.make("gpcbf_gym/SimpleNav-v0"), **coarse)
+    cfg = env.safety_filter.mapper.config
+    assert (cfg.hit_cap, cfg.occlusion_margin, cfg.occlusion_margin_per_m) == \
+        (sound.hit_cap, sound.occlusion_margin, sound.occlusion_margin_per_m)
+    base = gym.make("gpcbf_gym/SimpleNav-v0").unwrapped
+    sf = methods.get_method("gpcbf_sound").build_filter(base, {**coarse, "occlusion_margin": 0.5})
+    assert sf.mapper.config.occlusion_margin == 0.5 and sf.mapper.config.hit_cap == "near"
+    assert "gpcbf_sound" not in methods.paper_methods()

@@ -66,10 +66,11 @@ def beam_samples(config: GPSDFConfig, scan: dict, state: np.ndarray | None, rng:
     t_near = free_end[:, None] - nd * rng.random((len(r), kn))
     t = np.concatenate([t_far, t_near], 1)
     free = o + t[..., None] * dirs[:, None, :]
-    if c.occlusion_margin > 0:
+    if c.occlusion_margin > 0 or c.occlusion_margin_per_m > 0:
         # a neighbour counts as an occluder only if it is shorter by more than the range noise
         # (3σ): a surface seen head-on, with noisy ranges, casts no shadow on its own free side
-        free = free[~shadowed(world_ang, t, ang_all, r_all, c.occlusion_margin, 3.0 * noise)]
+        margin = c.occlusion_margin + c.occlusion_margin_per_m * t
+        free = free[~shadowed(world_ang, t, ang_all, r_all, margin, 3.0 * noise)]
     pts = np.concatenate([hits, free.reshape(-1, 2)])
     occ = np.zeros(len(pts), bool)
     occ[: len(hits)] = True
@@ -77,7 +78,7 @@ def beam_samples(config: GPSDFConfig, scan: dict, state: np.ndarray | None, rng:
 
 
 def shadowed(angles: np.ndarray, t: np.ndarray, all_angles: np.ndarray, all_ranges: np.ndarray,
-             margin: float, slack: float = 0.0) -> np.ndarray:
+             margin: float | np.ndarray, slack: float = 0.0) -> np.ndarray:
     """Which free samples lie within ``margin`` (laterally) of another beam's shadow.
 
     The shadow of a beam j is the part of its ray beyond its hit, which no beam of the scan saw.
@@ -93,7 +94,7 @@ def shadowed(angles: np.ndarray, t: np.ndarray, all_angles: np.ndarray, all_rang
     :param t: ``(B, K)`` ranges of the samples along them.
     :param all_angles: ``(A,)`` world angles of every usable beam of the scan.
     :param all_ranges: ``(A,)`` their ranges (where each shadow starts).
-    :param margin: the lateral distance, m.
+    :param margin: the lateral distance, m: a scalar, or one per sample (broadcast to ``t``).
     :param slack: how much shorter an occluding range must be, m (the caller's range noise, so
         that noise alone makes no shadow).
     :returns: ``(B, K)`` bool, True for a sample to drop.

@@ -12,7 +12,11 @@ from dataclasses import dataclass, replace
 
 from .._checks import check_integer, check_number
 
-__all__ = ["GPSDFConfig"]
+__all__ = ["GPSDFConfig", "SOUND_OVERRIDES"]
+
+#: The settings :meth:`GPSDFConfig.sound` changes from the paper's (docs/soundness.md): the near
+#: hit cap and occlusion-shadow trimming with a margin that grows with range.
+SOUND_OVERRIDES: dict = {"hit_cap": "near", "occlusion_margin": 0.3, "occlusion_margin_per_m": 0.04}
 
 
 @dataclass(frozen=True)
@@ -60,6 +64,12 @@ class GPSDFConfig:
         evidence over their width (``rbf_scale`` · hinge spacing = 0.3 m), and beside an
         occlusion edge or a surface seen at a grazing angle that certifies unseen space; see
         :func:`~gpcbf_gym.mapping.beams.shadowed`.
+    :param occlusion_margin_per_m: growth of that lateral distance with the sample's range, m
+        per m (0, the default; :meth:`sound`: 0.04): at range t the margin is
+        ``occlusion_margin + occlusion_margin_per_m · t``. Beams fan out (t·Δθ apart), so a
+        surface seen edge-on from far is hit by few beams or none, and the free samples of the
+        beams beside it lie within the RBFs' reach of it; the generated-world benchmark measured
+        such surfaces certified from 6–7 m with a flat 0.3 m margin (docs/soundness.md).
     :param hit_cap: ``"near"`` (:meth:`sound`): a node enters the safe set only with ℓ(x) ≤
         |x − hit| − ``hit_cap_sigmas``·σ − snap − radius for every hit so far, the near end of
         the hit's noise interval, also where the BHM's RBFs smooth the q = τ contour back from a
@@ -93,6 +103,7 @@ class GPSDFConfig:
     distance_cap: float = 1.5
     max_range_used: float | None = 8.0
     occlusion_margin: float = 0.0
+    occlusion_margin_per_m: float = 0.0
     hit_cap: str = "far"
     hit_cap_sigmas: float = 1.0
     monotone: bool = True
@@ -116,7 +127,8 @@ class GPSDFConfig:
                     "softmin_temperature", "invalid_position_var", "occupied_weight", "near_distance")
         for name in positive:  # a NaN, zero or negative one made the bound unsound or divided by zero
             check_number(name, getattr(self, name), positive=True)
-        for name in ("beta", "free_gap", "position_std_floor", "occlusion_margin", "hit_cap_sigmas"):
+        for name in ("beta", "free_gap", "position_std_floor", "occlusion_margin", "occlusion_margin_per_m",
+                     "hit_cap_sigmas"):
             check_number(name, getattr(self, name))
         for name in ("bhm_iterations", "free_samples_per_beam", "near_samples_per_beam"):
             check_integer(name, getattr(self, name), 0)
@@ -129,10 +141,11 @@ class GPSDFConfig:
     @classmethod
     def sound(cls, **overrides) -> "GPSDFConfig":
         """The paper's numbers with the bound tightened where generated worlds showed it
-        over-estimating (docs/soundness.md): the near hit cap and occlusion-shadow trimming.
-        It certifies less free space; ``GPCBF(env, hit_cap="near", occlusion_margin=0.3)`` is
-        the same setting on a filter."""
-        return replace(cls(), **{"hit_cap": "near", "occlusion_margin": 0.3, **overrides})
+        over-estimating (docs/soundness.md): the near hit cap and occlusion-shadow trimming
+        with a margin that grows with range (:data:`SOUND_OVERRIDES`). It certifies less free
+        space; ``GPCBF(env, **SOUND_OVERRIDES)``, the registered method ``gpcbf_sound``, is the
+        same setting on a filter."""
+        return replace(cls(), **{**SOUND_OVERRIDES, **overrides})
 
     @property
     def cell_size(self) -> float:
