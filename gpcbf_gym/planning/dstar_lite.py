@@ -147,12 +147,27 @@ class DStarLitePlanner:
         if u != self.goal:
             best = _INF
             g = self.g
-            for s in self.neighbours(u):
-                gs = g.get(s, _INF)
-                if gs < best:  # a move costs > 0, so only such a neighbour can improve best
-                    c = self.cost(u, s)
-                    if c + gs < best:
-                        best = c + gs
+            blk, cc = self._blk, self._cc
+            ui, uj = u
+            if not blk[ui][uj]:  # from a blocked cell every move costs ∞
+                straight, diagonal = self.spacing, self.spacing * _SQRT2
+                cu = cc[ui][uj] if cc is not None else 0.0
+                # self.cost(u, s), inlined: this loop is most of a replan's time
+                for s in self.neighbours(u):
+                    gs = g.get(s, _INF)
+                    if gs < best:  # a move costs > 0, so only such a neighbour can improve best
+                        si, sj = s
+                        if blk[si][sj]:
+                            continue
+                        if si != ui and sj != uj:
+                            if blk[si][uj] or blk[ui][sj]:
+                                continue
+                            length = diagonal
+                        else:
+                            length = straight
+                        c = length * (1.0 + 0.5 * (cu + cc[si][sj])) if cc is not None else length
+                        if c + gs < best:
+                            best = c + gs
             self.rhs[u] = best
         self._in_queue.pop(u, None)
         if self.g.get(u, _INF) != self.rhs.get(u, _INF):
