@@ -240,6 +240,21 @@ def summarize(records: list[dict]) -> dict:
     return {"table": table, "worst": {m: round(v, 5) for m, v in worst.items()}, "target_met": ok}
 
 
+def markdown(summary: dict) -> str:
+    """The per (kind, σ) table of :func:`summarize` as Markdown: worst snapshot and mean
+    certified-free share."""
+    rows = ["| kind | σ (m) | episodes | snapshots | worst over | worst in collision | largest over-estimate (m) | "
+            "episodes over target | certified-free share |", "|---|---|---|---|---|---|---|---|---|"]
+    for key, t in summary["table"].items():
+        kind, sigma = key.split("/")
+        rows.append(f"| {kind} | {sigma} | {t['episodes']} | {t['snapshots']} | {100 * t['over']:.2f} % | "
+                    f"{100 * t['coll']:.3f} % | {t['max_over']:.2f} | {t['episodes_over_1pct']} | {t['free_share']:.3f} |")
+    w = summary["worst"]
+    rows.append(f"\nWorst snapshot overall: {100 * w['over']:.2f} % over-estimating, {100 * w['coll']:.3f} % in collision "
+                f"(target ≤ 1 % / ≤ 0.1 %: {'met' if summary['target_met'] else 'not met'}).")
+    return "\n".join(rows) + "\n"
+
+
 def plot(records: list[dict], path: str) -> None:
     """Over-estimate against range of the evidence, all over-estimating nodes of all snapshots."""
     import matplotlib
@@ -285,6 +300,9 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--quick", action="store_true", help="smoke run: 1 seed, forest and rooms, σ=0.05, 10 s")
     ap.add_argument("--plot", type=str, nargs="?", const="docs/soundness_range.png", default=None)
     ap.add_argument("--records", type=str, default=None, help="write every episode's record here (JSON)")
+    ap.add_argument("--markdown", type=str, default=None, help="write the per (kind, σ) table here (Markdown)")
+    ap.add_argument("--from-records", type=str, default=None,
+                    help="summarize a --records file instead of running (with --markdown / --plot)")
     a = ap.parse_args(argv)
     if a.quick:
         a.kinds, a.seeds, a.sigmas, a.policies, a.seconds = ["forest", "rooms"], ["0"], [0.05], ["random", "pd"], 10.0
@@ -301,7 +319,10 @@ def main(argv: list[str] | None = None) -> dict:
              "difficulty": a.difficulty, "map_hz": a.map_hz, "refine_hz": a.refine_hz, "gp": gp,
              "filtered": a.filtered} for k, s, sg, p in combos]
     t0 = time.perf_counter()
-    if a.workers > 1:
+    if a.from_records:
+        with open(a.from_records) as f:
+            records = json.load(f)
+    elif a.workers > 1:
         import multiprocessing as mp
 
         from gpcbf_gym.bench.parallel import WORKER_ENV
@@ -323,6 +344,9 @@ def main(argv: list[str] | None = None) -> dict:
     if a.plot:
         plot(records, a.plot)
     out = summarize(records)
+    if a.markdown:
+        with open(a.markdown, "w") as f:
+            f.write(markdown(out))
     s = np.array([x for r in records for x in r["samples"]], float).reshape(-1, 5)
     if len(s):  # where the over-estimates are: the nearest obstacle point p* measured or not
         unseen = s[:, 4] > 0.2
@@ -330,7 +354,7 @@ def main(argv: list[str] | None = None) -> dict:
                              "node_range_median": round(float(np.median(s[:, 0])), 2),
                              "p_star_range_quartiles": np.percentile(s[:, 2], [25, 50, 75]).round(2).tolist(),
                              "incidence_deg_quartiles": np.percentile(s[:, 3], [25, 50, 75]).round(1).tolist()}
-    out.update({"gp_overrides": gp, "episodes": len(records), "worlds_per_kind": len(seeds),
+    out.update({"gp_overrides": gp, "episodes": len(records), "worlds_per_kind": max((len({r["seed"] for r in records if r["kind"] == k}) for k in a.kinds), default=0),
                 "cycle": a.cycle, "seconds": a.seconds, "period": a.period,
                 "wall_s": round(time.perf_counter() - t0, 1),
                 "collisions": sum(r["collisions"] for r in records)})
