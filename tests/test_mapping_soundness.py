@@ -48,21 +48,26 @@ def test_certified_nodes_do_not_over_estimate_on_generated_worlds(case):
     assert cert.sum() / np.sum(true > 0) >= min_free_share
 
 
-@pytest.mark.parametrize("case", sorted(CASES))
-def test_the_paper_bound_over_estimates_on_the_same_scans(case):
-    """The same poses with the default (paper's) bound: the cases above are ones it fails."""
+def _worst_over(case, config: GPSDFConfig) -> float:
+    """The largest share of certified nodes over-estimating the exact clearance after any scan."""
     poses, _ = CASES[case]
     world = generate_world(case[0], case[1], 0.5)
     grid = Grid2D.from_bounds(world.bounds, 0.1)
     true = world.clearance(grid.points())
-    mapper = GPSDFMapper(grid, GPSDFConfig.paper())
+    mapper = GPSDFMapper(grid, config)
     rng = np.random.default_rng(0)
     worst = 0.0
     for p in poses:
         mapper.update(make_scan(world, p, noise_std=0.05, rng=rng), np.r_[p, 0.0])
         cert = mapper.sdf >= 0
         worst = max(worst, np.sum(cert & (mapper.sdf > true)) / max(1, cert.sum()))
-    assert worst > 0.01
+    return worst
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_the_paper_bound_over_estimates_on_the_same_scans(case):
+    """The same poses with the default (paper's) bound: the cases above are ones it fails."""
+    assert _worst_over(case, GPSDFConfig.paper()) > 0.01
 
 
 def test_shadowed_matches_its_definition():
@@ -88,18 +93,7 @@ def test_shadowed_matches_its_definition():
 def test_flat_occlusion_margin_misses_the_edge_on_shelf():
     """The warehouse case with a margin that does not grow with range (0.3 m flat): a shelf face
     seen edge-on from far certifies nodes beyond the true clearance."""
-    poses, _ = CASES[("warehouse", 0)]
-    world = generate_world("warehouse", 0, 0.5)
-    grid = Grid2D.from_bounds(world.bounds, 0.1)
-    true = world.clearance(grid.points())
-    mapper = GPSDFMapper(grid, GPSDFConfig.sound(occlusion_margin_per_m=0.0))
-    rng = np.random.default_rng(0)
-    worst = 0.0
-    for p in poses:
-        mapper.update(make_scan(world, p, noise_std=0.05, rng=rng), np.r_[p, 0.0])
-        cert = mapper.sdf >= 0
-        worst = max(worst, np.sum(cert & (mapper.sdf > true)) / max(1, cert.sum()))
-    assert worst > 0.01
+    assert _worst_over(("warehouse", 0), GPSDFConfig.sound(occlusion_margin_per_m=0.0)) > 0.01
 
 
 def test_near_hit_cap_keeps_the_map_below_every_hit():
