@@ -25,9 +25,11 @@ CASES = {
                     (6.78, 12.19, -2.8)], 0.15),
     ("warehouse", 0): ([(9.15, 2.02, th) for th in np.linspace(0.0, 2.0 * np.pi, 40, endpoint=False)], 0.05),
 }
+# 40 scans: the warehouse case runs in the slow tier
+PARAMS = [pytest.param(c, marks=pytest.mark.slow) if len(CASES[c][0]) > 10 else c for c in sorted(CASES)]
 
 
-@pytest.mark.parametrize("case", sorted(CASES))
+@pytest.mark.parametrize("case", PARAMS)
 def test_certified_nodes_do_not_over_estimate_on_generated_worlds(case):
     poses, min_free_share = CASES[case]
     world = generate_world(case[0], case[1], 0.5)
@@ -64,7 +66,7 @@ def _worst_over(case, config: GPSDFConfig) -> float:
     return worst
 
 
-@pytest.mark.parametrize("case", sorted(CASES))
+@pytest.mark.parametrize("case", PARAMS)
 def test_the_paper_bound_over_estimates_on_the_same_scans(case):
     """The same poses with the default (paper's) bound: the cases above are ones it fails."""
     assert _worst_over(case, GPSDFConfig.paper()) > 0.01
@@ -90,6 +92,7 @@ def test_shadowed_matches_its_definition():
     np.testing.assert_array_equal(shadowed(ang, t, ang, r, m), want)
 
 
+@pytest.mark.slow
 def test_flat_occlusion_margin_misses_the_edge_on_shelf():
     """The warehouse case with a margin that does not grow with range (0.3 m flat): a shelf face
     seen edge-on from far certifies nodes beyond the true clearance."""
