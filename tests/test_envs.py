@@ -334,3 +334,20 @@ def test_make_vec_starts_async_sub_envs_by_spawn():
         assert obs.shape == (1, 7 + 30) and np.isfinite(reward).all()
     finally:
         envs.close()
+
+
+def test_trajectory_buffer_grows_and_copies():
+    """The env's trajectory record keeps every position through its doublings, and hands out copies."""
+    from gpcbf_gym.envs.trajectory import TrajectoryBuffer
+
+    buf = TrajectoryBuffer(capacity=2)
+    pts = np.random.default_rng(0).normal(size=(37, 2))
+    for p in pts:
+        buf.append((float(p[0]), float(p[1])))
+    assert len(buf) == 37
+    out = buf.array()
+    np.testing.assert_array_equal(out, pts)
+    out[0] = 99.0
+    assert buf.array()[0, 0] == pts[0, 0]
+    buf.clear()
+    assert len(buf) == 0 and not buf and buf.array().shape == (0, 2)

@@ -22,6 +22,7 @@ from ..worlds.loaders import load_world
 from ..worlds.world import JACKAL_RADIUS, Box, Circle, Polygon, World
 from ._task import GoalSequence, NormalisedActions, check_cost_margin, nav_observation, nav_observation_space, step_cost
 from .lidar import LidarConfig, RayCaster, _counter_clockwise, beam_angles
+from .trajectory import TrajectoryBuffer
 
 __all__ = ["NavEnv", "resolve_world", "build_space"]
 
@@ -220,7 +221,7 @@ class NavEnv(NormalisedActions, gym.Env):
         self._x = np.zeros(4)
         self._steps = 0
         self._scan: dict[str, Any] = {}
-        self._trajectory: list[tuple[float, float]] = []
+        self._trajectory = TrajectoryBuffer()
 
     def _load_world(self, world: World) -> None:
         """Make ``world`` the simulated one: its goals, ray caster and pymunk space (the robot moves over)."""
@@ -314,7 +315,8 @@ class NavEnv(NormalisedActions, gym.Env):
         self._set_state(self.dynamics.clip_state(x0))
         self._goals.reset(self._x)
         self._steps = 0
-        self._trajectory = [(float(self._x[0]), float(self._x[1]))]
+        self._trajectory.clear()
+        self._trajectory.append((float(self._x[0]), float(self._x[1])))
         self._scan = self._cast_scan()
         clearance = self._clearance()
         info = self._info(clearance, clearance < 0.0)
@@ -361,7 +363,7 @@ class NavEnv(NormalisedActions, gym.Env):
     @property
     def trajectory(self) -> np.ndarray:
         """Robot centre positions since reset, shape (T + 1, 2)."""
-        return np.asarray(self._trajectory, dtype=float)
+        return self._trajectory.array()
 
     def render(self):
         if self.render_mode is None:

@@ -25,6 +25,7 @@ from gymnasium import spaces
 from ...dynamics import Jackal4D, wrap_angle
 from ...worlds.world import JACKAL_FOOTPRINT, World
 from .._task import GoalSequence, NormalisedActions, check_cost_margin, nav_observation, nav_observation_space, step_cost
+from ..trajectory import TrajectoryBuffer
 from .config import RosConfig, resolve_topic
 from .conversions import compose_pose, odom_to_world, odometry_msg, scan_from_laserscan, state_from_odometry, twist_msg  # noqa: F401
 
@@ -200,7 +201,7 @@ class JackalROS2Env(NormalisedActions, gym.Env):
         self._closed = False
         self._t_reset_ns = 0
         self._needs_reset = True
-        self._trajectory: list[tuple[float, float]] = []
+        self._trajectory = TrajectoryBuffer()
         self._renderer = None
 
         self.recorder = None
@@ -404,7 +405,8 @@ class JackalROS2Env(NormalisedActions, gym.Env):
             self.recorder.write_meta(self.world, self.config, self._odom_in_world, self.runtime.now_ns())
         obs, info, state = self._observe(time.monotonic())
         self._goals.reset(state)
-        self._trajectory = [(float(state[0]), float(state[1]))]
+        self._trajectory.clear()
+        self._trajectory.append((float(state[0]), float(state[1])))
         info["stopped"] = bool(stopped)
         info["action_clipped"] = False
         self._last_obs, self._last_info = obs, info
@@ -461,7 +463,7 @@ class JackalROS2Env(NormalisedActions, gym.Env):
     @property
     def trajectory(self) -> np.ndarray:
         """Robot positions (world frame) at reset and after every step, (T + 1, 2)."""
-        return np.asarray(self._trajectory, dtype=float)
+        return self._trajectory.array()
 
     def render(self):
         if self.render_mode is None:
