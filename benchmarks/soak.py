@@ -138,6 +138,7 @@ def plot(result: dict, path: str) -> None:
     ax[2].plot(t, [x["filter_p50_us"] for x in s], "g.-", ms=3, label="median")
     ax[2].plot(t, [x["filter_p99_us"] for x in s], "r.-", ms=3, label="99th percentile")
     ax[2].set_ylabel("filter step (µs)")
+    ax[2].set_yscale("log")
     ax[2].legend(loc="upper right", fontsize=8)
     ax[2].set_xlabel("simulated time (min)")
     goals = np.array([x["goals_reached"] for x in s])
