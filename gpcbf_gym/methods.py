@@ -185,6 +185,8 @@ def _filter_builder(name: str, part_module: Optional[str] = None, **part_names: 
     return build
 
 
+_build_gpcbf = _filter_builder("GPCBF")
+
 # The paper's Table I (section V) and Table II (GP-CBF, Warehouse, first 7 goals).
 register_method(
     "oracle", _wrapper("gpcbf_gym.baselines", "Oracle", "Oracle: the true SDF → refineCBF → QP (upper bound)."),
@@ -215,7 +217,7 @@ register_method(
     paper_table1={"SimpleNav": (5, 5, 165, 63), "Warehouse": (9, 9, 1780, 422)},
     paper_table2={(30.0, 0.01): (7, 7, 1120, 284), (30.0, 0.05): (7, 7, 1780, 422), (15.0, 0.03): (7, 7, 1701, 580),
                   (8.0, 0.01): (0, 7, 48, 10), (8.0, 0.05): (0, 7, 47, 7)},
-    build_filter=_filter_builder("GPCBF"))
+    build_filter=_build_gpcbf)
 
 
 def _gpcbf_sound(env: gym.Env, **config: Any) -> gym.Env:
@@ -229,7 +231,7 @@ def _gpcbf_sound(env: gym.Env, **config: Any) -> gym.Env:
 def _build_gpcbf_sound(base: Any, config: dict) -> Any:
     from .mapping.gp_sdf_config import SOUND_OVERRIDES
 
-    return _filter_builder("GPCBF")(base, {**SOUND_OVERRIDES, **config})
+    return _build_gpcbf(base, {**SOUND_OVERRIDES, **config})
 
 
 # Not a paper row: the same method with GPSDFConfig.sound(), for side-by-side runs (docs/soundness.md).

@@ -25,8 +25,8 @@ CASES = {
                     (6.78, 12.19, -2.8)], 0.15),
     ("warehouse", 0): ([(9.15, 2.02, th) for th in np.linspace(0.0, 2.0 * np.pi, 40, endpoint=False)], 0.05),
 }
-# 40 scans: the warehouse case runs in the slow tier
-PARAMS = [pytest.param(c, marks=pytest.mark.slow) if len(CASES[c][0]) > 10 else c for c in sorted(CASES)]
+# its 40 scans put the warehouse case in the slow tier
+PARAMS = [pytest.param(c, marks=pytest.mark.slow) if c == ("warehouse", 0) else c for c in sorted(CASES)]
 
 
 @pytest.mark.parametrize("case", PARAMS)
