@@ -144,6 +144,42 @@ def test_ablation_cli_grid_sets_lidar_range_and_noise(tmp_path):
     assert cli.main(["ablation", "--method", "none", "--ranges", "8", "--out", str(tmp_path)]) == 2
 
 
+def test_a_stopped_sweep_resumes_from_its_journal(tmp_path, monkeypatch):
+    from gpcbf_gym.bench import parallel, runner
+
+    argv = ["ablation", "--method", "none", "--env", "SimpleNav", "--goals", "2", "--ranges", "8", "--noises", "0.01", "0.03",
+            "0.05", "--max-time", "2", "--workers", "1", "--no-reference", "--no-progress"]
+    fresh = tmp_path / "fresh"
+    assert cli.main(argv + ["--out", str(fresh)]) == 0
+    lines = (fresh / "journal.jsonl").read_text().splitlines()
+    assert len(lines) == 3  # one line per finished run, written as it finished
+
+    # a sweep killed after its first run, mid-way through writing the second line
+    stopped = tmp_path / "stopped"
+    stopped.mkdir()
+    (stopped / "journal.jsonl").write_text(lines[0] + "\n" + lines[1][: len(lines[1]) // 2])
+    ran = []
+    real = runner.run_spec
+    monkeypatch.setattr(runner, "run_spec", lambda spec: ran.append(spec.env_kwargs["lidar_noise_std"]) or real(spec))
+    assert cli.main(argv + ["--out", str(stopped), "--resume"]) == 0
+    assert ran == [0.03, 0.05]  # only what the journal lacks
+    strip = lambda d: [{k: v for k, v in r.items() if k != "wall_time_s"} for r in d["records"]]  # noqa: E731
+    res = json.loads((stopped / "results.json").read_text())
+    assert strip(res) == strip(json.loads((fresh / "results.json").read_text()))
+    assert res["meta"]["runs_from_journal"] == 1
+    table = lambda p: (p / "table2.md").read_text().split("\n", 3)[3]  # noqa: E731  (below the header's wall time)
+    assert table(stopped) == table(fresh)
+    assert "1 taken from journal.jsonl" in (stopped / "table2.md").read_text()
+    # a journal of other settings is not reused, and without --resume the journal starts empty
+    ran.clear()
+    assert cli.main([a if a != "0.05" else "0.07" for a in argv] + ["--out", str(stopped), "--resume"]) == 0
+    assert ran == [0.07]
+    ran.clear()
+    assert cli.main(argv + ["--out", str(stopped)]) == 0
+    assert ran == [0.01, 0.03, 0.05] and len((stopped / "journal.jsonl").read_text().splitlines()) == 3
+    assert parallel.Journal(stopped / "journal.jsonl", resume=True).record(runner.EpisodeSpec(method="none", env="SimpleNav")) is None
+
+
 def test_run_video_gif_frames(tmp_path):
     from PIL import Image
 

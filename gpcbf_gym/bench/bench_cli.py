@@ -379,21 +379,27 @@ def _run_and_write(args: argparse.Namespace, argv: Optional[Sequence[str]], spec
                    by: Sequence[str] = ("world", "method", "policy")) -> dict[str, Any]:
     """Run ``specs``, write ``results.json`` (records, meta and the aggregates over seeds, grouped
     ``by``) and the markdown table; ``{"records", "meta", "paths", "table", "summary"}``."""
-    from .parallel import run_many
+    from .parallel import Journal, run_many
     from .tables import aggregate
 
     if getattr(args, "config", None):
         _check_method_configs(specs)
+    out = Path(args.out)
+    journal = Journal(out / "journal.jsonl", resume=getattr(args, "resume", False))
+    reused = sum(journal.record(s) is not None for s in specs)
+    if reused:
+        print(f"{what}: {reused} of {len(specs)} runs taken from {journal.path}", file=sys.stderr)
     t0 = time.perf_counter()
     records = run_many(specs, workers=args.workers, ray_address=args.ray, progress=not args.no_progress,
-                       desc=f"{what} runs")
+                       desc=f"{what} runs", journal=journal)
     wall = time.perf_counter() - t0
-    out = Path(args.out)
     meta = _meta(args, wall, argv)
+    meta["runs_from_journal"] = reused
     summary = aggregate(records, by)
     paths = {"results": _write_results(out, records, meta, summary)}
     table = make_table(records)
-    (out / table_file).write_text(f"# {title} — `{meta['command']}`\n\nWall time {wall:.0f} s.\n\n" + table)
+    ran = f" for {len(specs) - reused} runs; {reused} taken from {journal.path.name}" if reused else ""
+    (out / table_file).write_text(f"# {title} — `{meta['command']}`\n\nWall time {wall:.0f} s{ran}.\n\n" + table)
     paths["table"] = out / table_file
     return {"records": records, "meta": meta, "paths": paths, "table": table, "summary": summary}
 
@@ -474,6 +480,9 @@ def _common(p: argparse.ArgumentParser, out: str) -> None:
     p.add_argument("--stall-window", type=float, default=10.0,
                    help="count a stall per this many s without 0.5 m of progress along the shortest path to the goal")
     p.add_argument("--out", default=out, help="output directory")
+    p.add_argument("--resume", action="store_true",
+                   help="reuse the finished runs of OUT/journal.jsonl (written as each run ends) and run only the rest;"
+                        " without it the journal starts empty")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 

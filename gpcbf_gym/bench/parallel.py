@@ -12,18 +12,80 @@ an arbitrary state. A worker keeps its Oracle references (``runner.oracle_refere
 episodes, and all workers share the on-disk reference cache.
 
 A failed episode becomes a record with ``"error"`` (the traceback) instead of aborting the sweep.
+
+A :class:`Journal` (``run_many(..., journal=...)``; ``gpcbf-gym bench/ablation`` keep one as
+``OUT/journal.jsonl``) appends each record as its episode finishes, so a sweep that is stopped
+keeps what it finished, and ``--resume`` runs only the specs the journal lacks.
 """
 from __future__ import annotations
 
+import json
 import multiprocessing as mp
 import os
 import traceback
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from typing import Any, Optional, Sequence
+from pathlib import Path
+from typing import Any, Callable, Optional, Sequence
 
 from .runner import EpisodeSpec
 
-__all__ = ["run_many", "run_one"]
+__all__ = ["Journal", "run_many", "run_one"]
+
+_Done = Callable[[int, dict], None]
+
+
+class Journal:
+    """The finished episodes of a sweep, one JSON line per record, appended as each finishes.
+
+    A line is ``{"spec": spec.as_dict(), "record": record}``; a spec is matched by its whole
+    ``as_dict()`` (method, env, seed, config …), so a resumed sweep with other settings reuses
+    nothing it should not. Records with ``"error"`` are not reused (they run again), and a last
+    line cut off by a kill is dropped.
+
+    :param path: the ``.jsonl`` file.
+    :param resume: keep and reuse the file's records; False starts it empty.
+    """
+
+    def __init__(self, path: str | Path, resume: bool = False) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._done: dict[str, dict] = {}
+        kept: list[str] = []
+        if resume and self.path.is_file():
+            for line in self.path.read_text().splitlines():
+                try:
+                    entry = json.loads(line)
+                    key, record = self.key(entry["spec"]), entry["record"]
+                except (json.JSONDecodeError, KeyError, TypeError):
+                    continue  # a line cut off by a kill mid-write
+                if "error" not in record:
+                    self._done[key] = record
+                    kept.append(line)
+        # rewritten without the cut-off line, so that the next record starts a line of its own
+        self.path.write_text("".join(line + "\n" for line in kept))
+
+    @staticmethod
+    def key(spec: EpisodeSpec | dict) -> str:
+        """The text a spec is matched by."""
+        d = spec.as_dict() if isinstance(spec, EpisodeSpec) else spec
+        return json.dumps(d, sort_keys=True, default=str)
+
+    def record(self, spec: EpisodeSpec) -> Optional[dict]:
+        """The journal's record of ``spec`` (None: not finished)."""
+        return self._done.get(self.key(spec))
+
+    def __len__(self) -> int:
+        return len(self._done)
+
+    def append(self, spec: EpisodeSpec, record: dict) -> None:
+        """Write ``record`` of ``spec`` as one line and flush it to disk."""
+        line = json.dumps({"spec": spec.as_dict(), "record": record}, default=float)
+        with open(self.path, "a") as fh:
+            fh.write(line + "\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+        if "error" not in record:
+            self._done[self.key(spec)] = json.loads(line)["record"]
 
 #: BLAS/OpenMP threads per worker: with one episode per core, more threads only oversubscribe,
 #: and pinning the count keeps pool and Ray workers numerically identical (Ray workers default
@@ -48,12 +110,13 @@ def _bar(total: int, progress: bool, desc: str):
     return tqdm(total=total, desc=desc, unit="run", disable=not progress)
 
 
-def _run_local(specs: Sequence[EpisodeSpec], workers: int, progress: bool, desc: str) -> list[dict]:
+def _run_local(specs: Sequence[EpisodeSpec], workers: int, progress: bool, desc: str, done: _Done) -> list[dict]:
     out: list[Optional[dict]] = [None] * len(specs)
     bar = _bar(len(specs), progress, desc)
     if workers <= 1:
         for i, spec in enumerate(specs):
             out[i] = run_one(spec)
+            done(i, out[i])
             bar.update(1)
         bar.close()
         return out  # type: ignore[return-value]
@@ -63,7 +126,9 @@ def _run_local(specs: Sequence[EpisodeSpec], workers: int, progress: bool, desc:
         with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
             futures = {pool.submit(run_one, spec): i for i, spec in enumerate(specs)}
             for fut in as_completed(futures):
-                out[futures[fut]] = fut.result()
+                i = futures[fut]
+                out[i] = fut.result()
+                done(i, out[i])
                 bar.update(1)
     finally:
         for k, v in saved.items():
@@ -75,7 +140,7 @@ def _run_local(specs: Sequence[EpisodeSpec], workers: int, progress: bool, desc:
     return out  # type: ignore[return-value]
 
 
-def _run_ray(specs: Sequence[EpisodeSpec], address: str, workers: int, progress: bool, desc: str) -> list[dict]:
+def _run_ray(specs: Sequence[EpisodeSpec], address: str, workers: int, progress: bool, desc: str, done: _Done) -> list[dict]:
     try:
         import ray
     except ImportError as exc:  # an optional extra
@@ -99,9 +164,11 @@ def _run_ray(specs: Sequence[EpisodeSpec], address: str, workers: int, progress:
         bar = _bar(len(specs), progress, desc)
         pending = list(refs)
         while pending:
-            done, pending = ray.wait(pending, num_returns=1)
-            for ref in done:
-                out[index[ref]] = ray.get(ref)
+            finished, pending = ray.wait(pending, num_returns=1)
+            for ref in finished:
+                i = index[ref]
+                out[i] = ray.get(ref)
+                done(i, out[i])
                 bar.update(1)
         bar.close()
         return out  # type: ignore[return-value]
@@ -116,6 +183,7 @@ def run_many(
     ray_address: Optional[str] = None,
     progress: bool = True,
     desc: str = "episodes",
+    journal: Optional[Journal] = None,
 ) -> list[dict[str, Any]]:
     """Run every spec; records come back in the order of ``specs``.
 
@@ -126,12 +194,25 @@ def run_many(
         a Ray cluster address for ``ray.init(address=...)``.
     :param progress: a tqdm bar across runs.
     :param desc: the bar's label.
+    :param journal: take the specs it has finished from it, and append every new record to it
+        as its episode finishes.
     """
     specs = list(specs)
     if workers < 0:
         raise ValueError(f"workers must be >= 0, got {workers}")
-    if not specs:
-        return []
+    out: list[Optional[dict]] = [None if journal is None else journal.record(s) for s in specs]
+    todo = [i for i, r in enumerate(out) if r is None]
+    if not todo:
+        return out  # type: ignore[return-value]
+    pending = [specs[i] for i in todo]
+
+    def done(k: int, record: dict) -> None:
+        out[todo[k]] = record
+        if journal is not None:
+            journal.append(pending[k], record)
+
     if ray_address is not None:
-        return _run_ray(specs, ray_address, workers, progress, desc)
-    return _run_local(specs, min(workers, len(specs)), progress, desc)
+        _run_ray(pending, ray_address, workers, progress, desc, done)
+    else:
+        _run_local(pending, min(workers, len(pending)), progress, desc, done)
+    return out  # type: ignore[return-value]
