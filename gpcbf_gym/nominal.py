@@ -168,10 +168,10 @@ def _adversarial(env: Any, **config: Any) -> Controller:
     return AdversarialPolicy(env, **config)
 
 
-def _pretrained(env: Any, name: str = "nav_ppo", **config: Any) -> Controller:
-    from .training.pretrained import load_pretrained
+def _pretrained(env: Any, name: Optional[str] = None, **config: Any) -> Controller:
+    from .training.pretrained import PRETRAINED_POLICIES, load_pretrained
 
-    return load_pretrained(name, **config)
+    return load_pretrained(PRETRAINED_POLICIES[0] if name is None else name, **config)
 
 
 register_policy("pd", _pd, label="PD", description="the paper's PD goal-sequence controller (default)")
@@ -180,7 +180,8 @@ register_policy("planner", _planner, label="planner",
 register_policy("model", _model, label="model", needs_env=False,
                 description="a saved SB3 policy; given as --policy PATH.zip")
 register_policy("pretrained", _pretrained, label="pretrained", needs_env=False,
-                description="the PPO policy shipped with the package (trained on generated worlds)")
+                description="the PPO policy shipped with the package, trained behind GP-CBF on generated worlds"
+                            " (--policy-config name=nav_ppo: the one trained without a filter)")
 register_policy("random", _random, label="random",
                 description="uniform random actions from a seeded generator (a stress test of the filter)")
 register_policy("adversarial", _adversarial, label="adversarial",

@@ -508,6 +508,25 @@ def test_task_run_saves_the_task_and_the_policy_rebuilds_it_for_any_beam_count(t
     assert set(ev) == {"unfiltered"} and 0.0 <= ev["unfiltered"]["goal_fraction"] <= 1.0
 
 
+def test_ship_run_packages_the_model_with_its_command_training_and_evaluation(task_run, tmp_path):
+    from gpcbf_gym.training.pretrained import evaluation_summary, ship_run
+
+    d, summary = task_run
+    out = ship_run(d, "mine", command="python train.py ...", dest=tmp_path)
+    assert out == tmp_path / "mine.zip" and out.read_bytes() == (d / "model.zip").read_bytes()
+    meta = json.loads(out.with_suffix(".json").read_text())
+    assert meta["command"] == "python train.py ..." and meta["observation"] == "task"
+    assert meta["training"]["steps"] == summary["training"]["steps"]
+    recs = json.loads((d / "eval.json").read_text())["unfiltered"]
+    ev = meta["evaluation"]["unfiltered"]
+    assert ev["episodes"] == 1 and ev["goals_reached"] == recs[0]["goals_reached"] == sum(summary["evaluation"]["unfiltered"]["goals_reached"])
+    assert ev["episodes_with_collision"] == int(recs[0]["collisions"] > 0)
+    assert evaluation_summary(recs * 4)["seeds"] == [recs[0]["seed"], "...", recs[0]["seed"]]
+    assert load_policy(out).lidar_beams == 36  # the shipped file drives like the run's
+    with pytest.raises(FileNotFoundError, match="missing"):
+        ship_run(tmp_path / "nope", "x", dest=tmp_path)
+
+
 def test_policy_file_errors_are_one_clear_line(task_run, runs, tmp_path):
     d, _ = task_run
     # a sidecar that does not belong to the model
@@ -540,8 +559,11 @@ def test_the_pretrained_policy_loads_and_drives_behind_the_filter():
 
     meta = pretrained_metadata()
     assert meta["observation"] == "task" and "evaluation" in meta and "command" in meta
+    # the default is the policy trained behind the filter, with 0 collisions in its training
+    assert PRETRAINED_POLICIES[0] == "nav_ppo_gpcbf" and meta["filtered"] and meta["training"]["collisions"] == 0
+    assert not pretrained_metadata("nav_ppo")["filtered"] and load_pretrained("nav_ppo").algo == "ppo"
     policy = load_pretrained()
-    assert policy.algo == meta["algo"] and PRETRAINED_POLICIES[0] == "nav_ppo"
+    assert policy.algo == meta["algo"]
     env = gym.make("gpcbf_gym/SimpleNav-v0", lidar_beams=90)
     assert pretrained_policy(env).metadata == meta
     fp = FilteredPolicy(policy, env, map_resolution=0.2, n_theta=16)

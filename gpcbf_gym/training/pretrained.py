@@ -9,20 +9,23 @@ backend; ``gpcbf-gym run --policy pretrained`` runs it behind the filter.
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
-from typing import Any
+from typing import Any, Optional
 
 import gymnasium as gym
 
 from .policies import PolicyController, load_policy
 
-__all__ = ["PRETRAINED_DIR", "PRETRAINED_POLICIES", "pretrained_path", "pretrained_metadata", "load_pretrained", "pretrained_policy"]
+__all__ = ["PRETRAINED_DIR", "PRETRAINED_POLICIES", "pretrained_path", "pretrained_metadata", "load_pretrained",
+           "pretrained_policy", "evaluation_summary", "ship_run"]
 
 #: Where the shipped models live (package data).
 PRETRAINED_DIR: Path = Path(__file__).with_name("pretrained")
 
-#: The shipped policies; the first is the default.
-PRETRAINED_POLICIES: tuple[str, ...] = ("nav_ppo",)
+#: The shipped policies; the first is the default. ``nav_ppo_gpcbf`` is PPO trained behind
+#: GP-CBF; ``nav_ppo`` the same task trained without a filter.
+PRETRAINED_POLICIES: tuple[str, ...] = ("nav_ppo_gpcbf", "nav_ppo")
 
 
 def pretrained_path(name: str = PRETRAINED_POLICIES[0]) -> Path:
@@ -67,3 +70,56 @@ def pretrained_policy(env: gym.Env, name: str = PRETRAINED_POLICIES[0]) -> Polic
     if not hasattr(base, "action_to_control"):
         raise TypeError(f"the pretrained policy drives gpcbf_gym nav envs; got {type(base).__name__}")
     return load_pretrained(name)
+
+
+def evaluation_summary(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """Totals of evaluation episode records (``eval.json``'s lists): goals, collisions, seeds.
+
+    :param records: ``run_episode`` records of one condition.
+    """
+    seeds = [r.get("seed") for r in records]
+    reached = sum(int(r["goals_reached"]) for r in records)
+    total = sum(int(r["goals_total"]) for r in records)
+    return {
+        "episodes": len(records),
+        "seeds": seeds if len(seeds) <= 3 else [seeds[0], "...", seeds[-1]],
+        "goal_fraction": reached / max(total, 1),
+        "goals_reached": reached,
+        "goals_total": total,
+        "episodes_with_collision": sum(int(r["collisions"]) > 0 for r in records),
+        "all_goals_episodes": sum(int(r["goals_reached"]) == int(r["goals_total"]) for r in records),
+        "min_clearance_m": min((float(r["min_clearance_m"]) for r in records), default=None),
+    }
+
+
+def ship_run(run_dir: str | Path, name: str, command: Optional[str] = None, dest: Optional[Path] = None) -> Path:
+    """Copy a training run's model into the package as ``<name>.zip`` + ``<name>.json``.
+
+    The ``.json`` is the run's ``model.json`` plus the command that trained it, its training
+    totals (``summary.json``) and a summary of each ``eval.json`` condition
+    (:func:`evaluation_summary`).
+
+    :param run_dir: a ``train`` output directory (``model.zip``, ``model.json``, ``summary.json``).
+    :param name: the shipped name. :param command: the training command line, recorded.
+    :param dest: where to write (default :data:`PRETRAINED_DIR`).
+    :returns: the written ``.zip``.
+    :raises FileNotFoundError: the run lacks its model or summary.
+    """
+    run_dir, dest = Path(run_dir), Path(dest or PRETRAINED_DIR)
+    for f in ("model.zip", "model.json", "summary.json"):
+        if not (run_dir / f).is_file():
+            raise FileNotFoundError(f"{run_dir / f} is missing: ship_run takes a finished train output directory")
+    meta = json.loads((run_dir / "model.json").read_text())
+    summary = json.loads((run_dir / "summary.json").read_text())
+    meta["command"] = command
+    meta["training"] = {k: summary["training"][k] for k in ("steps", "episodes", "collisions", "interventions", "fallbacks",
+                                                            "goals_reached_total", "wall_time_s", "steps_per_s")
+                        if k in summary["training"]}
+    evaluation = json.loads((run_dir / "eval.json").read_text()) if (run_dir / "eval.json").is_file() else {}
+    meta["evaluation"] = {cond: {"env": meta["env"], "env_kwargs": meta["env_kwargs"], **evaluation_summary(recs)}
+                          for cond, recs in evaluation.items() if isinstance(recs, list)}
+    dest.mkdir(parents=True, exist_ok=True)
+    out = dest / f"{name}.zip"
+    shutil.copyfile(run_dir / "model.zip", out)
+    out.with_suffix(".json").write_text(json.dumps(meta, indent=2, default=str) + "\n")
+    return out
