@@ -70,7 +70,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     if not args.max_time > 0:
         raise ValueError(f"--max-time must be > 0 s, got {args.max_time}")
+    from .bench.bench_cli import parse_config
+
     entry, policy_config = resolve_policy(args.policy)
+    policy_config.update(parse_config(args.policy_config, ["policy"])["policy"])
     controller = None
     if not entry.needs_env:
         # a loaded model is made before the env: its observation fixes the LiDAR beam count
@@ -97,7 +100,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     record, traj = run_episode(
         env, method=args.method, seed=args.seed, max_time=args.max_time, progress=not args.no_progress,
         method_kwargs=kwargs, keep_env=True, controller=controller, on_step=video,
-        policy=args.policy or "pd",
+        policy=args.policy or "pd", policy_config=None if controller is not None else policy_config,
     )
     wrapped = record.pop("_env")
     barrier = getattr(getattr(wrapped, "safety_filter", None), "barrier", None)
@@ -149,6 +152,9 @@ def _add_run(sub: Any) -> None:
                      help="the nominal policy behind --method's filter: a registered one ("
                           + ", ".join(n for n in POLICIES if n != "model")
                           + "; 'pd' = the paper's PD controller) or a saved SB3 policy file")
+    run.add_argument("--policy-config", action="append", default=[], metavar="KEY=VALUE",
+                     help="a setting of the policy's factory, e.g. resolution=0.2 for the planner or name=nav_ppo for"
+                          " pretrained (repeatable)")
     run.set_defaults(func=_cmd_run)
 
 

@@ -199,6 +199,7 @@ def run_loop(
     max_time: float = 200.0,
     controller: Optional[Callable[[Any, dict], Any]] = None,
     policy: Optional[str] = None,
+    policy_config: Optional[dict] = None,
     reset_options: Optional[dict] = None,
     recorders: Sequence[Recorder] = (),
     on_step: Optional[Callable[[gym.Env, dict, int], None]] = None,
@@ -220,6 +221,7 @@ def run_loop(
     :param policy: the nominal policy's name in ``gpcbf_gym.nominal.POLICIES`` or a model path
         (None: ``pd``, the paper's PD controller); the record's ``policy``. With ``controller``
         it only names it (None: the controller's class name).
+    :param policy_config: keyword arguments of the policy's factory (without ``controller``).
     :param reset_options: ``wrapped.reset(options=...)``, e.g. ``{"state": [px, py, θ, v]}``.
     :param recorders: further recorders, told of the reset and of every step after the
         :class:`EpisodeRecorder`; their ``fields`` are added to the record in this order.
@@ -242,7 +244,7 @@ def run_loop(
     steps = int(round(max_time / dt))
     if controller is None:
         policy = DEFAULT_POLICY if policy is None else str(policy)
-        controller = make_policy(policy, wrapped)
+        controller = make_policy(policy, wrapped, **(policy_config or {}))
     elif policy is None:
         policy = type(controller).__name__
     core = EpisodeRecorder(method, seed, policy)
@@ -297,6 +299,7 @@ def run_episode(
     controller: Optional[Callable[[Any, dict], Any]] = None,
     on_step: Optional[Callable[[gym.Env, dict, int], None]] = None,
     policy: Optional[str] = None,
+    policy_config: Optional[dict] = None,
 ) -> tuple[dict[str, Any], np.ndarray]:
     """Wrap ``env`` with the registered ``method`` and run one episode (:func:`run_loop`).
 
@@ -314,11 +317,12 @@ def run_episode(
     :param controller: see :func:`run_loop`.
     :param on_step: see :func:`run_loop`.
     :param policy: see :func:`run_loop` (None: ``pd``).
+    :param policy_config: see :func:`run_loop`.
     :raises KeyError: an unknown method.
     """
     wrapped = get_method(method)(env, **(method_kwargs or {}))
     record, traj = run_loop(wrapped, method=method, seed=seed, max_time=max_time, controller=controller,
-                            policy=policy, on_step=on_step, progress=progress)
+                            policy=policy, policy_config=policy_config, on_step=on_step, progress=progress)
     if keep_env:
         record["_env"] = wrapped
     return record, traj

@@ -56,6 +56,10 @@ def test_run_policy_pretrained_drives_a_world_file_with_the_shipped_model(tmp_pa
     assert cli.main(argv) == 0
     record = json.loads(next(tmp_path.glob("room_none_seed0*.json")).read_text())
     assert record["policy"] == "pretrained" and record["distance_m"] > 0.3 and record["collisions"] == 0
+    # --policy-config picks the other shipped policy; an unknown name is a one-line error
+    assert cli.main(argv + ["--policy-config", "name=nav_ppo"]) == 0
+    assert json.loads(next(tmp_path.glob("room_none_seed0*.json")).read_text())["distance_m"] != record["distance_m"]
+    assert cli.main(argv + ["--policy-config", "name=nope"]) == 2
 
 class _Still:
     """Full brake, no turn: a policy that never moves the robot."""
