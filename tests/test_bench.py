@@ -177,6 +177,13 @@ def test_a_stopped_sweep_resumes_from_its_journal(tmp_path, monkeypatch):
     ran.clear()
     assert cli.main(argv + ["--out", str(stopped)]) == 0
     assert ran == [0.01, 0.03, 0.05] and len((stopped / "journal.jsonl").read_text().splitlines()) == 3
+    # a run that failed is run again on resume
+    entry = json.loads(lines[2])
+    entry["record"] = {**entry["record"], "error": "Traceback ..."}
+    (stopped / "journal.jsonl").write_text(lines[0] + "\n" + lines[1] + "\n" + json.dumps(entry) + "\n")
+    ran.clear()
+    assert cli.main(argv + ["--out", str(stopped), "--resume"]) == 0
+    assert ran == [0.05] and "error" not in json.loads((stopped / "results.json").read_text())["records"][2]
     assert parallel.Journal(stopped / "journal.jsonl", resume=True).record(runner.EpisodeSpec(method="none", env="SimpleNav")) is None
 
 

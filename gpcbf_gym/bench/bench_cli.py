@@ -148,20 +148,22 @@ def _value(text: str) -> Any:
         return text
 
 
-def parse_config(items: Sequence[str], methods: Sequence[str]) -> dict[str, dict[str, Any]]:
+def parse_config(items: Sequence[str], methods: Sequence[str], flag: str = "--config") -> dict[str, dict[str, Any]]:
     """``["k=v", "gpcbf.k=v"]`` → method → {k: v}. A ``method.`` prefix must name a method in ``methods``.
 
+    :param flag: the option's name, for the error messages.
     :raises ValueError: an item without ``=`` or with an unknown method prefix.
     """
     out: dict[str, dict[str, Any]] = {m: {} for m in methods}
     for item in items:
         if "=" not in item:
-            raise ValueError(f"--config expects key=value or method.key=value, got {item!r}")
+            raise ValueError(f"{flag} expects key=value" + (" or method.key=value" if flag == "--config" else "")
+                             + f", got {item!r}")
         key, text = item.split("=", 1)
         if "." in key:
             method, key = key.split(".", 1)
             if method not in out:
-                raise ValueError(f"--config {item!r}: method {method!r} is not among {', '.join(methods)}")
+                raise ValueError(f"{flag} {item!r}: method {method!r} is not among {', '.join(methods)}")
             out[method][key] = _value(text)
         else:
             for m in methods:
@@ -256,7 +258,7 @@ def _policy_fields(args: argparse.Namespace, policy: Optional[str] = None) -> di
         jitter = parse_start_jitter(getattr(args, "start_jitter", None))
     except ValueError as exc:
         raise SystemExit(str(exc)) from None
-    cfg = parse_config(getattr(args, "policy_config", []) or [], ["policy"])["policy"]
+    cfg = parse_config(getattr(args, "policy_config", []) or [], ["policy"], "--policy-config")["policy"]
     return {"policy": policy, "policy_config": cfg, "start_jitter": jitter,
             "stall_window_s": float(getattr(args, "stall_window", 10.0))}
 
@@ -482,7 +484,7 @@ def _common(p: argparse.ArgumentParser, out: str) -> None:
     p.add_argument("--out", default=out, help="output directory")
     p.add_argument("--resume", action="store_true",
                    help="reuse the finished runs of OUT/journal.jsonl (written as each run ends) and run only the rest;"
-                        " without it the journal starts empty")
+                        " runs match by their whole spec, not by the code version. Without it the journal starts empty")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 

@@ -39,8 +39,9 @@ class Journal:
 
     A line is ``{"spec": spec.as_dict(), "record": record}``; a spec is matched by its whole
     ``as_dict()`` (method, env, seed, config …), so a resumed sweep with other settings reuses
-    nothing it should not. Records with ``"error"`` are not reused (they run again), and a last
-    line cut off by a kill is dropped.
+    nothing it should not. The package's code is not part of the match: resume only with the
+    code that wrote the journal. Records with ``"error"`` are not reused (they run again), and a
+    last line cut off by a kill is dropped.
 
     :param path: the ``.jsonl`` file.
     :param resume: keep and reuse the file's records; False starts it empty.
@@ -61,14 +62,18 @@ class Journal:
                 if "error" not in record:
                     self._done[key] = record
                     kept.append(line)
-        # rewritten without the cut-off line, so that the next record starts a line of its own
-        self.path.write_text("".join(line + "\n" for line in kept))
+        # rewritten without the cut-off line, so that the next record starts a line of its own;
+        # through a temporary file, so a kill mid-rewrite leaves the old journal whole
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        tmp.write_text("".join(line + "\n" for line in kept))
+        os.replace(tmp, self.path)
 
     @staticmethod
     def key(spec: EpisodeSpec | dict) -> str:
         """The text a spec is matched by."""
         d = spec.as_dict() if isinstance(spec, EpisodeSpec) else spec
-        return json.dumps(d, sort_keys=True, default=str)
+        # through the text a line holds, so a live spec and its reloaded line give one key
+        return json.dumps(json.loads(json.dumps(d, default=float)), sort_keys=True)
 
     def record(self, spec: EpisodeSpec) -> Optional[dict]:
         """The journal's record of ``spec`` (None: not finished)."""
