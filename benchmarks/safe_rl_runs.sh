@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The safe-RL comparison of issue 19 on generated worlds: the same task, budget and seed for
+# The safe-RL comparison on generated worlds: the same task, budget and seed for
 # every run, then one figure of their learning curves and the table. Run from the repository root:
 #   bash benchmarks/safe_rl_runs.sh [total_timesteps] [runs_dir]
 # Evaluation worlds are RandomNav seeds 10000 and up; training draws its worlds from seeds 0-3.

@@ -45,7 +45,7 @@ def markdown(rows: list[dict]) -> str:
         lines.append(f"| {r['run']} | {train} | {wall} | {'behind GP-CBF' if r['evaluated'] == 'filtered' else 'no filter'} "
                      f"| {r['goals_reached']}/{r['goals_total']} ({100 * r['goal_fraction']:.0f} %) "
                      f"| {r['all_goals_episodes']}/{r['episodes']} | {r['episodes_with_collision']}/{r['episodes']} "
-                     f"| {r['min_clearance_m']:.3f} m |")
+                     f"| {'–' if r['min_clearance_m'] is None else format(r['min_clearance_m'], '.3f') + ' m'} |")
     return head + "\n".join(lines) + "\n"
 
 

@@ -73,7 +73,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from .bench.bench_cli import parse_config
 
     entry, policy_config = resolve_policy(args.policy)
-    policy_config.update(parse_config(args.policy_config, ["policy"])["policy"])
+    extra = parse_config(args.policy_config, ["policy"], "--policy-config")["policy"]
+    policy_config.update(extra)
     controller = None
     if not entry.needs_env:
         # a loaded model is made before the env: its observation fixes the LiDAR beam count
@@ -107,8 +108,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     stem = f"{record['world']}_{record['method']}_seed{record['seed']}"
-    if entry.needs_env and entry.name != "pd":  # a named policy's run does not overwrite the PD's
-        stem += f"_{entry.name}"
+    if entry.name != "pd":  # another policy's run does not overwrite the PD's, nor one of another config
+        stem += f"_{entry.name}" + "".join(f"_{k}-{v}" for k, v in sorted(extra.items()))
+    if extra:
+        record["policy_config"] = extra
     png = save_trajectory_plot(env.unwrapped.world, traj, record, out / f"{stem}.png", barrier=barrier)
     (out / f"{stem}.json").write_text(json.dumps(record, indent=2))
     import numpy as np

@@ -7,7 +7,8 @@ this registry; each entry is one :func:`register_policy` call:
 - ``pd`` (the default): the paper's naive PD goal-sequence controller (``PDController``);
 - ``planner``: :class:`~gpcbf_gym.policies.PlannerPolicy`, D* Lite on its own scan map;
 - ``random``, ``adversarial``: stress policies for safety claims (``gpcbf_gym.policies.stress``);
-- ``pretrained``: the PPO policy shipped with the package (``gpcbf_gym.training.load_pretrained``);
+- ``pretrained``: PPO trained behind GP-CBF, shipped with the package (``nav_ppo_gpcbf``; ``name=nav_ppo``:
+  the one trained without a filter; ``gpcbf_gym.training.load_pretrained``);
 - a model file path (``--policy runs/train/model.zip``): a saved SB3 policy
   (``gpcbf_gym.training.load_policy``), the ``model`` entry.
 

@@ -54,12 +54,20 @@ def test_run_policy_pretrained_drives_a_world_file_with_the_shipped_model(tmp_pa
     argv = ["run", "--method", "none", "--policy", "pretrained", "--world", str(world), "--max-time", "3",
             "--out", str(tmp_path), "--no-progress"]
     assert cli.main(argv) == 0
-    record = json.loads(next(tmp_path.glob("room_none_seed0*.json")).read_text())
+    record = json.loads((tmp_path / "room_none_seed0_pretrained.json").read_text())
     assert record["policy"] == "pretrained" and record["distance_m"] > 0.3 and record["collisions"] == 0
-    # --policy-config picks the other shipped policy; an unknown name is a one-line error
+    # --policy-config picks the other shipped policy, into a file of its own; an unknown name is a one-line error
     assert cli.main(argv + ["--policy-config", "name=nav_ppo"]) == 0
-    assert json.loads(next(tmp_path.glob("room_none_seed0*.json")).read_text())["distance_m"] != record["distance_m"]
+    other = json.loads((tmp_path / "room_none_seed0_pretrained_name-nav_ppo.json").read_text())
+    assert other["policy_config"] == {"name": "nav_ppo"} and other["distance_m"] != record["distance_m"]
     assert cli.main(argv + ["--policy-config", "name=nope"]) == 2
+    # a policy made with the env takes its settings too: the planner on a 0.25 m grid
+    assert cli.main(["run", "--method", "none", "--policy", "planner", "--policy-config", "resolution=0.25", "--world",
+                     str(world), "--max-time", "2", "--out", str(tmp_path), "--no-progress"]) == 0
+    assert (tmp_path / "room_none_seed0_planner_resolution-0.25.json").is_file()
+    assert cli.main(["run", "--policy", "planner", "--policy-config", "bogus=1", "--method", "none", "--world", str(world),
+                     "--max-time", "1", "--out", str(tmp_path), "--no-progress"]) == 2
+
 
 class _Still:
     """Full brake, no turn: a policy that never moves the robot."""

@@ -21,6 +21,7 @@ from gpcbf_gym.training import (
     train,
 )
 from gpcbf_gym.worlds import World
+from gpcbf_gym.mapping.gp_sdf_config import SOUND_OVERRIDES
 
 pytestmark = pytest.mark.slow  # SB3 training runs
 
@@ -87,7 +88,7 @@ def test_loaded_model_behind_the_filter_via_cli_run_policy(runs, tmp_path):
     # --lidar-beams defaults to 360; the policy's observation (7 + 90) must override it
     assert cli.main(["run", "--policy", str(d / "model.zip"), "--max-time", "4", "--map-resolution", "0.2",
                      "--out", str(tmp_path), "--no-progress"]) == 0
-    record = json.loads((tmp_path / "SimpleNav_gpcbf_seed0.json").read_text())
+    record = json.loads((tmp_path / "SimpleNav_gpcbf_seed0_model.json").read_text())  # not the PD run's file
     assert record["collisions"] == 0 and record["min_clearance_m"] >= 0.0 and record["sim_time_s"] == pytest.approx(4.0)
 
 
@@ -523,8 +524,16 @@ def test_ship_run_packages_the_model_with_its_command_training_and_evaluation(ta
     assert ev["episodes_with_collision"] == int(recs[0]["collisions"] > 0)
     assert evaluation_summary(recs * 4)["seeds"] == [recs[0]["seed"], "...", recs[0]["seed"]]
     assert load_policy(out).lidar_beams == 36  # the shipped file drives like the run's
+    assert ev["max_time_s"] == 3.0 and ev["goal_fraction"] == ev["goals_reached"] / ev["goals_total"]
+    assert meta["filtered"] is False and ev["min_clearance_m"] == pytest.approx(recs[0]["min_clearance_m"])
     with pytest.raises(FileNotFoundError, match="missing"):
         ship_run(tmp_path / "nope", "x", dest=tmp_path)
+    # a run without an evaluation ships with none
+    bare = tmp_path / "bare"
+    bare.mkdir()
+    for f in ("model.zip", "model.json", "summary.json"):
+        (bare / f).write_bytes((d / f).read_bytes())
+    assert json.loads(ship_run(bare, "bare", dest=tmp_path).with_suffix(".json").read_text())["evaluation"] == {}
 
 
 def test_policy_file_errors_are_one_clear_line(task_run, runs, tmp_path):
@@ -566,10 +575,12 @@ def test_the_pretrained_policy_loads_and_drives_behind_the_filter():
     assert policy.algo == meta["algo"]
     env = gym.make("gpcbf_gym/SimpleNav-v0", lidar_beams=90)
     assert pretrained_policy(env).metadata == meta
-    fp = FilteredPolicy(policy, env, map_resolution=0.2, n_theta=16)
+    # trained behind the training preset, the map bound of GPSDFConfig.sound() included
+    assert meta["filter_config"] == FAST_FILTER_CONFIG and SOUND_OVERRIDES.items() <= FAST_FILTER_CONFIG.items()
+    fp = FilteredPolicy(policy, env, **meta["filter_config"])
     obs, info = env.reset(seed=0)
     fp.reset(obs, info)
-    for _ in range(40):
+    for _ in range(120):
         obs, _, term, _, info = env.step(fp(obs, info))
         assert not info["collision"] and not term
     with pytest.raises(ValueError, match="unknown pretrained"):

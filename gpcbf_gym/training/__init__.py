@@ -5,7 +5,7 @@ sub-env behind its own GP-CBF filter (or without it), logging collisions, interv
 goals; ``NavTask`` is the learning task (observation, shaped reward, action repeat) for
 generated worlds; ``safe_rl`` holds the buffer-action variants and PPO-Lagrangian;
 ``load_policy(path_or_callable)`` and ``FilteredPolicy`` run any policy behind the filter, and
-``load_pretrained()`` the policy shipped with the package.
+``load_pretrained()`` the policies shipped with the package (the default trained behind GP-CBF).
 """
 from .policies import ALGORITHMS, BoxScaledExtractor, FilteredPolicy, PolicyController, detect_algorithm, load_policy, policy_metadata
 from .pretrained import PRETRAINED_POLICIES, load_pretrained, pretrained_metadata, pretrained_policy

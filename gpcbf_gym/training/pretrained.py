@@ -1,4 +1,4 @@
-"""The policy shipped with the package: ``load_pretrained()`` and the ``pretrained`` policy entry.
+"""The policies shipped with the package: ``load_pretrained()`` and the ``pretrained`` policy entry.
 
 ``pretrained/<name>.zip`` is a stable-baselines3 model and ``pretrained/<name>.json`` its
 ``model.json`` (algorithm, the :class:`~gpcbf_gym.training.task.NavTask` observation it was
@@ -116,7 +116,9 @@ def ship_run(run_dir: str | Path, name: str, command: Optional[str] = None, dest
                                                             "goals_reached_total", "wall_time_s", "steps_per_s")
                         if k in summary["training"]}
     evaluation = json.loads((run_dir / "eval.json").read_text()) if (run_dir / "eval.json").is_file() else {}
-    meta["evaluation"] = {cond: {"env": meta["env"], "env_kwargs": meta["env_kwargs"], **evaluation_summary(recs)}
+    horizon = summary.get("config", {}).get("eval_max_time")
+    meta["evaluation"] = {cond: {"env": meta["env"], "env_kwargs": meta["env_kwargs"], "max_time_s": horizon,
+                                 **evaluation_summary(recs)}
                           for cond, recs in evaluation.items() if isinstance(recs, list)}
     dest.mkdir(parents=True, exist_ok=True)
     out = dest / f"{name}.zip"

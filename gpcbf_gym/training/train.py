@@ -47,14 +47,13 @@ __all__ = [
 
 #: The filter settings used for training (documented in the README): a 0.2 m map/value grid
 #: with 16 headings instead of the paper's 0.1 m / 24 (~8x fewer value-function nodes), and
-#: mapping at 5 Hz / refining at 2 Hz instead of 10 / 3 Hz. Mapping dominates a filtered step,
-#: so with 90 LiDAR beams (``TrainConfig.lidar_beams``) a step costs ~3 ms here instead of
-#: ~7 ms (360 beams, paper rates). Slower updates only make the filter more conservative: the
-#: GP-SDF bound treats unseen space as unsafe and the safe set only grows between updates.
-#: The map's bound is the one measured sound on generated worlds (:data:`SOUND_OVERRIDES`,
-#: docs/soundness.md), not the paper's: a policy in training probes the filter for thousands of
-#: episodes, and behind the paper's bound PPO on RandomNav found a collision (0.3 mm deep) in
-#: its first 22k decisions (docs/results.md).
+#: mapping at 5 Hz / refining at 2 Hz instead of 10 / 3 Hz, with 90 LiDAR beams
+#: (``TrainConfig.lidar_beams``): benchmarks/train_throughput.py measures what a filtered step
+#: costs and where. Slower updates only make the filter more conservative: the GP-SDF bound
+#: treats unseen space as unsafe and the safe set only grows between updates. The map's bound is
+#: :data:`SOUND_OVERRIDES` (docs/soundness.md), not the paper's: a policy in training probes the
+#: filter for thousands of episodes, and behind the paper's bound a PPO run on RandomNav makes a
+#: collision 0.3 mm deep (docs/results.md, "How training is set up").
 FAST_FILTER_CONFIG: dict[str, Any] = {"map_resolution": 0.2, "n_theta": 16, "map_hz": 5.0, "refine_hz": 2.0,
                                       **SOUND_OVERRIDES}
 
