@@ -20,8 +20,13 @@ python train.py "${COMMON[@]}" --no-filter --eval-conditions unfiltered --eval-e
     --lagrangian '{"cost_limit": 0.05, "lr": 0.035, "init": 0.001}' --out "$RUNS/ppo_lagrangian"
 # 4. PPO behind GP-CBF, buffer storing the executed (filtered) action; 30 evaluation worlds behind the filter
 python train.py "${COMMON[@]}" --buffer-action executed --eval-episodes 30 --eval-conditions filtered --out "$RUNS/ppo_gpcbf_executed"
+# 5. SAC behind GP-CBF at half the budget, both buffer actions; 30 evaluation worlds behind the filter
+for A in policy executed; do
+    python train.py "${COMMON[@]}" --algo sac --algo-kwargs '{}' --total-timesteps $((STEPS / 2)) --buffer-action $A \
+        --eval-episodes 30 --eval-conditions filtered --out "$RUNS/sac_gpcbf_$A"
+done
 
 LABELS=("GP-CBF (policy a)=$RUNS/ppo_gpcbf_policy" "unfiltered=$RUNS/ppo_unfiltered"
         "PPO-Lagrangian=$RUNS/ppo_lagrangian" "GP-CBF (executed a)=$RUNS/ppo_gpcbf_executed")
 python -m gpcbf_gym.cli train-plot "${LABELS[@]}" --window 20 --out docs/train_curves_randomnav.png
-python benchmarks/safe_rl_table.py "${LABELS[@]}"
+python benchmarks/safe_rl_table.py "${LABELS[@]}" "SAC (policy a)=$RUNS/sac_gpcbf_policy" "SAC (executed a)=$RUNS/sac_gpcbf_executed"
