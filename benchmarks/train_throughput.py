@@ -54,9 +54,8 @@ def breakdown(decisions: int, beams: int, filter_config: dict, seed: int = 0) ->
     cfg = config_for(True, decisions, 1, beams, filter_config, tempfile.gettempdir())
     env = make_training_env(cfg, 0, True, None)
     rng = np.random.default_rng(seed)
-    total = reset_s = step_filter_s = 0.0
+    reset_s = step_filter_s = 0.0
     resets = env_steps = 0
-    map0 = refine0 = 0.0
     t_all = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UncertifiedStartWarning)
@@ -78,11 +77,10 @@ def breakdown(decisions: int, beams: int, filter_config: dict, seed: int = 0) ->
                 refine_s += tm["refine_time_s"] - refine0
                 t0 = time.perf_counter()
                 env.reset(seed=seed + 1000 + k)
-                dt = time.perf_counter() - t0
-                reset_s += dt
+                reset_s += time.perf_counter() - t0
                 resets += 1
                 tm = filter_timing(env)
-                # a reset's own map update and refine are in init_time_s, not in the counters' deltas
+                # a reset's own map update and convergence count in reset_s, not in the deltas
                 map0, refine0 = tm["map_time_s"], tm["refine_time_s"]
         tm = filter_timing(env)
         map_s += tm["map_time_s"] - map0

@@ -101,7 +101,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     record, traj = run_episode(
         env, method=args.method, seed=args.seed, max_time=args.max_time, progress=not args.no_progress,
         method_kwargs=kwargs, keep_env=True, controller=controller, on_step=video,
-        policy=args.policy or "pd", policy_config=None if controller is not None else policy_config,
+        policy=args.policy or "pd", policy_config=policy_config,
     )
     wrapped = record.pop("_env")
     barrier = getattr(getattr(wrapped, "safety_filter", None), "barrier", None)

@@ -169,10 +169,10 @@ def _adversarial(env: Any, **config: Any) -> Controller:
     return AdversarialPolicy(env, **config)
 
 
-def _pretrained(env: Any, name: Optional[str] = None, **config: Any) -> Controller:
-    from .training.pretrained import PRETRAINED_POLICIES, load_pretrained
+def _pretrained(env: Any, **config: Any) -> Controller:
+    from .training.pretrained import load_pretrained
 
-    return load_pretrained(PRETRAINED_POLICIES[0] if name is None else name, **config)
+    return load_pretrained(**config)  # name=..., default the first shipped policy
 
 
 register_policy("pd", _pd, label="PD", description="the paper's PD goal-sequence controller (default)")

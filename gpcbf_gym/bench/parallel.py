@@ -79,9 +79,6 @@ class Journal:
         """The journal's record of ``spec`` (None: not finished)."""
         return self._done.get(self.key(spec))
 
-    def __len__(self) -> int:
-        return len(self._done)
-
     def append(self, spec: EpisodeSpec, record: dict) -> None:
         """Write ``record`` of ``spec`` as one line and flush it to disk."""
         line = json.dumps({"spec": spec.as_dict(), "record": record}, default=float)
