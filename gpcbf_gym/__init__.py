@@ -7,6 +7,7 @@ Importing the package registers the environments::
     gpcbf_gym/Warehouse-v0    Warehouse: 30 × 50 m, shelving rows and pillars, 9 goals
     gpcbf_gym/Nav-v0          any world: gym.make("gpcbf_gym/Nav-v0", world=World | name | path)
     gpcbf_gym/RandomNav-v0    a new generated world per reset: kind="forest" | "rooms" | "maze" | "warehouse" | [...]
+    gpcbf_gym/BARN-v0         the BARN challenge: world_index=0…299 (or world_indices=... drawn per reset), 100 s
 """
 from typing import TYPE_CHECKING, Any, Optional
 
@@ -44,8 +45,10 @@ _ENVS = {
     "gpcbf_gym/Warehouse-v0": ({"world": "warehouse"}, 3600),
     "gpcbf_gym/Nav-v0": ({}, 3600),
     "gpcbf_gym/RandomNav-v0": ({}, 900),
+    "gpcbf_gym/BARN-v0": ({}, 100),  # the challenge's time limit
 }
-_ENTRY_POINTS = {"gpcbf_gym/RandomNav-v0": "gpcbf_gym.envs.random_nav:RandomNavEnv"}
+_ENTRY_POINTS = {"gpcbf_gym/RandomNav-v0": "gpcbf_gym.envs.random_nav:RandomNavEnv",
+                 "gpcbf_gym/BARN-v0": "gpcbf_gym.envs.barn:BarnEnv"}
 ENV_IDS: tuple[str, ...] = tuple(_ENVS)
 
 for _id, (_kwargs, _seconds) in _ENVS.items():

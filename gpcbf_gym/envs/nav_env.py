@@ -38,7 +38,7 @@ def resolve_world(world: World | str | Path) -> World:
         return world
     if isinstance(world, (str, Path)):
         p = Path(world)
-        if p.suffix.lower() in (".yaml", ".yml", ".json") or p.exists():
+        if p.suffix.lower() in (".yaml", ".yml", ".json", ".world", ".sdf") or p.exists():
             return load_world(p)
         return get_world(str(world))
     raise TypeError(f"world must be a World, a registered world name or a path to a world file, got {type(world).__name__}")
@@ -154,7 +154,8 @@ class NavEnv(NormalisedActions, gym.Env):
 
     ## Arguments
     - ``world``: a ``World``, a registered name (``"simple_nav"``, ``"simple_nav_hw"``,
-      ``"warehouse"``) or a world-file path (YAML/JSON, or a ROS map_server YAML).
+      ``"warehouse"``) or a world-file path (YAML/JSON, a ROS map_server YAML, or a Gazebo SDF
+      ``.world`` of a BARN world; another SDF world needs ``load_world(path, start=..., goals=...)``).
     - ``lidar_range`` (30.0 m), ``lidar_noise_std`` (0.05 m), ``lidar_beams`` (360),
       ``lidar_fov`` (2π rad, centred on the heading).
     - ``terminate_on_collision`` (True), ``goal_bonus``, ``collision_penalty``, ``progress_weight``.

@@ -1,7 +1,23 @@
-"""Worlds: the ``World`` dataclass, built-in worlds, a name registry, file loaders, the seeded
-generator of world kinds and the feasibility check."""
+"""Worlds: the ``World`` dataclass, built-in worlds, a name registry, file loaders (YAML/JSON,
+map_server, Gazebo SDF), the BARN suite, the seeded generator of world kinds and the feasibility check."""
+from .barn import (
+    BARN_WORLD_COUNT,
+    BarnResult,
+    barn_path_length,
+    barn_score,
+    barn_widest_radius,
+    barn_world,
+    parse_barn_indices,
+)
 from .builtin import get_world, list_worlds, register_world, simple_nav, simple_nav_hw, warehouse
-from .feasibility import ClearanceGrid, FeasibilityReport, check_world, clearance_grid, shortest_path_lengths
+from .feasibility import (
+    ClearanceGrid,
+    FeasibilityReport,
+    check_world,
+    clearance_grid,
+    shortest_path_lengths,
+    widest_passage_radius,
+)
 from .generator import (
     WORLD_KINDS,
     WorldGenConfig,
@@ -11,7 +27,7 @@ from .generator import (
     register_world_kind,
     world_config,
 )
-from .loaders import WorldFileError, load_map_server, load_world, world_from_dict, world_to_dict
+from .loaders import WorldFileError, load_map_server, load_sdf_world, load_world, world_from_dict, world_to_dict
 from .world import JACKAL_FOOTPRINT, JACKAL_RADIUS, Box, Circle, Obstacle, Polygon, World
 
 __all__ = [
@@ -30,6 +46,7 @@ __all__ = [
     "register_world",
     "load_world",
     "load_map_server",
+    "load_sdf_world",
     "world_from_dict",
     "world_to_dict",
     "WorldFileError",
@@ -43,6 +60,14 @@ __all__ = [
     "check_world",
     "clearance_grid",
     "shortest_path_lengths",
+    "widest_passage_radius",
     "ClearanceGrid",
     "FeasibilityReport",
+    "BARN_WORLD_COUNT",
+    "BarnResult",
+    "barn_world",
+    "barn_path_length",
+    "barn_widest_radius",
+    "barn_score",
+    "parse_barn_indices",
 ]

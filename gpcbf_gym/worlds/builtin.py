@@ -117,7 +117,7 @@ def get_world(name: str) -> World:
         return _REGISTRY[_key(name)]()
     except KeyError:
         raise KeyError(f"unknown world {name!r}; registered worlds: {', '.join(list_worlds())} "
-                       "(or a world file: .yaml, .yml or .json)") from None
+                       "(or a world file: .yaml, .yml, .json, or a Gazebo .world/.sdf)") from None
 
 
 register_world("simplenav", simple_nav)

@@ -1,4 +1,5 @@
-"""Load a ``World`` from a file: our YAML/JSON world schema, or a ROS ``map_server`` map.
+"""Load a ``World`` from a file: our YAML/JSON world schema, a ROS ``map_server`` map, or a
+Gazebo SDF world.
 
 World file schema (YAML or JSON; see docs/design.md, "The environments")::
 
@@ -18,6 +19,13 @@ boxes (runs of pixels merged into rectangles to keep the obstacle count down); t
 becomes the bounds. map_server files carry no start or goals, so the YAML must add ``start`` and
 ``goals`` keys (ignored by ROS), or ``load_world`` must be given them.
 
+A Gazebo SDF world (``.world`` or ``.sdf``) is read by :mod:`gpcbf_gym.worlds.gazebo`: its models'
+cylinders and boxes become the obstacles (see there for what is read and what is refused). SDF
+carries no start or goals, so ``load_world`` must be given them, except for a BARN world
+(:func:`gpcbf_gym.worlds.barn.is_barn_layout`), which gets the BARN rules: start, goal, 1 m
+tolerance and bounds. Otherwise the bounds are the obstacles' extent with the start and goals,
+plus :data:`SDF_MARGIN` on every side.
+
 Every malformed input raises ``WorldFileError`` naming the file and the offending field.
 """
 from __future__ import annotations
@@ -29,13 +37,17 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .world import Box, Circle, Polygon, World
+from .barn import BARN_BOUNDS, BARN_GOAL, BARN_GOAL_TOLERANCE_M, BARN_START, is_barn_layout
+from .errors import WorldFileError
+from .gazebo import read_sdf_obstacles
+from .world import Box, Circle, Obstacle, Polygon, World
 
-__all__ = ["WorldFileError", "load_world", "world_from_dict", "world_to_dict", "load_map_server", "occupancy_to_boxes"]
+__all__ = ["WorldFileError", "load_world", "world_from_dict", "world_to_dict", "load_map_server", "load_sdf_world",
+           "occupancy_to_boxes", "SDF_MARGIN"]
 
-
-class WorldFileError(ValueError):
-    """A world file is malformed; the message names the file and the field."""
+#: Free margin around an SDF world's obstacles, start and goals, m: room for the robot disk
+#: (0.33 m) to drive round the outermost obstacle.
+SDF_MARGIN: float = 1.0
 
 
 def _yaml_problem(exc: Exception) -> str:
@@ -74,13 +86,16 @@ def _read_mapping(path: Path) -> dict:
 
 
 def load_world(path: str | Path, *, start: Sequence[float] | None = None, goals: Sequence[Sequence[float]] | None = None) -> World:
-    """Load a world file (``.yaml``/``.yml``/``.json``) or a ROS map_server YAML.
+    """Load a world file (``.yaml``/``.yml``/``.json``), a ROS map_server YAML or a Gazebo SDF world
+    (``.world``/``.sdf``).
 
     :param path: the file.
-    :param start: override (or, for map_server maps, supply) the start pose ``(x, y, θ)``.
+    :param start: override (or, for map_server maps and SDF worlds, supply) the start pose ``(x, y, θ)``.
     :param goals: override (or supply) the goal sequence.
     """
     path = Path(path)
+    if path.suffix.lower() in (".world", ".sdf"):
+        return load_sdf_world(path, start=start, goals=goals)
     data = _read_mapping(path)
     if start is not None:
         data["start"] = list(start)
@@ -298,15 +313,72 @@ def load_map_server(path: str | Path, data: dict | None = None) -> World:
         "goals": _require(data, "goals", source) if "goals" in data else _missing_goals(source),
         "goal_radius": data.get("goal_radius", 0.3),
     }
-    world = world_from_dict(spec, source=source)
+    return _with_obstacles(world_from_dict(spec, source=source), boxes, source)
+
+
+def _with_obstacles(world: World, obstacles: Sequence[Obstacle], source: str) -> World:
+    """``world`` with ``obstacles``, checked as a world file's are (start and goals clear of them)."""
     from dataclasses import replace
 
     try:
-        world = replace(world, obstacles=tuple(boxes))
-    except ValueError as exc:  # a start on an occupied pixel
+        world = replace(world, obstacles=tuple(obstacles))
+    except ValueError as exc:  # a start inside an obstacle
         raise WorldFileError(f"{source}: {exc}") from None
     _check_goals_clear(world, source)
     return world
+
+
+# --- Gazebo SDF ----------------------------------------------------------------------------------
+def load_sdf_world(path: str | Path, *, start: Sequence[float] | None = None,
+                   goals: Sequence[Sequence[float]] | None = None) -> World:
+    """Load a Gazebo SDF world (``.world``/``.sdf``) of cylinders and boxes as a ``World``.
+
+    :param path: the file (read by :func:`gpcbf_gym.worlds.gazebo.read_sdf_obstacles`).
+    :param start: the start pose ``(x, y, θ)``; needed unless the world is a BARN world.
+    :param goals: the goal sequence; needed unless the world is a BARN world.
+    :raises WorldFileError: the file is malformed or holds what the reader refuses, or the start
+        or goals are missing (not a BARN world) or lie inside an obstacle.
+    """
+    path = Path(path)
+    source = str(path)
+    obstacles = read_sdf_obstacles(path)
+    barn = is_barn_layout(obstacles)
+    if not barn and (start is None or goals is None):
+        missing = " and ".join(k for k, v in (("start", start), ("goals", goals)) if v is None)
+        raise WorldFileError(f"{source}: an SDF world carries no start or goals; give load_world(path, start=[x, y, "
+                             f"theta], goals=[[x, y], ...]) (missing: {missing})")
+    spec: dict[str, Any] = {
+        "name": path.stem,
+        "start": list(BARN_START if start is None else start),
+        "goals": [list(BARN_GOAL)] if goals is None else [list(g) for g in goals],
+        "goal_radius": BARN_GOAL_TOLERANCE_M if barn else 0.3,
+    }
+    if not spec["goals"]:
+        raise WorldFileError(f"{source}: field 'goals' must be a non-empty list of [x, y], got {goals!r}")
+    spec["bounds"] = _sdf_bounds(obstacles, spec, source, BARN_BOUNDS if barn else None)
+    return _with_obstacles(world_from_dict(spec, source=source), obstacles, source)
+
+
+def _sdf_bounds(obstacles: Sequence[Obstacle], spec: dict, source: str,
+                preset: tuple[float, float, float, float] | None) -> list[float]:
+    """``preset`` when it holds the start and goals, else the extent of the obstacles, start and
+    goals plus ``SDF_MARGIN``."""
+    start = _numbers(spec["start"], 3, "start", source)
+    goals = [_numbers(g, 2, f"goals[{i}]", source) for i, g in enumerate(spec["goals"])]
+    points = np.array([start[:2], *goals], dtype=float)
+    if preset is not None:
+        xmin, ymin, xmax, ymax = preset
+        if np.all((points[:, 0] > xmin) & (points[:, 0] < xmax) & (points[:, 1] > ymin) & (points[:, 1] < ymax)):
+            return list(preset)
+    corners = [points]
+    for ob in obstacles:
+        if isinstance(ob, Circle):
+            corners.append(np.asarray(ob.center) + ob.radius * np.array([[-1.0, -1.0], [1.0, 1.0]]))
+        else:
+            corners.append(ob.vertices())
+    every = np.concatenate(corners)
+    lo, hi = every.min(axis=0) - SDF_MARGIN, every.max(axis=0) + SDF_MARGIN
+    return [float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])]
 
 
 def _missing_pose(source: str):
