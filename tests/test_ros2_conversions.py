@@ -137,7 +137,7 @@ def test_missing_rclpy_names_the_extra(monkeypatch):
     from gpcbf_gym.envs.ros2 import JackalROS2Env
 
     monkeypatch.setitem(sys.modules, "rclpy", None)  # makes `import rclpy` fail like an absent package
-    with pytest.raises(gym.error.DependencyNotInstalled, match=r'gpcbf_gym\[ros\]'):
+    with pytest.raises(gym.error.DependencyNotInstalled, match=r'pip install -e "\.\[ros\]"'):
         JackalROS2Env("simple_nav_hw")
-    with pytest.raises(gym.error.DependencyNotInstalled, match=r'gpcbf_gym\[ros\]'):
+    with pytest.raises(gym.error.DependencyNotInstalled, match=r'pip install -e "\.\[ros\]"'):
         gym.make("gpcbf_gym/JackalROS2-v0")

@@ -143,12 +143,9 @@ def _run_local(specs: Sequence[EpisodeSpec], workers: int, progress: bool, desc:
 
 
 def _run_ray(specs: Sequence[EpisodeSpec], address: str, workers: int, progress: bool, desc: str, done: _Done) -> list[dict]:
-    try:
-        import ray
-    except ImportError as exc:  # an optional extra
-        from gymnasium.error import DependencyNotInstalled
+    from .._extras import require
 
-        raise DependencyNotInstalled('--ray needs Ray: pip install "gpcbf-gym[cluster]" (or "ray>=2.9")') from exc
+    (ray,) = require("--ray", "cluster", "ray")
     started = False
     runtime_env = {"env_vars": dict(WORKER_ENV)}
     if not ray.is_initialized():

@@ -12,10 +12,10 @@ def import_hj() -> Any:
 
     :raises ImportError: it is not installed (the message names the extra).
     """
+    from .._extras import install_hint
+
     try:
         import hj_reachability as hj
     except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise ImportError(
-            "the hj_reachability backend needs the optional 'hj' extra: pip install 'gpcbf_gym[hj]'"
-        ) from exc
+        raise ImportError(f"the hj_reachability backend needs the optional 'hj' extra: {install_hint('hj')}") from exc
     return hj

@@ -11,6 +11,7 @@ from .policies import ALGORITHMS, BoxScaledExtractor, FilteredPolicy, PolicyCont
 from .pretrained import PRETRAINED_POLICIES, load_pretrained, pretrained_metadata, pretrained_policy
 from .task import NavTask, NavTaskConfig, NavTaskObserver
 from .train import (
+    BUFFER_ACTIONS,
     FAST_FILTER_CONFIG,
     DifficultyCurriculum,
     InterventionPenalty,
@@ -58,7 +59,7 @@ __all__ = [
 ]
 
 #: Names of ``safe_rl`` (which imports torch and stable-baselines3), loaded on first use.
-_SAFE_RL = ("BUFFER_ACTIONS", "CollisionCounter", "ExecutedActionPPO", "ExecutedActionSAC", "LagrangeMultiplier",
+_SAFE_RL = ("CollisionCounter", "ExecutedActionPPO", "ExecutedActionSAC", "LagrangeMultiplier",
             "LagrangeUpdateCallback", "LagrangianReward")
 
 

@@ -91,8 +91,10 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
+    from .._extras import require
     from .train import train
 
+    require("gpcbf-gym train", "train", "torch", "stable_baselines3")  # before any work: one line, exit 2
     config = config_from_args(args)  # bad values: ValueError/TypeError, one line via run_command
     print(f"training {config.algo.upper()} on {config.env_id()} for {config.total_timesteps} steps "
           f"({'with' if config.filtered else 'WITHOUT'} the GP-CBF filter) -> {config.out}", flush=True)

@@ -38,11 +38,9 @@ ALGORITHMS: dict[str, str] = {"ppo": "PPO", "sac": "SAC", "a2c": "A2C", "td3": "
 
 
 def _sb3():
-    try:
-        import stable_baselines3
-    except ImportError as e:  # pragma: no cover - installed with the package's rl extra
-        raise gym.error.DependencyNotInstalled("stable-baselines3 is needed for learned policies: pip install 'gpcbf_gym[train]'") from e
-    return stable_baselines3
+    from .._extras import require
+
+    return require("a learned policy", "train", "torch", "stable_baselines3")[1]
 
 
 def algorithm_class(name: str) -> type:

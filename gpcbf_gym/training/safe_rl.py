@@ -39,7 +39,6 @@ import numpy as np
 from .task import step_collisions
 
 __all__ = [
-    "BUFFER_ACTIONS",
     "executed_actions",
     "ExecutedActionPPO",
     "ExecutedActionSAC",
@@ -49,8 +48,6 @@ __all__ = [
     "CollisionCounter",
 ]
 
-#: What the learner's buffer stores.
-BUFFER_ACTIONS: tuple[str, ...] = ("policy", "executed")
 
 
 def executed_actions(infos: list[dict], fallback: np.ndarray) -> np.ndarray:

@@ -31,7 +31,12 @@ import numpy as np
 from ..mapping.gp_sdf_config import SOUND_OVERRIDES
 from .task import step_collisions
 
+#: What the learner's buffer stores behind the filter (``TrainConfig.buffer_action``). It lives
+#: here, not in :mod:`.safe_rl`, so a config is checked without importing torch.
+BUFFER_ACTIONS: tuple[str, ...] = ("policy", "executed")
+
 __all__ = [
+    "BUFFER_ACTIONS",
     "FAST_FILTER_CONFIG",
     "TrainConfig",
     "InterventionPenalty",
@@ -149,7 +154,6 @@ class TrainConfig:
         if self.checkpoint_freq < 0 or self.eval_episodes < 0 or self.eval_max_time <= 0:
             raise ValueError("checkpoint_freq and eval_episodes must be >= 0, eval_max_time > 0")
         self.net_arch = tuple(int(n) for n in self.net_arch)
-        from .safe_rl import BUFFER_ACTIONS, LagrangeMultiplier
         from .task import NavTaskConfig
 
         if self.buffer_action not in BUFFER_ACTIONS:
@@ -159,6 +163,8 @@ class TrainConfig:
         if self.task is not None:
             NavTaskConfig.from_dict(dict(self.task))  # a bad key or value fails here, not in a sub-env
         if self.lagrangian is not None:
+            from .safe_rl import LagrangeMultiplier  # torch: only a Lagrangian run needs it
+
             LagrangeMultiplier(**self.lagrangian)
         if self.curriculum is not None:
             DifficultyCurriculum(**self.curriculum)

@@ -11,9 +11,11 @@ from typing import Any
 
 from gymnasium.error import DependencyNotInstalled
 
+from ..._extras import install_hint
+
 __all__ = ["INSTALL_HINT", "require_rclpy", "ros_messages", "require_rosbags"]
 
-INSTALL_HINT = 'pip install "gpcbf_gym[ros]"'
+INSTALL_HINT = install_hint("ros")
 
 
 def require_rclpy() -> ModuleType:
