@@ -19,7 +19,8 @@ from pathlib import Path
 from typing import Any, Optional, Sequence
 
 from .command_line import CommandParser, HelpFormatter, run_command
-from .methods import METHODS
+from . import ENV_IDS
+from .methods import METHODS, resolve_method
 from .nominal import POLICIES
 
 __all__ = ["EXTRA_COMMAND_MODULES", "build_parser", "main"]
@@ -50,6 +51,8 @@ examples:
   gpcbf-gym run --world my_world.yaml --method oracle
   gpcbf-gym run --policy planner --env Warehouse --map-resolution 0.2
   gpcbf-gym run --policy runs/train/model.zip --method gpcbf
+  gpcbf-gym run --config n_theta=16 --config refine_hz=3
+  gpcbf-gym run --method mine=my_pkg.methods:make_mine --config gain=2
 """
 
 
@@ -70,8 +73,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     if not args.max_time > 0:
         raise ValueError(f"--max-time must be > 0 s, got {args.max_time}")
+    if args.seed < 0:  # Gymnasium's own check comes later, as a traceback
+        raise ValueError(f"--seed must be an integer >= 0, got {args.seed}")
     from .bench.bench_cli import parse_config
 
+    try:
+        args.method = resolve_method(args.method)
+    except KeyError:
+        raise ValueError(f"--method {args.method!r} is not a registered method; available: {', '.join(METHODS)}, "
+                         "or NAME=module:attr for a factory of your own") from None
+    method_config = parse_config(args.config, [args.method], "--config")[args.method]
     entry, policy_config = resolve_policy(args.policy)
     extra = parse_config(args.policy_config, ["policy"], "--policy-config")["policy"]
     policy_config.update(extra)
@@ -96,6 +107,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         kwargs.update(metadata.get("filter_config") or {})
     if args.method != "none" and args.map_resolution:
         kwargs["map_resolution"] = args.map_resolution
+    kwargs.update(method_config)
     if args.method == "gpcbf" and not args.no_progress:
         print("GP-CBF: mapping the first scan and refining the value function to convergence ...", flush=True)
     record, traj = run_episode(
@@ -112,6 +124,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         stem += f"_{entry.name}" + "".join(f"_{k}-{v}" for k, v in sorted(extra.items()))
     if extra:
         record["policy_config"] = extra
+    if method_config:
+        record["method_config"] = method_config
     png = save_trajectory_plot(env.unwrapped.world, traj, record, out / f"{stem}.png", barrier=barrier)
     (out / f"{stem}.json").write_text(json.dumps(record, indent=2))
     import numpy as np
@@ -138,12 +152,17 @@ def _add_run(sub: Any) -> None:
                          description="Run one episode of one method on one env; print its record and save the "
                                      "record (JSON), the states (.npy) and a trajectory plot (PNG) in --out.",
                          epilog=_RUN_EPILOG)
-    run.add_argument("--env", default="gpcbf_gym/SimpleNav-v0", help="registered env id or short name (SimpleNav, SimpleNavHW, Warehouse)")
+    short = ", ".join(i.split("/", 1)[1].rsplit("-v", 1)[0] for i in ENV_IDS)
+    run.add_argument("--env", default="gpcbf_gym/SimpleNav-v0", help=f"registered env id or short name ({short})")
     run.add_argument("--world", default=None, help="a built-in world name or a world file (YAML/JSON/map_server); uses Nav-v0")
     run.add_argument("--seed", type=int, default=0, help="reset seed (drives the LiDAR noise)")
     run.add_argument("--max-time", type=float, default=200.0, help="simulated seconds before stopping")
-    run.add_argument("--method", default="gpcbf", choices=list(METHODS), metavar="METHOD",
-                     help=f"safety method, one of: {', '.join(METHODS)} ('none' = the PD controller alone)")
+    run.add_argument("--method", default="gpcbf", metavar="METHOD|NAME=module:attr",
+                     help=f"safety method, one of: {', '.join(METHODS)} ('none' = the nominal policy alone), or a"
+                          " factory(env, **config) of your own registered under NAME")
+    run.add_argument("--config", action="append", default=[], metavar="KEY=VALUE",
+                     help="a setting of the method's factory, e.g. n_theta=16 or refine_hz=3 (repeatable; values"
+                          " are JSON, else strings); an unknown key is an error")
     run.add_argument("--map-resolution", type=float, default=None, help="map/value grid spacing in m (None: the paper preset, 0.1)")
     run.add_argument("--out", default="runs", help="output directory for the plot, JSON record and states")
     run.add_argument("--lidar-beams", type=int, default=360, help="LiDAR beams per scan (a --policy sets its own)")

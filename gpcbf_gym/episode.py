@@ -280,6 +280,9 @@ def run_loop(
         for r in others:
             r.step(wrapped, info, step, ended)
         if ended:
+            if step < steps:  # the bar is sized for the budget: an episode that ends early ends at 100 %
+                bar.total = step
+                bar.refresh()
             break
     bar.close()
     record: dict[str, Any] = {}

@@ -29,6 +29,8 @@ __all__ = [
     "METHODS",
     "register_method",
     "get_method",
+    "import_factory",
+    "resolve_method",
     "method_label",
     "paper_methods",
     "replay_methods",
@@ -116,6 +118,43 @@ def get_method(name: str) -> Method:
         return METHODS[name]
     except KeyError:
         raise KeyError(f"unknown method {name!r}; available: {', '.join(sorted(METHODS))}") from None
+
+
+def import_factory(path: str) -> Callable[..., gym.Env]:
+    """The method factory at ``"module:attr"`` (``factory(env, **config) -> wrapped env``).
+
+    :raises ValueError: ``path`` is not ``module:attr``, or the module or attribute is missing.
+    :raises TypeError: the attribute is not callable.
+    """
+    import importlib
+
+    module, sep, attr = str(path).partition(":")
+    if not sep or not module or not attr:
+        raise ValueError(f"a method factory is given as module:attr, got {path!r}")
+    try:
+        factory = getattr(importlib.import_module(module), attr)
+    except ImportError as exc:
+        raise ValueError(f"method factory {path!r}: cannot import {module!r} ({exc})") from None
+    except AttributeError:
+        raise ValueError(f"method factory {path!r}: module {module!r} has no attribute {attr!r}") from None
+    if not callable(factory):
+        raise TypeError(f"method factory {path!r} is not callable")
+    return factory
+
+
+def resolve_method(item: str) -> str:
+    """The method name of ``item``: a registered name, or ``NAME=module:attr``, which imports the
+    factory and registers it under NAME (so it reaches the episode loop, the records and the plots).
+
+    :raises KeyError: an unregistered name without a factory.
+    :raises ValueError: a malformed ``NAME=module:attr`` or a factory that cannot be imported.
+    """
+    name, sep, path = str(item).partition("=")
+    if not sep:
+        get_method(name)
+        return name
+    register_method(name, import_factory(path))
+    return name
 
 
 def method_label(name: str) -> str:

@@ -57,10 +57,31 @@ def test_methods_plug_in_by_name(tmp_path):
         assert record["method"] == "tag" and seen["steps"] == 40
     finally:
         cli.METHODS.pop("tag")
-    with pytest.raises(SystemExit):
-        cli.main(["run", "--method", "no-such-method", "--out", str(tmp_path)])
+    assert cli.main(["run", "--method", "no-such-method", "--out", str(tmp_path)]) == 2
     with pytest.raises(KeyError, match="none"):
         cli.run_episode(cli.make_env(), method="no-such-method")
+
+
+def test_run_takes_a_method_from_outside_the_package_and_its_config(tmp_path, monkeypatch, capsys):
+    """``run --method NAME=module:attr --config KEY=VALUE``, as ``bench`` takes them: the factory
+    is imported, gets the config, and its name is in the record and the file names."""
+    (tmp_path / "my_methods.py").write_text(
+        "import gymnasium as gym\n"
+        "CALLS = []\n"
+        "def make_tag(env, **config):\n"
+        "    CALLS.append(config)\n"
+        "    return gym.wrappers.RecordEpisodeStatistics(env)\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    try:
+        assert cli.main(["run", "--method", "tag=my_methods:make_tag", "--config", "gain=2", "--config", "mode=\"a\"",
+                         "--max-time", "1", "--out", str(tmp_path), "--no-progress"]) == 0
+        import my_methods
+
+        assert my_methods.CALLS == [{"gain": 2, "mode": "a"}]
+        record = json.loads((tmp_path / "SimpleNav_tag_seed0.json").read_text())
+        assert record["method"] == "tag" and record["method_config"] == {"gain": 2, "mode": "a"}
+    finally:
+        cli.METHODS.pop("tag", None)
 
 
 def test_default_run_is_a_gpcbf_episode(tmp_path, capsys):

@@ -13,7 +13,7 @@ from gpcbf_gym.cli import main
 from gpcbf_gym.training.train import EPISODE_FIELDS
 
 ROOT = Path(__file__).resolve().parents[1]
-ROS_HINT = 'pip install "gpcbf_gym[ros]"'
+ROS_HINT = 'pip install -e ".[ros]"'  # from a clone, as the README installs
 
 
 def _world_files(tmp: Path) -> dict[str, Path]:
@@ -36,6 +36,11 @@ CASES = {
     "max-time -5": (["run", "--max-time", "-5"], ["--max-time must be > 0", "-5"], None),
     "max-time not a number": (["run", "--max-time", "soon"], ["--max-time", "soon", "--help"], None),
     "unknown method": (["run", "--method", "nope"], ["--method", "'nope'", "gpcbf"], None),
+    "negative seed": (["run", "--seed", "-1"], ["--seed must be an integer >= 0", "-1"], None),
+    "unknown run config key": (["run", "--config", "bogus_key=1"], ["unknown config keys", "bogus_key"], None),
+    "run config without =": (["run", "--config", "n_theta"], ["--config expects key=value", "n_theta"], None),
+    "missing method factory": (["run", "--method", "mine=no_such_module:make"], ["no_such_module", "cannot import"], None),
+    "method factory without attr": (["run", "--method", "mine=gpcbf_gym.methods"], ["module:attr"], None),
     "unknown env": (["run", "--env", "Nope"], ["unknown env 'Nope'", "SimpleNav"], None),
     "unknown option": (["run", "--speed", "3"], ["unrecognized arguments: --speed 3"], None),
     "bench unknown method": (["bench", "--methods", "nope", "--envs", "SimpleNav"], ["unknown --methods nope"], None),
@@ -45,6 +50,7 @@ CASES = {
     "train unknown algorithm": (["train", "--algo", "nope"], ["--algo", "'nope'", "ppo"], None),
     "train bad value": (["train", "--total-timesteps", "0"], ["total_timesteps"], None),
     "train bad JSON": (["train", "--algo-kwargs", "[n_steps"], ["--algo-kwargs", "not valid JSON"], None),
+    "train without torch": (["train"], ["gpcbf-gym train", "[train]", "torch==2.13.0"], "torch"),
     "train-plot missing log": (["train-plot", "{tmp}/nolog"], ["nolog", "episodes.csv"], None),
     "sim-bridge without ROS": (["sim-bridge", "--world", "simple_nav"], ["rclpy", ROS_HINT], "rclpy"),
     "replay without rosbags": (["replay", "{bag}"], ["rosbags", ROS_HINT], "rosbags"),

@@ -60,8 +60,8 @@ def test_an_outside_method_runs_through_gpcbf_gym_run(registered, tmp_path, caps
     parser = build_parser()
     assert parser.parse_args(["run", "--method", "counting"]).method == "counting"
     assert "counting" in _subparser(parser, "run").format_help()
-    with pytest.raises(SystemExit):
-        build_parser().parse_args(["run", "--method", "not-registered"])
+    assert main(["run", "--method", "not-registered", "--out", str(tmp_path)]) == 2
+    assert "not-registered" in capsys.readouterr().err
     assert main(["run", "--method", "counting", "--max-time", "1", "--out", str(tmp_path), "--no-progress"]) == 0
     record = json.loads((tmp_path / "SimpleNav_counting_seed0.json").read_text())
     assert record["method"] == "counting" and STEPS["n"] == 40 and record["sim_time_s"] == pytest.approx(1.0)
