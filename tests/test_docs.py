@@ -190,3 +190,40 @@ def test_readme_and_docs_link_only_to_files_that_exist_and_carry_no_dates_or_has
             assert (page.parent / target).exists(), f"{page.name} links to missing {target}"
         assert not re.search(r"\b20\d\d-\d\d-\d\d\b", text), f"{page.name} carries a date"
         assert not re.search(r"\bcommit [0-9a-f]{7,40}\b|\bat [0-9a-f]{7}\b", text), f"{page.name} names a commit"
+
+
+# ------------------------------------------------------------------------------------------------
+# the API reference (docs/build_api.py, pdoc)
+
+
+def test_api_reference_builds_and_lists_the_public_names(tmp_path):
+    """Two pages of ``python docs/build_api.py``, through pdoc's Python API. ``gpcbf_gym.barriers``
+    imports RefinedBarrier lazily (a module ``__getattr__``), which pdoc alone would leave off the page."""
+    pytest.importorskip("pdoc")
+    spec = importlib.util.spec_from_file_location("gpcbf_build_api", ROOT / "docs" / "build_api.py")
+    build_api = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(build_api)
+    assert {"gpcbf_gym.wrappers", "gpcbf_gym.envs", "gpcbf_gym.methods", "gpcbf_gym.filters", "gpcbf_gym.mapping",
+            "gpcbf_gym.worlds"} <= set(build_api.MODULES)
+
+    documented, skipped = build_api.build(tmp_path, ["gpcbf_gym.wrappers", "gpcbf_gym.barriers"])
+    assert documented == ["gpcbf_gym.wrappers", "gpcbf_gym.barriers"] and skipped == {}
+    wrappers = (tmp_path / "gpcbf_gym" / "wrappers.html").read_text()
+    assert 'id="GPCBF"' in wrappers and 'id="filter_timing"' in wrappers
+    assert 'id="RefinedBarrier"' in (tmp_path / "gpcbf_gym" / "barriers.html").read_text()
+    assert (tmp_path / "index.html").exists()
+
+    # a module whose optional extra is absent is skipped, naming the package; a broken module of ours is an error
+    from gymnasium.error import DependencyNotInstalled
+
+    assert build_api._optional_missing(ModuleNotFoundError("No module named 'torch'", name="torch")) == "torch"
+    assert build_api._optional_missing(ModuleNotFoundError("no", name="gpcbf_gym.nope")) is None
+    try:
+        try:
+            raise ModuleNotFoundError("No module named 'rclpy'", name="rclpy")
+        except ModuleNotFoundError as e:
+            raise DependencyNotInstalled("the ROS 2 backend needs the [ros] extra") from e
+    except DependencyNotInstalled as e:
+        assert build_api._optional_missing(e) == "rclpy"
+    # the output folder of the real build is not committed
+    assert "docs/api/" in (ROOT / ".gitignore").read_text().splitlines()
