@@ -154,6 +154,11 @@ class ControlAffineDynamics:
         drift = xp.sum(grad * self.f(x, xp), axis=-1)
         return drift + xp.sum(xp.maximum(gain * lo, gain * hi), axis=-1)
 
+    def step(self, x, u, dt: float) -> np.ndarray:
+        """The state after holding ``u`` for ``dt`` (numpy): RK4 here; a model with a closed form
+        overrides it (the safety filter's sampled-data check predicts with it)."""
+        return np.asarray(self.rk4_step(np.asarray(x, dtype=float), np.asarray(u, dtype=float), dt))
+
     def rk4_step(self, x, u, dt: float, xp: Any = np):
         """One RK4 step with zero-order-hold input, followed by the state-box projection."""
         k1 = self(x, u, xp)
@@ -211,6 +216,10 @@ class Jackal4D(ControlAffineDynamics):
         """v_max²/(2 a_max) (braking) + v_max/ω_max (turning radius): 1.0 + 0.67 m for the Jackal."""
         v = float(self.state_hi[3])
         return v * v / (2.0 * float(self.control_hi[0])) + v / float(self.control_hi[1])
+
+    def step(self, x, u, dt: float) -> np.ndarray:
+        """:meth:`exact_step`: the env integrates with it, so the filter's prediction is exact."""
+        return self.exact_step(x, u, dt)
 
     def exact_step(self, x, u, dt: float) -> np.ndarray:
         """Closed-form solution for a constant input over ``dt`` (numpy), honouring v ∈ [v_lo, v_hi].

@@ -87,6 +87,14 @@ class Barrier(abc.ABC):
         :param state: the robot state.
         """
 
+    def value(self, state: Sequence[float]) -> float:
+        """h(x) at one state (the filter's sampled-data check reads it); default: from
+        :meth:`value_and_grad`.
+
+        :param state: the robot state.
+        """
+        return float(self.value_and_grad(state)[0])
+
     @abc.abstractmethod
     def safe_fraction(self) -> float:
         """The share of the barrier's grid with h ≥ 0."""

@@ -39,7 +39,9 @@ class GPSDF(ConfiguredFilterWrapper):
       filter only enforces v ≥ v_min through the acceleration (the deadlock-mitigation floor).
 
     This is the paper's baseline as described, not improved on; ``info["safety_filter"]``
-    shows the fallbacks.
+    shows the fallbacks. So it runs the continuous-time row alone (``sample_dt=None``): the
+    sampled-data condition of the safe methods would change the baseline (pass
+    ``sample_dt=env.dt`` to have it).
 
     :param env: a gpcbf_gym NavEnv.
     :param threaded: wall-clock background map loop instead of the sim-time schedule.
@@ -49,3 +51,4 @@ class GPSDF(ConfiguredFilterWrapper):
     """
 
     _parts = {"make_barrier": raw_sdf_barrier}
+    _defaults = {"sample_dt": None}

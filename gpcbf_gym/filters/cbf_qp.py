@@ -46,6 +46,14 @@ class FilterConfig:
     :param cbf_tol: the CBF row must hold to this; beyond it the solution is repaired.
     :param nan_action: ``"raise"`` (ValueError on NaN/inf nominal actions) or ``"fallback"``
         (use u* and report ``nonfinite_action`` in the info).
+    :param sample_dt: the control period, s, over which the input is held (None: the
+        continuous-time condition only). With it, the filter also enforces the sampled-data
+        condition h(x⁺) ≥ (1 − γ·dt)·h(x) on the value function it reads, x⁺ the state one
+        period ahead under the held input: the continuous-time row uses ∇h at x, and between
+        grid nodes the interpolated h bends, so over one period h can fall faster than the row
+        allows (``docs/guarantees.md``). The environment builders set it to the env's ``dt``.
+    :param sample_iterations: re-linearisations of the sampled-data condition before the
+        filter falls back to the held input that maximises h(x⁺).
     """
 
     gamma: float = 0.2
@@ -55,6 +63,8 @@ class FilterConfig:
     max_iter: int = 4000
     cbf_tol: float = 1e-6
     nan_action: str = "raise"
+    sample_dt: Optional[float] = None
+    sample_iterations: int = 3
 
     def __post_init__(self) -> None:
         for name in ("gamma", "eps_abs", "eps_rel", "cbf_tol"):
@@ -62,6 +72,9 @@ class FilterConfig:
         if self.eps_abs == 0 and self.eps_rel == 0:
             raise ValueError("eps_abs and eps_rel cannot both be 0")
         check_integer("max_iter", self.max_iter, 1)
+        if self.sample_dt is not None:
+            check_number("sample_dt", self.sample_dt, positive=True)
+        check_integer("sample_iterations", self.sample_iterations, 1)
         if self.nan_action not in ("raise", "fallback"):
             raise ValueError(f"nan_action must be 'raise' or 'fallback', got {self.nan_action!r}")
 

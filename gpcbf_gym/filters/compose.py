@@ -70,7 +70,10 @@ def build_gpcbf_filter(
     cfg = dict(config)
     refine_cfg = split_config(RefineConfig, cfg, cfg.pop("refine_config", None))
     gp_cfg = split_config(GPSDFConfig, cfg, cfg.pop("gp_config", None)) if make_mapper is None else None
+    sample_dt_given = "sample_dt" in cfg or "filter_config" in cfg
     filter_cfg = split_config(FilterConfig, cfg, cfg.pop("filter_config", None))
+    if not sample_dt_given:  # the held input's period is the env's control step (None: continuous only)
+        filter_cfg = replace(filter_cfg, sample_dt=float(base_env.dt))
     sched_cfg = split_config(SchedulerConfig, cfg, cfg.pop("scheduler_config", None))
     resolution = float(cfg.pop("map_resolution", refine_cfg.xy_resolution))
     grid = Grid2D.from_bounds(env_map_bounds(base_env), resolution)

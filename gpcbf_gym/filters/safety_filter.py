@@ -16,6 +16,7 @@ control loop never reads a half-written value function.
 """
 from __future__ import annotations
 
+import itertools
 import math
 import threading
 import time
@@ -26,7 +27,7 @@ import numpy as np
 
 from ..barriers.base import Barrier
 from ..dynamics import ControlAffineDynamics
-from .cbf_qp import CBFQP, FilterConfig
+from .cbf_qp import CBFQP, FilterConfig, solve_box_halfspace_qp
 from .scheduler import Algorithm1Clock, Schedulable, SchedulerConfig, Tick, UpdateCounters
 
 if TYPE_CHECKING:
@@ -41,7 +42,8 @@ class FilterInfo:
     """What one filter call did (all inputs in physical units).
 
     :param status: QP status: nominal / solved / repaired / infeasible / solver_failed /
-        nonfinite_action.
+        nonfinite_action, or sampled (the sampled-data condition moved the QP's input) /
+        sampled_infeasible (no input met it: the reported fallback).
     :param clipped: the nominal input lay outside the box and was clipped before filtering.
     """
 
@@ -302,6 +304,8 @@ class SafetyFilter(UpdateCounters):
             clipped = any(v < l or v > h_ for v, l, h_ in zip(un, lo, hi))
             r = self.qp.solve(h, lf, lg, un)
             u, res_status, fallback, residual, qp_t = r.u, r.status, r.fallback, r.residual, r.solve_time_s
+            if self.config.sample_dt is not None:
+                u, res_status, fallback = self._sampled(state, h, u, un, res_status, fallback)
             u_nom_rep = u_nom
             # the QP returns u inside the box; compare with the clipped nominal input
             intervened = max(abs(x - min(max(v, l), h_)) for x, v, l, h_ in zip(u.tolist(), un, lo, hi)) > 1e-9
@@ -323,6 +327,55 @@ class SafetyFilter(UpdateCounters):
             refine_time_s=self.refine_time_s,
         )
         return u, info
+
+
+    def _sampled(self, state: np.ndarray, h: float, u: np.ndarray, u_nom: list, status: str,
+                 fallback: bool) -> tuple[np.ndarray, str, bool]:
+        """Enforce h(x⁺) ≥ (1 − γ·dt)·h(x) over the period the input is held (``sample_dt``).
+
+        The continuous-time row holds at x, but h is interpolated between grid nodes, so along
+        the held input it can fall faster than ∇h(x) says. Here x⁺ is predicted with the
+        dynamics' own step, the condition is linearised in u at the current input (a finite
+        difference of h(x⁺(u))), and the exact box/half-space QP is solved again, up to
+        ``sample_iterations`` times. If it still fails, the fallback is the candidate input
+        (the QP's, the last iterate, u* of each linearisation, the box corners) with the largest
+        h(x⁺), reported as ``fallback`` with status ``"sampled_infeasible"``.
+        """
+        cfg = self.config
+        dt = float(cfg.sample_dt)
+        # inside the set, staying in it is what safety needs (the continuous row already shapes
+        # the approach); outside it, h must not fall further
+        target = (0.0 if h >= 0.0 else (1.0 - cfg.gamma * dt) * h) - cfg.cbf_tol
+        dyn, value = self.dynamics, self.barrier.value
+        lo, hi = self.qp.u_lo, self.qp.u_hi
+
+        def h_next(uu: np.ndarray) -> float:
+            return float(value(dyn.step(state, uu, dt)))
+
+        h1 = h_next(u)
+        if h1 >= target:
+            return u, status, fallback
+        best_u, best_h = u, h1
+        step = 1e-3 * (hi - lo)
+        for _ in range(cfg.sample_iterations):
+            grad = np.empty(len(u))
+            for i in range(len(u)):  # one-sided difference, stepping inward from a bound
+                e = np.zeros(len(u))
+                e[i] = step[i] if u[i] + step[i] <= hi[i] else -step[i]
+                grad[i] = (h_next(u + e) - h1) / e[i]
+            new = solve_box_halfspace_qp(self.qp.weights, u_nom, grad, target - h1 + grad @ u, lo, hi)
+            if new is None:  # the linearised row cannot be met in the box: its best input
+                new = np.where(grad > 0, hi, np.where(grad < 0, lo, np.clip(u, lo, hi)))
+            u, h1 = np.asarray(new, dtype=float), h_next(new)
+            if h1 > best_h:
+                best_u, best_h = u, h1
+            if h1 >= target:
+                return u, "sampled", fallback
+        for corner in itertools.product(*zip(lo, hi)):
+            hc = h_next(np.array(corner))
+            if hc > best_h:
+                best_u, best_h = np.array(corner), hc
+        return best_u, "sampled_infeasible", True
 
 
 class ThreadedScheduler:

@@ -354,6 +354,8 @@ class ConfiguredFilterWrapper(SafetyFilterWrapper):
 
     #: keyword arguments of ``build_gpcbf_filter`` that this wrapper swaps in
     _parts: dict = {}
+    #: config defaults of this composition, below the user's keys
+    _defaults: dict = {}
 
     def __init__(self, env: gym.Env, threaded: bool = False, timing: bool = False, **config: Any):
         gym.utils.RecordConstructorArgs.__init__(self, threaded=threaded, timing=timing, **config)
@@ -361,7 +363,7 @@ class ConfiguredFilterWrapper(SafetyFilterWrapper):
         super().__init__(env, make_filter=self._build_filter, threaded=threaded, timing=timing)
 
     def _build_filter(self, base_env) -> SafetyFilter:
-        return build_gpcbf_filter(base_env, self._config, name=type(self).__name__, **self._parts)
+        return build_gpcbf_filter(base_env, {**self._defaults, **self._config}, name=type(self).__name__, **self._parts)
 
 
 class GPCBF(ConfiguredFilterWrapper):

@@ -1,0 +1,80 @@
+"""The sampled-data condition: over one held control period, h at the next sample stays ≥ 0.
+
+The continuous-time CBF row uses ∇h at the current state, but h is interpolated between grid
+nodes, so along the held input it can fall faster than the row says. On BARN world 0 the
+exact-map Oracle behind the planner touched a cylinder that way at t = 64 s: the state below is
+the step where the QP's answer ("solved") took h from +0.0015 to −0.00008. With the env's
+period as ``sample_dt`` (what every env builder sets) the filter keeps h(x⁺) ≥ 0 there, and the
+whole episode ends without contact.
+"""
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import gpcbf_gym  # noqa: F401  (registers the envs)
+from gpcbf_gym.baselines import Oracle
+from gpcbf_gym.dynamics import Jackal4D
+from gpcbf_gym.filters import FilterConfig
+
+#: BARN world 0, Oracle + planner, seed 0, step 2523: the state, the planner's input
+STATE = np.array([-1.6182417637935076, 6.711453989041398, 1.8565828677684468, 0.13851843987849935])
+U_NOM = np.array([-0.13851843774318695, -1.5])
+DT = 0.025
+
+
+@pytest.fixture(scope="module")
+def barn0_filters():
+    """The Oracle filter on BARN world 0 with and without the sampled-data condition."""
+    out = {}
+    for name, cfg in (("continuous", {"sample_dt": None}), ("sampled", {})):
+        env = Oracle(gym.make("gpcbf_gym/BARN-v0", world_index=0), **cfg)
+        env.reset(seed=0)
+        out[name] = env
+    yield out
+    for env in out.values():
+        env.close()
+
+
+def test_the_env_builder_sets_the_period_and_none_turns_it_off(barn0_filters):
+    assert barn0_filters["sampled"].safety_filter.config.sample_dt == DT
+    assert barn0_filters["continuous"].safety_filter.config.sample_dt is None
+
+
+def test_continuous_row_alone_lets_h_fall_below_zero_in_one_period(barn0_filters):
+    f = barn0_filters["continuous"].safety_filter
+    u, info = f(STATE, U_NOM)
+    assert info.h >= 0 and not info.fallback and info.status == "solved"
+    assert f.barrier.value(f.dynamics.step(STATE, u, DT)) < 0  # the defect the condition removes
+
+
+def test_sampled_condition_keeps_h_at_the_next_sample(barn0_filters):
+    f = barn0_filters["sampled"].safety_filter
+    u, info = f(STATE, U_NOM)
+    assert info.status == "sampled" and not info.fallback
+    assert f.barrier.value(f.dynamics.step(STATE, u, DT)) >= -f.config.cbf_tol
+    assert np.all(u >= f.dynamics.u_lo) and np.all(u <= f.dynamics.u_hi)
+
+
+def test_jackal_step_is_the_exact_step_the_env_integrates_with():
+    dyn = Jackal4D()
+    x, u = np.array([0.0, 0.0, 0.3, 0.95]), np.array([0.5, -1.2])
+    np.testing.assert_array_equal(dyn.step(x, u, DT), dyn.exact_step(x, u, DT))
+    # the generic RK4 step agrees with the closed form to integration accuracy
+    np.testing.assert_allclose(np.asarray(dyn.rk4_step(x, u, DT)), dyn.exact_step(x, u, DT), atol=1e-6)
+
+
+@pytest.mark.parametrize("bad", [0.0, -0.025, float("nan")])
+def test_sample_dt_must_be_positive(bad):
+    with pytest.raises(ValueError, match="sample_dt"):
+        FilterConfig(sample_dt=bad)
+
+
+@pytest.mark.slow
+def test_barn0_oracle_behind_the_planner_ends_without_contact():
+    """The closed loop that touched (min clearance −1.8 mm at t = 64.1 s) before the condition."""
+    from gpcbf_gym.episode import run_loop
+
+    env = Oracle(gym.make("gpcbf_gym/BARN-v0", world_index=0))
+    record, _ = run_loop(env, method="oracle", seed=0, max_time=70.0, policy="planner", progress=False)
+    env.close()
+    assert record["collisions"] == 0 and record["min_clearance_m"] > 0.0
