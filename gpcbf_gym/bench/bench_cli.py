@@ -37,6 +37,21 @@ the current goal; counted, the episode goes on), the median completion time and 
 to the Oracle behind the same policy on the same world and seed, the mean episode cost and cost
 rate (``info["cost"]`` per episode and per simulated second). The Oracle reference (Table I's
 safe-set share, expensive) is off there unless ``--reference``.
+
+The BARN suite (``--barn SPEC``: ``all``, ``0-299:6`` — the challenge's every-6th local test —
+``0,30,60`` or ``5-9``; ``worlds.barn.parse_barn_indices``) runs every method on BARN worlds
+instead of ``--envs``: one episode per (world, method, seed) in ``gpcbf_gym/BARN-v0`` with
+``world_index=i`` (in the spec's ``env_kwargs``, label ``barn``, so the journal matches each
+world's run), under the challenge's rules — start, goal within 1 m, a collision ends the episode,
+and the env's own 100 s limit, which is ``--max-time``'s default there (a longer one is refused).
+``--stall-time`` ends a BARN episode only when it is shorter than the time limit (its default,
+120 s, never does); an episode it ends is a timeout. The records carry the BARN fields
+(``runner.BarnRecorder``: ``barn_index``, ``barn_success``, ``barn_outcome``, ``barn_score`` (k = 2),
+``barn_score_k4``, ``path_length_m``, ``barn_widest_radius_m``, ``filter_steps``); ``OUT/barn.md``
+holds the table (``tables.barn_table_markdown``: success, collision, timeout, mean score on both
+scales, fallbacks per 1,000 filter steps, smallest clearance, and the same per bin of the
+clearance each world's narrowest passage leaves) and ``OUT/barn_solved.png`` which worlds each
+method solved (``plots.barn_solved``). The Oracle reference is off unless ``--reference``.
 """
 from __future__ import annotations
 
@@ -47,7 +62,7 @@ import sys
 import time
 from collections import defaultdict
 from pathlib import Path
-from typing import Any, Optional, Sequence
+from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
 
@@ -56,7 +71,7 @@ from ..methods import METHODS, paper_methods
 
 __all__ = ["add_subcommands", "PAPER_METHODS", "ENV_PRESETS", "DEFAULT_MAX_TIME", "parse_config",
            "parse_generated", "parse_start_jitter", "generated_time_budget", "GENERATED_WORLD_SEED0",
-           "bench_specs", "ablation_specs", "run_bench", "run_ablation"]
+           "bench_specs", "barn_specs", "ablation_specs", "run_bench", "run_ablation", "DEFAULT_ENVS"]
 
 
 
@@ -75,6 +90,8 @@ ENV_PRESETS: dict[str, dict[str, Any]] = {"Warehouse": {"map_hz": 2.0}}
 DEFAULT_MAX_TIME: dict[str, float] = {"SimpleNav": 400.0, "SimpleNavHW": 400.0, "Warehouse": 3000.0}
 #: Table II of the paper: (LiDAR range m, noise σ m).
 PAPER_ABLATION_CELLS: tuple[tuple[float, float], ...] = ((30.0, 0.01), (30.0, 0.05), (15.0, 0.03), (8.0, 0.01), (8.0, 0.05))
+#: ``bench``'s envs when neither ``--envs`` nor ``--generated`` / ``--barn`` is given.
+DEFAULT_ENVS: tuple[str, ...] = ("SimpleNav", "Warehouse")
 #: The first world seed of ``--generated`` (far from the small seeds training and examples use).
 GENERATED_WORLD_SEED0 = 100_000
 #: The generated worlds' time budget: max(floor, factor × shortest path / nominal speed).
@@ -192,7 +209,12 @@ def _method_config(method: str, world: str, config: dict[str, dict[str, Any]], p
 
 def bench_specs(args: argparse.Namespace) -> list:
     """The EpisodeSpecs of a ``bench`` invocation (methods × envs × seeds, or methods × generated
-    worlds × seeds with ``--generated``)."""
+    worlds × seeds with ``--generated``, or BARN worlds × methods × seeds with ``--barn``:
+    :func:`barn_specs`).
+
+    :param args: the parsed ``bench`` arguments.
+    :raises SystemExit: an unknown method or policy, a bad ``--generated`` / ``--barn`` / flag mix.
+    """
     from .runner import EpisodeSpec
 
     rows, factories = _split_factories(args.methods or paper_methods() or ["gpcbf"])
@@ -205,6 +227,8 @@ def bench_specs(args: argparse.Namespace) -> list:
     # METHOD@POLICY runs that method behind another policy than --policy's
     pairs = [(m, base if p is None else {**base, **_policy_fields(args, p)}) for m, p in rows]
     specs = []
+    if getattr(args, "barn", None) is not None:
+        return barn_specs(args, pairs, config, factories)
     if getattr(args, "generated", None):
         if args.world is not None:
             raise SystemExit("--generated and --world exclude each other")
@@ -230,7 +254,8 @@ def bench_specs(args: argparse.Namespace) -> list:
                             generated=(kind, world_seed, float(difficulty)), label=kind, **common))
         return specs
     # --world replaces the envs' worlds: every env would run the same episode, so run it once
-    envs = args.envs[:1] if args.world is not None else args.envs
+    envs = list(args.envs) if getattr(args, "envs", None) is not None else list(DEFAULT_ENVS)
+    envs = envs[:1] if args.world is not None else envs
     for env in envs:
         world = _world(env, args.world).name
         max_time = args.max_time if args.max_time is not None else DEFAULT_MAX_TIME.get(world, 600.0)
@@ -243,6 +268,48 @@ def bench_specs(args: argparse.Namespace) -> list:
                     snapshot_goals=tuple(args.snapshot_goals), stall_time=args.stall_time or None,
                     fraction_dt=args.fraction_dt, reference=not args.no_reference, factory=factories.get(method),
                     **common))
+    return specs
+
+
+def barn_specs(args: argparse.Namespace, pairs: Sequence[tuple[str, dict[str, Any]]],
+               config: dict[str, dict[str, Any]], factories: dict[str, str]) -> list:
+    """The EpisodeSpecs of ``bench --barn SPEC``: one per (BARN world, method, seed), in that
+    order, in ``gpcbf_gym/BARN-v0`` with ``world_index`` in ``env_kwargs`` and the label ``barn``.
+
+    :param args: the parsed ``bench`` arguments (``--barn``, ``--max-time``, ``--stall-time``, ...).
+    :param pairs: (method, its policy's EpisodeSpec fields) per ``--methods`` entry.
+    :param config: method → its ``--config`` settings.
+    :param factories: method → ``module:attr`` of an unregistered factory.
+    :raises SystemExit: a bad SPEC, ``--barn`` with ``--generated``, ``--world``, ``--envs`` or
+        ``--goals``, or a ``--max-time`` beyond the challenge's 100 s.
+    """
+    from ..worlds.barn import BARN_TIME_LIMIT_S, parse_barn_indices
+    from .runner import EpisodeSpec
+
+    for flag, given in (("--generated", getattr(args, "generated", None)), ("--world", args.world),
+                        ("--envs", getattr(args, "envs", None)), ("--goals", args.goals)):
+        if given is not None:
+            raise SystemExit(f"--barn and {flag} exclude each other (--barn runs the BARN worlds, one goal each)")
+    try:
+        indices = parse_barn_indices(args.barn)
+    except ValueError as exc:
+        raise SystemExit(f"--barn: {exc}") from None
+    max_time = BARN_TIME_LIMIT_S if args.max_time is None else float(args.max_time)
+    if not 0.0 < max_time <= BARN_TIME_LIMIT_S:
+        raise SystemExit(f"--max-time with --barn must be in (0, {BARN_TIME_LIMIT_S:g}] s (BARN-v0 ends every"
+                         f" episode at the challenge's {BARN_TIME_LIMIT_S:g} s), got {args.max_time:g}")
+    # a stall time the episode cannot reach (the default 120 s) is no stall time: none is in the spec
+    stall = args.stall_time if args.stall_time and args.stall_time < max_time else None
+    specs = []
+    for index in indices:
+        for method, common in pairs:
+            for seed in args.seeds:
+                specs.append(EpisodeSpec(
+                    method=method, env="gpcbf_gym/BARN-v0", seed=seed, max_time=max_time,
+                    method_config=_method_config(method, f"barn-{index}", config, args.preset == "paper", args.map_resolution),
+                    env_kwargs={**_env_kwargs(args), "world_index": index}, snapshot_goals=tuple(args.snapshot_goals),
+                    stall_time=stall, fraction_dt=args.fraction_dt, reference=bool(args.reference),
+                    factory=factories.get(method), label="barn", **common))
     return specs
 
 
@@ -366,6 +433,16 @@ def run_bench(args: argparse.Namespace, argv: Optional[Sequence[str]] = None) ->
     """Run a ``bench`` invocation; returns ``{"records", "meta", "paths"}``."""
     from .tables import goal_table_markdown, table1_markdown
 
+    if getattr(args, "barn", None) is not None:
+        from .tables import barn_summary, barn_table_markdown
+
+        res = _run_and_write(args, argv, bench_specs(args), "bench", barn_table_markdown, "barn.md", "BARN",
+                             by=("method", "policy"), summarize=barn_summary)
+        if not args.no_plots and any("error" not in r for r in res["records"]):
+            from .plots import barn_solved
+
+            res["paths"]["barn_solved"] = barn_solved(res["records"], Path(args.out) / "barn_solved.png")
+        return res
     if getattr(args, "generated", None):
         # one figure per generated world would be hundreds: the table is the result
         return _run_and_write(args, argv, bench_specs(args), "bench", goal_table_markdown, "table.md",
@@ -378,9 +455,11 @@ def run_bench(args: argparse.Namespace, argv: Optional[Sequence[str]] = None) ->
 
 def _run_and_write(args: argparse.Namespace, argv: Optional[Sequence[str]], specs: list, what: str,
                    make_table, table_file: str, title: str,
-                   by: Sequence[str] = ("world", "method", "policy")) -> dict[str, Any]:
+                   by: Sequence[str] = ("world", "method", "policy"),
+                   summarize: Optional[Callable[[list], list]] = None) -> dict[str, Any]:
     """Run ``specs``, write ``results.json`` (records, meta and the aggregates over seeds, grouped
-    ``by``) and the markdown table; ``{"records", "meta", "paths", "table", "summary"}``."""
+    ``by``, or ``summarize(records)``) and the markdown table; ``{"records", "meta", "paths",
+    "table", "summary"}``."""
     from .parallel import Journal, run_many
     from .tables import aggregate
 
@@ -397,7 +476,7 @@ def _run_and_write(args: argparse.Namespace, argv: Optional[Sequence[str]], spec
     wall = time.perf_counter() - t0
     meta = _meta(args, wall, argv)
     meta["runs_from_journal"] = reused
-    summary = aggregate(records, by)
+    summary = aggregate(records, by) if summarize is None else summarize(records)
     paths = {"results": _write_results(out, records, meta, summary)}
     table = make_table(records)
     ran = f" for {len(specs) - reused} runs; {reused} taken from {journal.path.name}" if reused else ""
@@ -455,7 +534,8 @@ def _common(p: argparse.ArgumentParser, out: str) -> None:
     p.add_argument("--world", default=None, help="a world name or file instead of the env's own (uses Nav-v0)")
     p.add_argument("--goals", type=int, default=None, help="keep only the first N goals of the world")
     p.add_argument("--max-time", type=float, default=None,
-                   help="time budget per episode, simulated s (None: SimpleNav 400, Warehouse 3000, else 600)")
+                   help="time budget per episode, simulated s (None: SimpleNav 400, Warehouse 3000, else 600;"
+                        " bench --generated: the world's budget; bench --barn: the challenge's 100)")
     p.add_argument("--stall-time", type=float, default=120.0,
                    help="end an episode when the robot stays within 0.5 m for this long without a goal (0: never)")
     p.add_argument("--config", action="append", default=[], metavar="[METHOD.]KEY=VALUE",
@@ -513,6 +593,9 @@ examples:
   gpcbf-gym bench --methods gpcbf oracle --policy planner --envs Warehouse --map-resolution 0.2
   gpcbf-gym bench --generated forest:50 rooms:50 maze:50 warehouse:50 --methods gpcbf oracle none --policy planner
   gpcbf-gym bench --envs SimpleNav --seeds 0 1 2 3 4 5 6 7 8 9 --start-jitter 0.3,0.5
+  gpcbf-gym bench --barn 0-299:6 --methods gpcbf oracle none --policy planner --out barn_out
+  gpcbf-gym bench --barn all --methods gpcbf --policy planner --out barn_out --resume   # all 300, resumable
+  gpcbf-gym bench --barn 0,30,60 --methods none --policy planner --max-time 20 --workers 1
 """
 
 _ABLATION_EPILOG = """\
@@ -524,27 +607,38 @@ examples:
 
 def add_subcommands(subparsers) -> None:
     """Add ``bench`` and ``ablation`` to the ``gpcbf-gym`` parser."""
-    bench = subparsers.add_parser("bench", help="Table I: methods × envs × seeds → results.json, table.md, Figs. 2–3",
+    bench = subparsers.add_parser("bench", help="Table I: methods × envs × seeds → results.json, table.md, Figs. 2–3;"
+                                               " or the generated worlds (--generated) or BARN (--barn)",
                                   description="The paper's Table I: methods × envs × seeds on a process pool or Ray; "
-                                              "writes results.json, table.md (with the paper's numbers) and Figs. 2–3.",
+                                              "writes results.json, table.md (with the paper's numbers) and Figs. 2–3. "
+                                              "--generated runs generated worlds instead (table.md); --barn runs the "
+                                              "BARN challenge's worlds under its rules (barn.md, barn_solved.png).",
                                   epilog=_BENCH_EPILOG)
     bench.add_argument("--methods", nargs="+", default=None,
                        help=f"methods (None: the registered methods with a row in the paper's Table I: {', '.join(paper_methods())});"
                             " NAME=module:attr benchmarks any factory(env, **config) under NAME; METHOD@POLICY runs"
                             " METHOD behind POLICY instead of --policy's (e.g. gpcbf@planner)")
-    bench.add_argument("--envs", nargs="+", default=["SimpleNav", "Warehouse"], help="env ids or short names (with --world: the first one only)")
+    bench.add_argument("--envs", nargs="+", default=None,
+                       help="env ids or short names (None: SimpleNav Warehouse; with --world: the first one only)")
     bench.add_argument("--lidar-range", type=float, default=None, help="LiDAR range, m (None: the env's, 30)")
     bench.add_argument("--lidar-noise", type=float, default=None, help="LiDAR noise σ, m (None: the env's, 0.05)")
     bench.add_argument("--generated", nargs="+", default=None, metavar="KIND:COUNT[@DIFFICULTY]",
                        help="the goal-completion benchmark on generated worlds instead of --envs, e.g. forest:50"
                             " rooms:50@0.7 (difficulty 0.5 unless given); budget max(60 s, 3 × shortest path / 0.5 m/s)"
                             " unless --max-time")
+    bench.add_argument("--barn", default=None, metavar="SPEC",
+                       help="the BARN challenge instead of --envs: its worlds 'all', '0-299:6' (every 6th, the"
+                            " challenge's local test), '0,30,60' or '5-9', each in BARN-v0 under its rules (goal within"
+                            " 1 m, collision ends the episode, 100 s: --max-time's default and largest value);"
+                            " writes barn.md (success, collision, timeout, mean score on k = 2 and k = 4, by narrowest"
+                            " passage) and barn_solved.png. --stall-time ends an episode only if below the time limit")
     bench.add_argument("--world-seed0", type=int, default=GENERATED_WORLD_SEED0,
                        help="world i of each --generated kind uses world seed WORLD_SEED0 + i")
     bench.add_argument("--reference", action="store_true",
-                       help="with --generated: compute the Oracle reference too (only for the safe-set share; expensive)")
+                       help="with --generated or --barn: compute the Oracle reference too (only for the safe-set"
+                            " share; expensive)")
     bench.add_argument("--safe-set-method", default="gpcbf", help="whose safe set Fig. 2 draws")
-    bench.add_argument("--no-plots", action="store_true", help="skip Figs. 2-3")
+    bench.add_argument("--no-plots", action="store_true", help="skip Figs. 2-3 (with --barn: barn_solved.png)")
     _common(bench, "bench_out")
     bench.set_defaults(func=_cmd_bench)
 

@@ -7,6 +7,9 @@
   CBVF, eq. (18) on the exact SDF) along each executed trajectory (each method's lowest seed),
   minimum per sample interval; bottom, the share of the Oracle's safe set S* that each method
   certifies over time: the mean over seeds and a band of ± one standard deviation.
+- :func:`barn_solved`: which BARN worlds each method solved (``bench --barn``): a strip per
+  method (and seed) of success / collision / timeout over the worlds, sorted by the clearance
+  their narrowest passage leaves, under that clearance.
 - :class:`VideoRecorder`: frames of an episode with the certified safe set drawn, saved as GIF
   (pillow) or MP4 (imageio-ffmpeg).
 """
@@ -21,7 +24,7 @@ from ..certified import certified_xy
 from ..methods import METHODS, method_label
 from .runner import decode_mask
 
-__all__ = ["fig2_trajectories", "fig3_safety", "coverage_band", "VideoRecorder", "world_of", "draw_mask", "save_trajectory_plot"]
+__all__ = ["fig2_trajectories", "fig3_safety", "coverage_band", "barn_solved", "BARN_OUTCOME_COLORS", "VideoRecorder", "world_of", "draw_mask", "save_trajectory_plot"]
 
 
 def _color(method: str) -> Optional[str]:
@@ -215,6 +218,85 @@ def fig3_safety(records: Sequence[dict[str, Any]], path: Path) -> Path:
         ax.grid(alpha=0.3)
         ax.tick_params(labelsize=7)
     fig.tight_layout()
+    return _save(fig, path)
+
+
+#: The colours of :func:`barn_solved`'s outcomes (and of a world a row did not run).
+BARN_OUTCOME_COLORS: dict[str, str] = {"success": "#2ca02c", "collision": "#d62728", "timeout": "#b0b0b0",
+                                       "not run": "#ffffff"}
+
+
+_BARN_SPARE_AXIS_M = 0.4
+
+
+def barn_solved(records: Sequence[dict[str, Any]], path: Path) -> Path:
+    """Which BARN worlds each method solved: one strip per (method, policy) — per seed too when
+    there are several — with a cell per world coloured by its outcome (success, collision,
+    timeout), the worlds sorted by the clearance their narrowest passage leaves the robot (the
+    top panel; dotted lines at the table's bin edges), narrowest first.
+
+    :param records: episode records with ``barn_index`` (``bench --barn``); failed runs are left out.
+    :param path: output PNG.
+    :raises ValueError: no finished BARN record.
+    """
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+
+    from ..nominal import DEFAULT_POLICY
+    from ..worlds import JACKAL_RADIUS
+    from ..worlds.barn import barn_widest_radius
+    from .tables import BARN_SPARE_BINS, _barn_outcome, _row_label
+
+    records = [r for r in records if "error" not in r and r.get("barn_index") is not None]
+    if not records:
+        raise ValueError("barn_solved needs at least one finished BARN record")
+    worlds = sorted({int(r["barn_index"]) for r in records}, key=lambda i: (barn_widest_radius(i), i))
+    column = {w: k for k, w in enumerate(worlds)}
+    seeds = sorted({r["seed"] for r in records}, key=str)
+    rows: dict[tuple, dict[int, str]] = {}
+    order = [m for m in METHODS if any(r["method"] == m for r in records)] + sorted(
+        {r["method"] for r in records if r["method"] not in METHODS})
+    for m in order:
+        for r in sorted((r for r in records if r["method"] == m), key=lambda r: (str(r.get("policy")), str(r["seed"]))):
+            policy = str(r.get("policy") or DEFAULT_POLICY)
+            key = (m, policy, r["seed"] if len(seeds) > 1 else None)
+            rows.setdefault(key, {})[int(r["barn_index"])] = _barn_outcome(r)
+    names = list(BARN_OUTCOME_COLORS)
+    grid = np.full((len(rows), len(worlds)), names.index("not run"))
+    labels = []
+    for i, ((m, policy, seed), outcomes) in enumerate(rows.items()):
+        for w, outcome in outcomes.items():
+            grid[i, column[w]] = names.index(outcome)
+        solved = sum(o == "success" for o in outcomes.values())
+        labels.append(_row_label(m, policy) + ("" if seed is None else f", seed {seed}") + f": {solved}/{len(outcomes)}")
+    spare = np.array([barn_widest_radius(w) - JACKAL_RADIUS for w in worlds])
+    fig = _figure(min(16.0, max(7.0, 0.045 * len(worlds) + 3.5)), 2.4 + 0.3 * len(rows))
+    fig.set_layout_engine("constrained")
+    top, bottom = fig.subplots(2, 1, sharex=True, height_ratios=[1.0, max(1.0, 0.4 * len(rows))])
+    x = np.arange(len(worlds))
+    top.bar(x, spare, width=1.0, color="#4c72b0")
+    for edge in BARN_SPARE_BINS:
+        top.axhline(edge, color="k", lw=0.6, ls=":")
+    # the bins are all below 0.15 m: a few very open worlds would flatten them, so the axis stops at 0.4 m
+    clipped = float(spare.max()) > _BARN_SPARE_AXIS_M
+    top.set_ylim(min(0.0, float(spare.min())), _BARN_SPARE_AXIS_M if clipped else max(0.2, 1.05 * float(spare.max())))
+    top.set_ylabel("spare (m)", fontsize=7)
+    top.set_title("BARN: outcome per world; worlds sorted by the clearance their narrowest passage leaves"
+                  f"\n(widest crossing disk − robot radius {JACKAL_RADIUS:.3f} m; dotted: the table's bins"
+                  + (f"; axis cut at {_BARN_SPARE_AXIS_M:g} m" if clipped else "") + ")", fontsize=8)
+    top.tick_params(labelbottom=False, labelsize=7)
+    top.grid(alpha=0.3, axis="y")
+    bottom.imshow(grid, aspect="auto", interpolation="nearest", cmap=ListedColormap([BARN_OUTCOME_COLORS[n] for n in names]),
+                  vmin=-0.5, vmax=len(names) - 0.5, extent=(-0.5, len(worlds) - 0.5, len(rows) - 0.5, -0.5))
+    bottom.set_yticks(range(len(rows)))
+    bottom.set_yticklabels(labels, fontsize=7)
+    step = max(1, int(np.ceil(len(worlds) / 50)))
+    bottom.set_xticks(x[::step])
+    bottom.set_xticklabels([str(w) for w in worlds[::step]], rotation=90, fontsize=6)
+    bottom.set_xlabel("BARN world index (narrowest passage first)", fontsize=7)
+    present = [n for n in names if n != "not run" or np.any(grid == names.index("not run"))]
+    fig.legend(handles=[Patch(facecolor=BARN_OUTCOME_COLORS[n], edgecolor="k", lw=0.5, label=n) for n in present],
+               fontsize=7, ncol=len(present), loc="outside lower center", frameon=False)
     return _save(fig, path)
 
 

@@ -12,6 +12,9 @@ What a record holds (paper section V, Table I and Figs. 2–3):
   ``termination`` (``all_goals`` | ``collision`` | ``time_budget`` | ``stalled`` | ``truncated``);
 - ``cost``, ``cost_rate``, ``certified_unsafe_steps``, ``stalls`` (:class:`GoalRecorder`) and,
   on a generated world, ``world_kind``, ``world_seed``, ``difficulty``, ``shortest_path_m``;
+- on ``gpcbf_gym/BARN-v0`` (:class:`BarnRecorder`): ``barn_index``, ``barn_success``,
+  ``barn_outcome`` (``success`` | ``collision`` | ``timeout``), ``barn_time_s``, ``barn_score``
+  (k = 2), ``barn_score_k4``, ``path_length_m``, ``barn_widest_radius_m`` and ``filter_steps``;
 - ``series``: every ``sample_dt`` of sim time the pose and speed, and the minimum over the
   interval of the method's own safety value h (``None`` for methods without a barrier), the
   ground-truth safety value h*(x) (the Oracle's converged CBVF, eq. (18) on the exact SDF) and the
@@ -50,7 +53,7 @@ import numpy as np
 from ..certified import certified_on_grid, certified_xy_mask
 from ..envs.make import make_env
 from ..episode import Recorder, run_loop
-from ..methods import get_method
+from ..methods import get_method, import_factory
 
 __all__ = [
     "EpisodeSpec",
@@ -61,6 +64,7 @@ __all__ = [
     "run_wrapped",
     "SafetyRecorder",
     "GoalRecorder",
+    "BarnRecorder",
     "jittered_start",
     "make_spec_env",
     "build_method",
@@ -77,6 +81,7 @@ DETERMINISTIC_KEYS: tuple[str, ...] = (
     "collisions", "min_clearance_m", "sim_time_s", "interventions", "fallbacks", "termination",
     "goal_times_s", "min_h", "min_h_true", "min_h_true_moving", "series", "certified",
     "policy", "cost", "certified_unsafe_steps", "stalls",
+    "barn_index", "barn_success", "barn_outcome", "barn_time_s", "barn_score", "barn_score_k4", "filter_steps",
 )
 
 
@@ -469,7 +474,8 @@ def run_wrapped(
     on_step: Optional[Callable[[Any, dict, int], None]] = None,
 ) -> tuple[dict[str, Any], np.ndarray]:
     """Run one episode of an already-wrapped env with the spec's nominal policy
-    (:func:`gpcbf_gym.episode.run_loop` with a :class:`SafetyRecorder` and a :class:`GoalRecorder`).
+    (:func:`gpcbf_gym.episode.run_loop` with a :class:`SafetyRecorder`, a :class:`GoalRecorder` and
+    a :class:`BarnRecorder`).
 
     :param wrapped: the env as returned by the method factory.
     :param spec: what to record and for how long (``spec.method``/``seed`` label the record).
@@ -481,7 +487,7 @@ def run_wrapped(
     from ..nominal import make_policy
 
     base = wrapped.unwrapped
-    recorders = [SafetyRecorder(wrapped, spec), GoalRecorder(spec)]
+    recorders = [SafetyRecorder(wrapped, spec), GoalRecorder(spec), BarnRecorder()]
     options = None
     if spec.start_jitter is not None:
         options = {"state": jittered_start(base.world, spec.seed, *spec.start_jitter)}
@@ -624,6 +630,56 @@ class GoalRecorder(Recorder):
         return out
 
 
+class BarnRecorder(Recorder):
+    """The BARN challenge's record of an episode on ``gpcbf_gym/BARN-v0``, read from the env's
+    ``info["barn"]`` (:class:`gpcbf_gym.envs.barn.BarnEnv`) at the last step; on any other env
+    (no ``info["barn"]``) it adds nothing.
+
+    - ``barn_index``: the world; ``barn_widest_radius_m``: its narrowest passage
+      (:func:`gpcbf_gym.worlds.barn.barn_widest_radius`);
+    - ``barn_success``: the goal within 1 m, no collision, before 100 s;
+    - ``barn_outcome``: ``success``, ``collision`` (the robot touched an obstacle) or ``timeout``
+      (anything else: the env's 100 s, a shorter ``max_time``, or a stall that ``stall_time`` ended);
+    - ``barn_time_s``, ``barn_score`` (today's scale, k = 2, best 0.5), ``barn_score_k4`` (the
+      older scale, k = 4, best 0.25) and ``path_length_m`` (the world's A* path, the score's OT);
+    - ``filter_steps``: the steps a safety filter ran (those with ``info["safety_filter"]``), the
+      denominator of fallbacks per 1,000 filter steps.
+    """
+
+    def __init__(self) -> None:
+        self.barn: Optional[dict[str, Any]] = None
+        self.filter_steps = 0
+
+    def reset(self, wrapped: Any, info: dict) -> None:
+        self.barn = info.get("barn")
+        self.filter_steps = 0
+
+    def step(self, wrapped: Any, info: dict, step: int, ended: bool) -> None:
+        if "barn" in info:
+            self.barn = info["barn"]
+        self.filter_steps += int(info.get("safety_filter") is not None)
+
+    def fields(self, wrapped: Any, info: dict, step: int) -> dict[str, Any]:
+        from ..worlds.barn import barn_widest_radius
+
+        barn = self.barn
+        if barn is None:
+            return {}
+        index = int(barn["world_index"])
+        outcome = "success" if barn["success"] else "collision" if barn["collided"] else "timeout"
+        return {
+            "barn_index": index,
+            "barn_success": bool(barn["success"]),
+            "barn_outcome": outcome,
+            "barn_time_s": float(barn["time_s"]),
+            "barn_score": float(barn["score"]),
+            "barn_score_k4": float(barn["score_k4"]),
+            "path_length_m": float(barn["path_length_m"]),
+            "barn_widest_radius_m": barn_widest_radius(index),
+            "filter_steps": self.filter_steps,
+        }
+
+
 def _free_graph(world: Any, resolution: float):
     """The 8-connected graph of the cells where the robot disk is free (no corner cutting):
     ``(ClearanceGrid, free mask, csr graph)``."""
@@ -690,12 +746,7 @@ def build_method(spec: EpisodeSpec, env):
     :param spec: the episode. :param env: its base env (``make_spec_env``).
     """
     if spec.factory is not None:
-        import importlib
-
-        module, _, attr = spec.factory.partition(":")
-        if not attr:
-            raise ValueError(f"factory must be 'module:attr', got {spec.factory!r}")
-        return getattr(importlib.import_module(module), attr)(env, **dict(spec.method_config))
+        return import_factory(spec.factory)(env, **dict(spec.method_config))
     return get_method(spec.method)(env, **dict(spec.method_config))
 
 

@@ -13,6 +13,11 @@ as data (``results.json``'s ``summary``); std is the sample standard deviation (
 world kind. Time is ``sim_time_s`` at the
 end of the episode, i.e. the completion time when every goal was reached; ``†`` marks cells where
 some seed did not reach every goal.
+
+:func:`barn_table_markdown` is the BARN suite (``bench --barn``; :func:`barn_summary` gives its
+numbers as data): per method, success, collision and timeout shares, the mean BARN score on both
+scales, fallbacks per 1,000 filter steps and the smallest clearance, then the same per difficulty
+bin (:data:`BARN_SPARE_BINS`: the clearance each world's narrowest passage leaves the robot).
 """
 from __future__ import annotations
 
@@ -26,7 +31,8 @@ from ..methods import METHODS, get_method, method_label
 from ..nominal import DEFAULT_POLICY, policy_label
 
 __all__ = ["PAPER_TABLE1", "PAPER_TABLE2", "paper_table1", "mean_std", "stats", "success", "oracle_ratios",
-           "aggregate", "table1_markdown", "table2_markdown", "goal_table_markdown"]
+           "aggregate", "table1_markdown", "table2_markdown", "goal_table_markdown", "BARN_SPARE_BINS", "barn_spare_bin",
+           "barn_summary", "barn_table_markdown"]
 
 def __getattr__(name: str) -> Any:
     # The paper's numbers and the labels live in the method registry (gpcbf_gym.methods); these
@@ -326,4 +332,153 @@ def goal_table_markdown(records: Sequence[dict[str, Any]]) -> str:
     if failed:
         lines += ["", "Failed runs:"]
         lines += [f"- {r['method']} on {r.get('label') or r['env']} seed {r['seed']}: {_last_line(r['error'])}" for r in failed]
+    return "\n".join(lines).rstrip() + "\n"
+
+
+# --- BARN ----------------------------------------------------------------------------------------
+#: Bin edges of the BARN difficulty breakdown, m: the clearance to spare beside a world's narrowest
+#: passage (widest crossing disk radius − robot radius): < 0.05, 0.05–0.10, 0.10–0.15, ≥ 0.15 m.
+BARN_SPARE_BINS: tuple[float, ...] = (0.05, 0.10, 0.15)
+_BARN_OUTCOMES = ("success", "collision", "timeout")
+
+
+def _spare(r: dict) -> float:
+    from ..worlds import JACKAL_RADIUS
+    from ..worlds.barn import barn_widest_radius
+
+    widest = r.get("barn_widest_radius_m")
+    return float(barn_widest_radius(int(r["barn_index"])) if widest is None else widest) - JACKAL_RADIUS
+
+
+def barn_spare_bin(spare: float, edges: Sequence[float] = BARN_SPARE_BINS) -> str:
+    """The difficulty bin's label of a clearance to spare: ``"< 0.05 m"``, ``"0.05–0.10 m"``, …,
+    ``"≥ 0.15 m"``.
+
+    :param spare: widest crossing radius − robot radius, m.
+    :param edges: the bins' inner edges, increasing.
+    """
+    edges = [float(e) for e in edges]
+    if spare < edges[0]:
+        return f"< {edges[0]:.2f} m"
+    for lo, hi in zip(edges, edges[1:]):
+        if spare < hi:
+            return f"{lo:.2f}–{hi:.2f} m"
+    return f"≥ {edges[-1]:.2f} m"
+
+
+def _bin_labels(edges: Sequence[float]) -> list[str]:
+    """Every bin's label, in increasing order."""
+    return [barn_spare_bin(-np.inf, edges)] + [barn_spare_bin(float(e), edges) for e in edges]
+
+
+def _barn_outcome(r: dict) -> str:
+    out = r.get("barn_outcome")
+    if out in _BARN_OUTCOMES:
+        return str(out)
+    return "success" if r.get("barn_success") else "collision" if int(r.get("collisions", 0)) else "timeout"
+
+
+def _barn_cells(rs: Sequence[dict]) -> dict[str, Any]:
+    n = len(rs)
+    counts = Counter(_barn_outcome(r) for r in rs)
+    return {"worlds": len({int(r["barn_index"]) for r in rs}), "episodes": n,
+            **{k: counts.get(k, 0) for k in _BARN_OUTCOMES},
+            **{f"{k}_pct": 100.0 * counts.get(k, 0) / n for k in _BARN_OUTCOMES},
+            "score_mean": float(np.mean([float(r["barn_score"]) for r in rs])),
+            "score_k4_mean": float(np.mean([float(r["barn_score_k4"]) for r in rs]))}
+
+
+def barn_summary(records: Sequence[dict[str, Any]], edges: Sequence[float] = BARN_SPARE_BINS) -> list[dict[str, Any]]:
+    """Per (method, policy) over its BARN episodes (records with ``barn_index``; failed runs left
+    out): ``worlds``, ``episodes``, the counts and shares (%) of ``success`` / ``collision`` /
+    ``timeout``, ``score_mean`` (k = 2, best 0.5), ``score_k4_mean`` (k = 4, best 0.25),
+    ``fallbacks``, ``filter_steps``, ``fallbacks_per_1000`` (None without a filter),
+    ``min_clearance_m`` and ``bins``: the same shares and scores per difficulty bin
+    (:func:`barn_spare_bin`, in increasing order; empty bins left out).
+
+    :param records: episode records (``bench --barn``).
+    :param edges: the difficulty bins' inner edges, m (:data:`BARN_SPARE_BINS`).
+    """
+    groups: dict[tuple[str, str], list[dict]] = defaultdict(list)
+    for r in _ok(records):
+        if r.get("barn_index") is not None:
+            groups[(r["method"], _policy(r))].append(r)
+    order = [m for m in METHODS if any(k[0] == m for k in groups)] + sorted({k[0] for k in groups if k[0] not in METHODS})
+    labels = _bin_labels(edges)
+    out = []
+    for m in order:
+        for (method, policy), rs in sorted(groups.items(), key=lambda kv: kv[0][1]):
+            if method != m:
+                continue
+            fallbacks = sum(int(r.get("fallbacks", 0)) for r in rs)
+            steps = sum(int(r.get("filter_steps", 0)) for r in rs)
+            by_bin: dict[str, list[dict]] = defaultdict(list)
+            for r in rs:
+                by_bin[barn_spare_bin(_spare(r), edges)].append(r)
+            out.append({"method": method, "policy": policy, **_barn_cells(rs), "fallbacks": fallbacks,
+                        "filter_steps": steps, "fallbacks_per_1000": 1000.0 * fallbacks / steps if steps else None,
+                        "min_clearance_m": float(min(float(r["min_clearance_m"]) for r in rs)),
+                        "bins": [{"spare": label, **_barn_cells(by_bin[label])} for label in labels if by_bin.get(label)]})
+    return out
+
+
+def _pct(row: dict, key: str) -> str:
+    return f"{row[key + '_pct']:.1f} % ({row[key]})"
+
+
+def barn_table_markdown(records: Sequence[dict[str, Any]]) -> str:
+    """The BARN suite: one row per (method, policy) over its worlds and seeds, then the same per
+    difficulty bin (:func:`barn_summary`).
+
+    :param records: episode records with ``barn_index`` (``bench --barn``).
+    """
+    from ..worlds import JACKAL_RADIUS
+
+    rows = barn_summary(records)
+    barn = [r for r in _ok(records) if r.get("barn_index") is not None]
+    lines: list[str] = []
+    if rows:
+        worlds = sorted({int(r["barn_index"]) for r in barn})
+        seeds = sorted({r["seed"] for r in barn}, key=str)
+        span = f"index {worlds[0]}" if len(worlds) == 1 else f"indices {worlds[0]}–{worlds[-1]}"
+        lines += [f"**BARN** ({len(worlds)} of 300 worlds, {span}; seeds"
+                  f" {', '.join(map(str, seeds))})", "",
+                  "| Method | Worlds | Episodes | Success | Collision | Timeout | Mean score (k = 2, best 0.5) |"
+                  " Mean score (k = 4, best 0.25) | Fallbacks / 1,000 filter steps | Smallest clearance (m) |",
+                  "|" + "---|" * 10]
+        for row in rows:
+            per = row["fallbacks_per_1000"]
+            lines.append("| " + " | ".join([
+                _row_label(row["method"], row["policy"]), str(row["worlds"]), str(row["episodes"]),
+                _pct(row, "success"), _pct(row, "collision"), _pct(row, "timeout"),
+                f"{row['score_mean']:.3f}", f"{row['score_k4_mean']:.3f}",
+                "–" if per is None else f"{per:.1f} ({row['fallbacks']})", f"{row['min_clearance_m']:.4f}"]) + " |")
+        lines += ["", f"**By difficulty**: the clearance to spare beside each world's narrowest passage (the widest"
+                      f" disk that can cross, less the robot radius {JACKAL_RADIUS:.4f} m)", "",
+                  "| Spare clearance | Method | Worlds | Success | Collision | Timeout | Mean score (k = 2) |"
+                  " Mean score (k = 4) |",
+                  "|" + "---|" * 8]
+        for label in _bin_labels(BARN_SPARE_BINS):
+            for row in rows:
+                b = next((b for b in row["bins"] if b["spare"] == label), None)
+                if b is None:
+                    continue
+                lines.append("| " + " | ".join([
+                    label, _row_label(row["method"], row["policy"]), str(b["worlds"]), _pct(b, "success"),
+                    _pct(b, "collision"), _pct(b, "timeout"), f"{b['score_mean']:.3f}", f"{b['score_k4_mean']:.3f}"]) + " |")
+        lines.append("")
+    else:
+        lines += ["No BARN runs finished.", ""]
+    lines += ["Success: the goal within 1 m, without a collision, before the time limit (the challenge's 100 s, or"
+              " a shorter --max-time). Collision: the robot touched an obstacle (it ends the episode). Timeout: any"
+              " other end (the time limit, or a stall --stall-time ended). Shares over episodes (count in"
+              " brackets). Score: success · OT / clip(T, k·OT, 8·OT), OT = A* path length / 2 m/s; today's scale"
+              " k = 2 (best 0.5), the older k = 4 (best 0.25); a failure scores 0. Fallbacks: steps where the filter"
+              " fell back to its braking action, per 1,000 steps it ran (total in brackets; – without a filter)."
+              " Smallest clearance: the robot disk's over every episode (< 0: contact)."]
+    failed = [r for r in records if "error" in r]
+    if failed:
+        lines += ["", "Failed runs:"]
+        lines += [f"- {r['method']} on BARN world {r.get('spec', {}).get('env_kwargs', {}).get('world_index', '?')}"
+                  f" seed {r['seed']}: {_last_line(r['error'])}" for r in failed]
     return "\n".join(lines).rstrip() + "\n"

@@ -6,6 +6,11 @@ must lie in one 4-connected component of passable cells (4-connectivity never st
 diagonal pinch, so the verdict is conservative), the start must have ``start_clearance`` and
 each goal ``goal_clearance``. The generator runs this on every world it returns; it is public
 so any world (a file, a built-in one) can be checked the same way.
+
+:func:`widest_passage_radius` measures how hard a world is instead of whether it is solvable: the
+radius of the widest disk that can get from the start to every goal region (a max-bottleneck
+path on the exact distance sampled on a grid), so ``widest − JACKAL_RADIUS`` is the clearance to
+spare that the narrowest passage leaves the robot.
 """
 from __future__ import annotations
 
@@ -16,7 +21,8 @@ import numpy as np
 from .._checks import check_number
 from .world import JACKAL_RADIUS, World
 
-__all__ = ["ClearanceGrid", "FeasibilityReport", "clearance_grid", "check_world", "shortest_path_lengths", "passable_components"]
+__all__ = ["ClearanceGrid", "FeasibilityReport", "clearance_grid", "check_world", "shortest_path_lengths", "passable_components",
+           "widest_passage_radius"]
 
 
 @dataclass(frozen=True)
@@ -171,3 +177,64 @@ def shortest_path_lengths(world: World, margin: float = 0.15, resolution: float 
     src = [int(np.ravel_multi_index(grid.cell(p), (nx, ny))) for p in points]
     dist = dijkstra(graph, directed=False, indices=src[:-1])
     return tuple(float(dist[k, src[k + 1]]) for k in range(len(src) - 1))
+
+
+def widest_passage_radius(world: World, resolution: float = 0.05) -> float:
+    """The radius of the widest disk that can travel from the start into every goal region, m:
+    the max-bottleneck value of the exact distance to the nearest obstacle or wall (``world``'s
+    signed distance, walls included) over 8-connected paths of grid cells, from the start's cell
+    to a cell within ``world.goal_radius`` of each goal (the goal's own cell counts too).
+
+    A disk of radius r fits where the distance is ≥ r, so the answer is the largest cell value t
+    for which the start's component of {distance ≥ t} meets every goal region: a binary search
+    over the sorted cell values with a connected-component labelling per probe (exact on the
+    grid). As the distance is 1-Lipschitz, the grid's answer is within ``resolution · √2 / 2`` of
+    the continuous one. ``result − JACKAL_RADIUS`` is the clearance the narrowest passage leaves
+    the robot; a result ≤ 0 means no disk gets through (0.0 is returned then).
+
+    :param world: the world.
+    :param resolution: grid cell size, m.
+    :raises ValueError: a resolution that is not a positive number.
+    """
+    res = check_number("resolution", resolution, positive=True)
+    # clearance_grid's values are exact up to its cutoff (beyond, some value >= it), so an answer
+    # below cutoff + radius is exact; a wider passage is measured again with every value exact
+    # (no point lies farther than half the room's smaller side from a wall)
+    answer = _widest_on_grid(world, clearance_grid(world, res, cutoff=2.0))
+    if answer > 2.0 + JACKAL_RADIUS:
+        answer = _widest_on_grid(world, clearance_grid(world, res, cutoff=0.5 * min(world.size) + res))
+    return answer
+
+
+def _widest_on_grid(world: World, grid: ClearanceGrid) -> float:
+    from scipy import ndimage
+
+    dist = grid.values + JACKAL_RADIUS
+    nx, ny = dist.shape
+    res = grid.resolution
+    start = grid.cell(world.start)
+    xs = grid.origin[0] + (np.arange(nx) + 0.5) * res
+    ys = grid.origin[1] + (np.arange(ny) + 0.5) * res
+    regions = []
+    for goal in world.goals:
+        region = (xs[:, None] - goal[0]) ** 2 + (ys[None, :] - goal[1]) ** 2 <= float(world.goal_radius) ** 2
+        region[grid.cell(goal)] = True
+        regions.append(region)
+    eight = np.ones((3, 3), dtype=bool)
+
+    def passes(t: float) -> bool:
+        labels, _ = ndimage.label(dist >= t, structure=eight)
+        own = labels[start]
+        return bool(own != 0 and all(np.any(labels[r] == own) for r in regions))
+
+    candidates = np.unique(dist[(dist > 0.0) & (dist <= dist[start])])
+    if candidates.size == 0 or not passes(float(candidates[0])):
+        return 0.0
+    lo, hi = 0, candidates.size - 1  # passes(candidates[lo]) holds throughout
+    while lo < hi:
+        mid = (lo + hi + 1) // 2
+        if passes(float(candidates[mid])):
+            lo = mid
+        else:
+            hi = mid - 1
+    return float(candidates[lo])
