@@ -14,7 +14,7 @@ import cmath
 import math
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any
+from typing import Any, Optional
 
 import numpy as np
 
@@ -154,6 +154,11 @@ class ControlAffineDynamics:
         drift = xp.sum(grad * self.f(x, xp), axis=-1)
         return drift + xp.sum(xp.maximum(gain * lo, gain * hi), axis=-1)
 
+    def max_speed(self) -> Optional[float]:
+        """The largest speed of the position (px, py) over the state and input boxes, m/s: how far
+        the robot can move within one control period (None: not known for this model)."""
+        return None
+
     def step(self, x, u, dt: float) -> np.ndarray:
         """The state after holding ``u`` for ``dt`` (numpy): RK4 here; a model with a closed form
         overrides it (the safety filter's sampled-data check predicts with it)."""
@@ -216,6 +221,10 @@ class Jackal4D(ControlAffineDynamics):
         """v_max²/(2 a_max) (braking) + v_max/ω_max (turning radius): 1.0 + 0.67 m for the Jackal."""
         v = float(self.state_hi[3])
         return v * v / (2.0 * float(self.control_hi[0])) + v / float(self.control_hi[1])
+
+    def max_speed(self) -> float:
+        """v_max (1 m/s)."""
+        return float(self.state_hi[3])
 
     def step(self, x, u, dt: float) -> np.ndarray:
         """:meth:`exact_step`: the env integrates with it, so the filter's prediction is exact."""
@@ -306,6 +315,10 @@ class Unicycle3D(ControlAffineDynamics):
             xp.stack([zero, one], axis=-1),
         ]
         return xp.stack(rows, axis=-2)
+
+    def max_speed(self) -> float:
+        """v_max, the speed input's upper bound."""
+        return float(self.control_hi[0])
 
     def reach_m(self) -> float:
         """v_max/ω_max, the turning radius at full speed (it stops at once: v is an input)."""

@@ -24,9 +24,11 @@ DT = 0.025
 
 @pytest.fixture(scope="module")
 def barn0_filters():
-    """The Oracle filter on BARN world 0 with and without the sampled-data condition."""
+    """The Oracle filter on BARN world 0 with and without the sampled-data condition, both with no
+    clearance margin and no slack: the value function of the recorded step, and the condition alone."""
     out = {}
-    for name, cfg in (("continuous", {"sample_dt": None}), ("sampled", {})):
+    bare = {"clearance_margin": 0.0, "sample_slack": 0.0}
+    for name, cfg in (("continuous", {"sample_dt": None, **bare}), ("sampled", {"sample_dt": DT, **bare})):
         env = Oracle(gym.make("gpcbf_gym/BARN-v0", world_index=0), **cfg)
         env.reset(seed=0)
         out[name] = env
@@ -36,8 +38,10 @@ def barn0_filters():
 
 
 def test_the_env_builder_sets_the_period_and_none_turns_it_off(barn0_filters):
-    assert barn0_filters["sampled"].safety_filter.config.sample_dt == DT
+    env = gym.make("gpcbf_gym/BARN-v0", world_index=0)
+    assert Oracle(env, map_resolution=0.5).safety_filter.config.sample_dt == env.unwrapped.dt == DT
     assert barn0_filters["continuous"].safety_filter.config.sample_dt is None
+    env.close()
 
 
 def test_continuous_row_alone_lets_h_fall_below_zero_in_one_period(barn0_filters):

@@ -153,8 +153,11 @@ class RefinedBarrier(Barrier):
         :param dirty: ``(xmin, ymin, xmax, ymax)`` in m where ℓ_sdf changed; found by comparing
             with the previous map when not given.
         """
-        # a private float32 copy: the mapper keeps writing its own array in place
+        # a private float32 copy: the mapper keeps writing its own array in place; the margin is
+        # what the grid and the control period cannot resolve (RefineConfig.clearance_margin)
         l_sdf_2d = np.array(l_sdf_2d, dtype=np.float32)
+        if self.config.clearance_margin:
+            l_sdf_2d -= np.float32(self.config.clearance_margin)
         if l_sdf_2d.shape != tuple(self.grid.shape[:2]):
             raise ValueError(f"ℓ_sdf has shape {l_sdf_2d.shape}, the map grid is {self.grid.shape[:2]}")
         if not np.all(np.isfinite(l_sdf_2d)):

@@ -10,7 +10,9 @@ from dataclasses import fields, replace
 from typing import Any, Callable, Optional
 
 from ..grid2d import Grid2D
+from ..worlds.world import JACKAL_RADIUS
 from .cbf_qp import FilterConfig
+from .margin import clearance_margin
 from .safety_filter import SafetyFilter, SchedulerConfig
 
 __all__ = ["split_config", "build_gpcbf_filter", "env_map_bounds"]
@@ -68,6 +70,7 @@ def build_gpcbf_filter(
     from ..reachability import RefineConfig
 
     cfg = dict(config)
+    margin_given = "clearance_margin" in cfg or "refine_config" in cfg
     refine_cfg = split_config(RefineConfig, cfg, cfg.pop("refine_config", None))
     gp_cfg = split_config(GPSDFConfig, cfg, cfg.pop("gp_config", None)) if make_mapper is None else None
     sample_dt_given = "sample_dt" in cfg or "filter_config" in cfg
@@ -77,6 +80,10 @@ def build_gpcbf_filter(
     sched_cfg = split_config(SchedulerConfig, cfg, cfg.pop("scheduler_config", None))
     resolution = float(cfg.pop("map_resolution", refine_cfg.xy_resolution))
     grid = Grid2D.from_bounds(env_map_bounds(base_env), resolution)
+    if not margin_given:
+        refine_cfg = replace(refine_cfg, clearance_margin=clearance_margin(
+            *grid.spacing, JACKAL_RADIUS, base_env.dynamics.max_speed(), filter_cfg.sample_dt)
+            + (filter_cfg.sample_slack if filter_cfg.sample_dt is not None else 0.0))
     mapper = GPSDFMapper(grid, gp_cfg) if make_mapper is None else make_mapper(base_env, grid, cfg)
     if cfg:
         raise TypeError(f"{name} got unknown config keys: {sorted(cfg)}")

@@ -343,9 +343,10 @@ class SafetyFilter(UpdateCounters):
         """
         cfg = self.config
         dt = float(cfg.sample_dt)
-        # inside the set, staying in it is what safety needs (the continuous row already shapes
-        # the approach); outside it, h must not fall further
-        target = (0.0 if h >= 0.0 else (1.0 - cfg.gamma * dt) * h) - cfg.cbf_tol
+        # inside the set {h ≥ −slack}, staying in it is what safety needs (the continuous row
+        # already shapes the approach); outside it, h must not fall further
+        floor = -cfg.sample_slack
+        target = (floor if h >= floor else (1.0 - cfg.gamma * dt) * h) - cfg.cbf_tol
         dyn, value = self.dynamics, self.barrier.value
         lo, hi = self.qp.u_lo, self.qp.u_hi
 
@@ -354,8 +355,15 @@ class SafetyFilter(UpdateCounters):
 
         h1 = h_next(u)
         if h1 >= target:
-            return u, status, fallback
+            # a continuous row no input meets, whose fallback still holds h at the next sample,
+            # is certified by the condition that guarantees safety: not a fallback
+            return (u, "sampled", False) if status == "infeasible" else (u, status, fallback)
         best_u, best_h = u, h1
+        if status == "infeasible":  # search from the nominal input, not from u* at the box's edge
+            u = np.clip(np.asarray(u_nom, dtype=float), lo, hi)
+            h1 = h_next(u)
+            if h1 > best_h:
+                best_u, best_h = u, h1
         step = 1e-3 * (hi - lo)
         for _ in range(cfg.sample_iterations):
             grad = np.empty(len(u))
@@ -370,7 +378,7 @@ class SafetyFilter(UpdateCounters):
             if h1 > best_h:
                 best_u, best_h = u, h1
             if h1 >= target:
-                return u, "sampled", fallback
+                return u, "sampled", False
         for corner in itertools.product(*zip(lo, hi)):
             hc = h_next(np.array(corner))
             if hc > best_h:

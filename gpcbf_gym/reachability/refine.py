@@ -63,6 +63,9 @@ class RefineConfig:
     :param convergence_eps: converged when max |h^k − h^(k−1)| over one substep is below this.
     :param max_iterations: substep cap for :meth:`RefinedBarrier.converge`.
     :param window_m: side length (m) of the square (px, py) window refined per update.
+    :param clearance_margin: m subtracted from ℓ_sdf before it constrains h: what the grid and
+        the control period cannot resolve (:func:`gpcbf_gym.filters.margin.clearance_margin`;
+        the env builders derive it, the bare engine keeps none).
     """
 
     xy_resolution: float = 0.1
@@ -74,6 +77,7 @@ class RefineConfig:
     convergence_eps: float = 1e-4
     max_iterations: int = 3000
     window_m: float = 8.0
+    clearance_margin: float = 0.0
 
     def __post_init__(self) -> None:
         for name, lo in (("n_theta", 4), ("n_v", 2), ("substeps_per_update", 1), ("max_iterations", 1)):
@@ -85,6 +89,7 @@ class RefineConfig:
         for name in ("window_m", "xy_resolution", "convergence_eps"):
             check_number(name, getattr(self, name), positive=True)
         check_number("v_min", self.v_min)
+        check_number("clearance_margin", self.clearance_margin)
 
     @classmethod
     def paper(cls) -> "RefineConfig":
