@@ -224,7 +224,7 @@ def _filter_builder(name: str, part_module: Optional[str] = None, **part_names: 
     return build
 
 
-_build_gpcbf = _filter_builder("GPCBF")
+_build_composed = _filter_builder("GPCBF")
 
 # The paper's Table I (section V) and Table II (GP-CBF, Warehouse, first 7 goals).
 register_method(
@@ -250,30 +250,35 @@ register_method(
     label="iSDF", color="#2ca02c", maps=True,
     paper_table1={"SimpleNav": (5, 5, 134, 44), "Warehouse": (0, 9, 43, 12.5)},
     build_filter=_filter_builder("ISDF", "gpcbf_gym.baselines.isdf", make_mapper="isdf_mapper"))
+def _gpcbf_paper(env: gym.Env, **config: Any) -> gym.Env:
+    """GP-CBF with the paper's map bound (eq. 15 as published): the method of its tables."""
+    from .mapping.gp_sdf_config import PAPER_BOUND
+    from .wrappers import GPCBF
+
+    return GPCBF(env, **{**PAPER_BOUND, **config})
+
+
+def _build_gpcbf(base: Any, config: dict) -> Any:
+    from .mapping.gp_sdf_config import SOUND_OVERRIDES
+
+    return _build_composed(base, {**SOUND_OVERRIDES, **config})
+
+
+def _build_gpcbf_paper(base: Any, config: dict) -> Any:
+    from .mapping.gp_sdf_config import PAPER_BOUND
+
+    return _build_composed(base, {**PAPER_BOUND, **config})
+
+
+# The paper's GP-CBF, with the paper's rows of Tables I and II; the default GP-CBF differs from it
+# only in the map's bound (GPSDFConfig.sound(): docs/soundness.md).
 register_method(
-    "gpcbf", _wrapper("gpcbf_gym.wrappers", "GPCBF", "The paper's GP-CBF filter (GP-SDF mapper → refineCBF → OSQP QP)."),
-    label="GP-CBF (ours)", color="#d62728", maps=True,
+    "gpcbf_paper", _gpcbf_paper, label="GP-CBF (paper's bound)", color="#d62728", maps=True,
     paper_table1={"SimpleNav": (5, 5, 165, 63), "Warehouse": (9, 9, 1780, 422)},
     paper_table2={(30.0, 0.01): (7, 7, 1120, 284), (30.0, 0.05): (7, 7, 1780, 422), (15.0, 0.03): (7, 7, 1701, 580),
                   (8.0, 0.01): (0, 7, 48, 10), (8.0, 0.05): (0, 7, 47, 7)},
-    build_filter=_build_gpcbf)
-
-
-def _gpcbf_sound(env: gym.Env, **config: Any) -> gym.Env:
-    """GP-CBF with the mapper's bound tightened for untuned worlds (``GPSDFConfig.sound()``)."""
-    from .mapping.gp_sdf_config import SOUND_OVERRIDES
-    from .wrappers import GPCBF
-
-    return GPCBF(env, **{**SOUND_OVERRIDES, **config})
-
-
-def _build_gpcbf_sound(base: Any, config: dict) -> Any:
-    from .mapping.gp_sdf_config import SOUND_OVERRIDES
-
-    return _build_gpcbf(base, {**SOUND_OVERRIDES, **config})
-
-
-# Not a paper row: the same method with GPSDFConfig.sound(), for side-by-side runs (docs/soundness.md).
-register_method("gpcbf_sound", _gpcbf_sound, label="GP-CBF (sound ℓ)", color="#8c564b", maps=True,
-                build_filter=_build_gpcbf_sound)
+    build_filter=_build_gpcbf_paper)
+register_method(
+    "gpcbf", _wrapper("gpcbf_gym.wrappers", "GPCBF", "GP-CBF (GP-SDF mapper with the sound bound → refineCBF → OSQP QP)."),
+    label="GP-CBF (ours)", color="#8c564b", maps=True, build_filter=_build_gpcbf)
 register_method("none", no_filter, label="PD only (no filter)", color="#7f7f7f")

@@ -48,11 +48,13 @@ def replay_method(path: str | Path, method: str = "gpcbf", world: Optional[World
 
 
 class _FilterHost:
-    """What a method's ``build_filter`` reads from an env: its world and robot model."""
+    """What a method's ``build_filter`` reads from an env: its world, robot model and control
+    period (the robot's: ``JackalROS2Env`` and the simulator both command at 40 Hz)."""
 
-    def __init__(self, world: World, dynamics: Any) -> None:
+    def __init__(self, world: World, dynamics: Any, dt: float = 0.025) -> None:
         self.world = world
         self.dynamics = dynamics
+        self.dt = float(dt)
 
 
 def replay_record(result: Any, method: str) -> dict[str, Any]:

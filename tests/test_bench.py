@@ -26,33 +26,33 @@ def _rec(method, world, seed, goals, total, t, dist, coll=0, clear=0.3, term="al
 
 
 def test_table1_mean_std_and_paper_columns():
-    recs = [_rec("gpcbf", "SimpleNav", 0, 5, 5, 160.0, 60.0), _rec("gpcbf", "SimpleNav", 1, 5, 5, 170.0, 66.0),
+    recs = [_rec("gpcbf_paper", "SimpleNav", 0, 5, 5, 160.0, 60.0), _rec("gpcbf_paper", "SimpleNav", 1, 5, 5, 170.0, 66.0),
             _rec("gpsdf", "SimpleNav", 0, 4, 5, 50.0, 28.0, coll=1, clear=-0.01, term="collision"),
             _rec("gpsdf", "SimpleNav", 1, 3, 5, 40.0, 20.0, coll=1, clear=-0.02, term="collision"),
             {"method": "isdf", "env": "SimpleNav", "seed": 0, "error": "Traceback ..."}]
     md = table1_markdown(recs)
     rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]] for line in md.splitlines() if line.startswith("| GP")}
     t = np.array([160.0, 170.0])
-    assert rows["GP-CBF (ours)"][0] == "5/5"
-    assert rows["GP-CBF (ours)"][1] == "2/2" and rows["GP-SDF"][1] == "0/2"  # success: every goal, no collision
-    assert rows["GP-CBF (ours)"][2] == f"{t.mean():.0f} ± {t.std(ddof=1):.0f}"  # sample std over seeds
-    assert rows["GP-CBF (ours)"][9:] == ["5/5", "165", "63"]  # the paper's row
+    assert rows["GP-CBF (paper's bound)"][0] == "5/5"
+    assert rows["GP-CBF (paper's bound)"][1] == "2/2" and rows["GP-SDF"][1] == "0/2"  # success: every goal, no collision
+    assert rows["GP-CBF (paper's bound)"][2] == f"{t.mean():.0f} ± {t.std(ddof=1):.0f}"  # sample std over seeds
+    assert rows["GP-CBF (paper's bound)"][9:] == ["5/5", "165", "63"]  # the paper's row
     assert rows["GP-SDF"][0] == "3.5 ± 0.7 / 5" and rows["GP-SDF"][2].endswith("†")
     assert rows["GP-SDF"][8] == "collision ×2" and rows["GP-SDF"][9:] == ["4/5", "56", "30"]
-    assert list(rows) == ["GP-SDF", "GP-CBF (ours)"]  # the paper's row order
+    assert list(rows) == ["GP-SDF", "GP-CBF (paper's bound)"]  # the paper's row order
     assert "Failed runs:\n- isdf on SimpleNav seed 0: Traceback ..." in md
     assert mean_std([]) == "–" and mean_std([2.0]) == "2"
 
 
 def test_table2_reads_cells_from_env_kwargs():
-    a = _rec("gpcbf", "Warehouse", 0, 7, 7, 1000.0, 280.0)
-    b = _rec("gpcbf", "Warehouse", 0, 0, 7, 45.0, 9.0, term="stalled")
+    a = _rec("gpcbf_paper", "Warehouse", 0, 7, 7, 1000.0, 280.0)
+    b = _rec("gpcbf_paper", "Warehouse", 0, 0, 7, 45.0, 9.0, term="stalled")
     b["spec"] = {"env_kwargs": {"lidar_range": 8.0, "lidar_noise_std": 0.01}}
     md = table2_markdown([b, a])
     lines = [line for line in md.splitlines() if line.startswith("| ") and "m, σ" in line]
     assert lines[0].startswith("| 30 m, σ = 0.05 | 7/7 | 1/1 | 1000 |") and lines[0].endswith("| 7/7 | 1780 | 422 |")
     assert lines[1].startswith("| 8 m, σ = 0.01 | 0/7 | 0/1 | 45 † |") and "stalled" in lines[1] and lines[1].endswith("| 0/7 | 48 | 10 |")
-    assert PAPER_TABLE1["Warehouse"]["gpcbf"] == (9, 9, 1780, 422)
+    assert PAPER_TABLE1["Warehouse"]["gpcbf_paper"] == (9, 9, 1780, 422)
 
 
 def test_mask_roundtrip():
@@ -115,21 +115,21 @@ def test_time_budget_and_stall_end_a_stuck_method():
 
 @pytest.mark.slow
 def test_bench_cli_writes_results_table_and_figures(tmp_path, capsys):
-    argv = ["bench", "--methods", "none", "gpcbf", "--envs", "SimpleNav", "--seeds", "0", "--max-time", "5",
+    argv = ["bench", "--methods", "none", "gpcbf_paper", "--envs", "SimpleNav", "--seeds", "0", "--max-time", "5",
             "--config", "map_resolution=0.2", "--config", "n_theta=16", "--out", str(tmp_path), "--no-progress"]
     assert cli.main(argv) == 0
     data = json.loads((tmp_path / "results.json").read_text())
     recs = data["records"]
-    assert [(r["method"], r["seed"]) for r in recs] == [("none", 0), ("gpcbf", 0)]
+    assert [(r["method"], r["seed"]) for r in recs] == [("none", 0), ("gpcbf_paper", 0)]
     assert all("error" not in r and r["sim_time_s"] == pytest.approx(5.0) for r in recs)
     assert recs[1]["spec"]["method_config"] == {"map_resolution": 0.2, "n_theta": 16}
     # the reference grid follows the method config also for the filterless method
     assert recs[0]["oracle_reference"]["grid_shape"] == recs[1]["oracle_reference"]["grid_shape"] == [51, 51, 16, 11]
     table = (tmp_path / "table.md").read_text()
-    assert "| GP-CBF (ours) | 0/5 |" in table and "| 5/5 | 165 | 63 |" in table and "PD only" in table
+    assert "| GP-CBF (paper's bound) | 0/5 |" in table and "| 5/5 | 165 | 63 |" in table and "PD only" in table
     for name in ("fig2_SimpleNav.png", "fig3_SimpleNav.png"):
         assert (tmp_path / name).read_bytes()[:8] == PNG
-    assert "GP-CBF (ours)" in capsys.readouterr().out
+    assert "GP-CBF (paper's bound)" in capsys.readouterr().out
 
 
 def test_ablation_cli_grid_sets_lidar_range_and_noise(tmp_path):

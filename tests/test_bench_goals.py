@@ -170,12 +170,12 @@ def _rec(method, seed, t, goals=5, coll=0, interventions=10, policy="pd", world=
 
 
 def test_aggregate_matches_hand_computed_mean_std_success_and_oracle_ratio():
-    recs = [_rec("gpcbf", 0, 160.0, interventions=100), _rec("gpcbf", 1, 170.0, interventions=120),
-            _rec("gpcbf", 2, 180.0, goals=3, coll=1, interventions=140),
+    recs = [_rec("gpcbf_paper", 0, 160.0, interventions=100), _rec("gpcbf_paper", 1, 170.0, interventions=120),
+            _rec("gpcbf_paper", 2, 180.0, goals=3, coll=1, interventions=140),
             _rec("oracle", 0, 100.0), _rec("oracle", 1, 85.0), _rec("oracle", 2, 90.0),
-            _rec("gpcbf", 0, 120.0, policy="planner"), _rec("oracle", 0, 100.0, policy="planner")]
+            _rec("gpcbf_paper", 0, 120.0, policy="planner"), _rec("oracle", 0, 100.0, policy="planner")]
     rows = {(r["method"], r["policy"]): r for r in aggregate(recs)}
-    g = rows[("gpcbf", "pd")]
+    g = rows[("gpcbf_paper", "pd")]
     assert g["episodes"] == 3 and g["success"] == 2 and g["seeds"] == [0, 1, 2]
     assert g["sim_time_s"]["mean"] == pytest.approx(170.0) and g["sim_time_s"]["std"] == pytest.approx(10.0)
     assert g["completion_time_s"] == {"mean": pytest.approx(165.0), "std": pytest.approx(np.sqrt(50.0)), "n": 2}
@@ -186,15 +186,15 @@ def test_aggregate_matches_hand_computed_mean_std_success_and_oracle_ratio():
     assert g["time_ratio_to_oracle"]["std"] == pytest.approx(np.std(ratios, ddof=1))
     assert g["paper"] == [5, 5, 165, 63]
     # the planner row is paired with the Oracle behind the planner, not behind the PD
-    assert rows[("gpcbf", "planner")]["time_ratio_to_oracle"]["mean"] == pytest.approx(1.2)
+    assert rows[("gpcbf_paper", "planner")]["time_ratio_to_oracle"]["mean"] == pytest.approx(1.2)
     assert rows[("oracle", "pd")]["time_ratio_to_oracle"]["mean"] == pytest.approx(1.0)
     assert len(oracle_ratios(recs)) == 7
     assert stats([]) == {"mean": None, "std": None, "n": 0} and stats([None, 2.0]) == {"mean": 2.0, "std": None, "n": 1}
     md = table1_markdown(recs)
-    row = next(line for line in md.splitlines() if line.startswith("| GP-CBF (ours) |"))
+    row = next(line for line in md.splitlines() if line.startswith("| GP-CBF (paper's bound) |"))
     cells = [c.strip() for c in row.split("|")[1:-1]]
     assert cells[2] == "2/3" and cells[7] == "120 ± 20" and cells[8] == f"{np.mean(ratios):.2f} ± {np.std(ratios, ddof=1):.2f} (2)"
-    assert "| GP-CBF (ours) + planner | 5/5 | 1/1 |" in md
+    assert "| GP-CBF (paper's bound) + planner | 5/5 | 1/1 |" in md
 
 
 def test_goal_table_pairs_each_world_with_its_oracle():

@@ -14,6 +14,7 @@ import gpcbf_gym  # noqa: F401  (registers the envs)
 from gpcbf_gym.baselines import PDController
 from gpcbf_gym.policies import AdversarialPolicy, RandomPolicy
 from gpcbf_gym.mapping import GPSDFMapper
+from gpcbf_gym.mapping.gp_sdf_config import PAPER_BOUND
 from gpcbf_gym.wrappers import GPCBF
 
 FAST = dict(map_resolution=0.2, n_theta=16)
@@ -32,7 +33,8 @@ def rollout(env, policy, seed, seconds=EPISODE_S):
     for _ in range(int(seconds / env.unwrapped.dt)):
         obs, _, term, trunc, info = env.step(policy(obs, info))
         sf = info["safety_filter"]
-        records.append((info["clearance"], info["collision"], sf["fallback"], sf["residual"], sf["intervened"]))
+        records.append((info["clearance"], info["collision"], sf["fallback"], sf["residual"], sf["intervened"],
+                        sf["status"] == "sampled", sf["h"], sf["h_next"]))
         assert np.all(np.isfinite(sf["action_safe"])) and np.all(np.abs(sf["action_safe"]) <= 1.0)
         if term or trunc:
             break
@@ -74,12 +76,15 @@ def test_zero_collisions_over_seeds(envs_by_noise, policy):
     for seed in range(12):
         env = envs_by_noise[NOISE_LEVELS[seed % len(NOISE_LEVELS)]]
         rec, info = rollout(env, POLICIES[policy](env, seed), seed)
-        clearance, collision, fallback, residual, intervened = rec.T
+        clearance, collision, fallback, residual, intervened, sampled, h, h_next = rec.T
         assert clearance.min() > 0.0, f"{policy} seed {seed} σ={env.unwrapped.lidar.noise_std}: clearance {clearance.min():.3f}"
         assert not collision.any()
-        # the CBF condition holds at every step where the QP was feasible
-        feasible = fallback == 0
-        assert np.all(residual[feasible] >= -1e-6)
+        # every input but a fallback meets the continuous-time row or, where the sampled-data
+        # condition chose it, holds h at the next sample
+        cfg = env.safety_filter.config
+        assert np.all(residual[(fallback == 0) & (sampled == 0)] >= -1e-6)
+        floor = np.where(h >= -cfg.sample_slack, -cfg.sample_slack, (1 - cfg.gamma * cfg.sample_dt) * h)
+        assert np.all((h_next >= floor - 1e-6)[fallback == 0])
         interventions += int(intervened.sum())
     if policy == "adversarial":
         assert interventions > 0  # the filter actually had to act
@@ -155,7 +160,8 @@ def test_map_update_reaches_the_barrier_at_the_next_map_tick():
         m = sf.mapper
         ref = GPSDFMapper(m.grid, m.config, robot_radius=m.robot_radius)
         ref.update(info["scan"], info["state"])
-        maps = [ref.sdf.astype(np.float32)]
+        margin = np.float32(sf.barrier.config.clearance_margin)  # the barrier holds ℓ_sdf − margin
+        maps = [ref.sdf.astype(np.float32) - margin]
         pd = PDController(env)
         n_map = sf.map_updates
         for _ in range(60):
@@ -163,7 +169,7 @@ def test_map_update_reaches_the_barrier_at_the_next_map_tick():
             if sf.map_updates != n_map:
                 n_map = sf.map_updates
                 ref.update(info["scan"], info["state"])
-                maps.append(ref.sdf.astype(np.float32))
+                maps.append(ref.sdf.astype(np.float32) - margin)
                 assert m.pending == lag
                 np.testing.assert_array_equal(sf.barrier._l_sdf, maps[-2] if lag else maps[-1])
         assert len(maps) >= 10 and not np.array_equal(maps[-1], maps[-2])
@@ -205,7 +211,7 @@ def _lazy_episode(steps, seed=3, replay=False, **config):
                 ref.fuse(scan, x)
             else:
                 ref.update(scan, x)
-                maps[k] = ref.sdf.astype(np.float32)
+                maps[k] = ref.sdf.astype(np.float32) - np.float32(env.safety_filter.barrier.config.clearance_margin)
     return [kind for kind, _, _ in calls[1:]], reads, maps, m
 
 
@@ -502,8 +508,9 @@ def test_action_shapes_other_than_2_are_rejected_as_by_the_env(env, shape):
 
 
 # --- render: the env's frame with the filter drawn over it -----------------------------------------
-# coarse enough to start fast, fine enough that the GP-SDF certifies a visible share of the map
-CHEAP = dict(map_resolution=0.25, n_theta=8, n_v=5, max_iterations=200)
+# coarse enough to start fast, fine enough that the GP-SDF certifies a visible share of the map: at
+# 0.25 m that takes the paper's bound (the sound one certifies next to nothing in the first 2 s there)
+CHEAP = dict(map_resolution=0.25, n_theta=8, n_v=5, max_iterations=200, **PAPER_BOUND)
 SAFE_GREEN = np.array([197, 234, 197])  # draw_safe_set's fill (#7fd17f at alpha 0.45) over white
 
 

@@ -125,18 +125,26 @@ def test_an_outside_method_replays_a_bag(registered, tmp_path, capsys):
     assert summary["distance_m"] > 0.0 and summary["min_clearance_m"] > 0.0 and summary["collisions"] == 0
 
 
-def test_gpcbf_sound_is_gpcbf_with_the_sound_bound():
-    """The registered ``gpcbf_sound`` wraps and replays with GPSDFConfig.sound()'s mapper, and a
-    caller's key still wins over the preset."""
+@pytest.mark.parametrize("name, preset", [("gpcbf", "sound"), ("gpcbf_paper", "paper")])
+def test_gpcbf_has_the_sound_bound_and_gpcbf_paper_the_papers(name, preset):
+    """``GPCBF(env)`` and the method ``gpcbf`` map with GPSDFConfig.sound(); ``gpcbf_paper`` with the
+    paper's bound, and it carries the paper's rows. A caller's key still wins over the preset, in
+    the wrapper and in the replay builder alike."""
     from gpcbf_gym.mapping import GPSDFConfig
+    from gpcbf_gym.wrappers import GPCBF
 
     coarse = {"map_resolution": 0.5, "n_theta": 8, "n_v": 3}
-    sound = GPSDFConfig.sound()
-    env = methods.get_method("gpcbf_sound")(gym.make("gpcbf_gym/SimpleNav-v0"), **coarse)
-    cfg = env.safety_filter.mapper.config
-    assert (cfg.hit_cap, cfg.occlusion_margin, cfg.occlusion_margin_per_m) == \
-        (sound.hit_cap, sound.occlusion_margin, sound.occlusion_margin_per_m)
+    want = getattr(GPSDFConfig, preset)()
+    envs = [methods.get_method(name)(gym.make("gpcbf_gym/SimpleNav-v0"), **coarse)]
+    if name == "gpcbf":
+        envs.append(GPCBF(gym.make("gpcbf_gym/SimpleNav-v0"), **coarse))
+    for env in envs:
+        cfg = env.safety_filter.mapper.config
+        assert (cfg.hit_cap, cfg.occlusion_margin, cfg.occlusion_margin_per_m) == \
+            (want.hit_cap, want.occlusion_margin, want.occlusion_margin_per_m)
+        env.close()
     base = gym.make("gpcbf_gym/SimpleNav-v0").unwrapped
-    sf = methods.get_method("gpcbf_sound").build_filter(base, {**coarse, "occlusion_margin": 0.5})
-    assert sf.mapper.config.occlusion_margin == 0.5 and sf.mapper.config.hit_cap == "near"
-    assert "gpcbf_sound" not in methods.paper_methods()
+    sf = methods.get_method(name).build_filter(base, {**coarse, "occlusion_margin": 0.5})
+    assert sf.mapper.config.occlusion_margin == 0.5 and sf.mapper.config.hit_cap == want.hit_cap
+    assert (name in methods.paper_methods()) == (name == "gpcbf_paper")
+    assert "gpcbf_sound" not in methods.METHODS

@@ -31,7 +31,7 @@ def test_threaded_mode_updates_in_background_and_stays_safe():
             min_clear = min(min_clear, info["clearance"])
             sf = info["safety_filter"]
             assert np.all(np.isfinite(sf["u_safe"]))
-            assert sf["fallback"] or sf["residual"] >= -1e-6
+            assert sf["fallback"] or sf["residual"] >= -1e-6 or sf["h_next"] >= -env.safety_filter.config.sample_slack
             time.sleep(env.unwrapped.dt)  # pace the loop like the robot would
             assert not term
         assert steps > 10

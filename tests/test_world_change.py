@@ -20,7 +20,9 @@ from gpcbf_gym.filters.compose import env_map_bounds
 from gpcbf_gym.worlds.world import JACKAL_RADIUS, Box, Circle, World
 from gpcbf_gym.wrappers import GPCBF, UncertifiedStartWarning, start_certificate
 
-COARSE = dict(map_resolution=0.5, n_theta=8, n_v=3)
+# no clearance margin: at 0.5 m its interpolation part alone is 0.19 m, which leaves the small
+# generated worlds little to certify, and what these tests check is which world the map is of
+COARSE = dict(map_resolution=0.5, n_theta=8, n_v=3, clearance_margin=0.0)
 KINDS = ["forest", "rooms", "maze", "warehouse"]
 #: seeds whose RandomNav worlds (these kinds, default difficulty) differ in kind and size
 SEEDS = [0, 1, 4, 6]

@@ -646,7 +646,8 @@ def add_subcommands(subparsers) -> None:
                                 description="The paper's Table II: one method on one env over a LiDAR range × noise σ "
                                             "grid (default: the paper's five cells); writes results.json and table2.md.",
                                 epilog=_ABLATION_EPILOG)
-    abl.add_argument("--method", default="gpcbf", help="the method")
+    abl.add_argument("--method", default="gpcbf_paper",
+                     help="the method (gpcbf_paper: the paper's bound, whose row Table II has; gpcbf: the default filter)")
     abl.add_argument("--env", default="Warehouse", help="env id or short name")
     abl.add_argument("--ranges", type=float, nargs="+", default=None, help="LiDAR ranges, m (with --noises: full grid)")
     abl.add_argument("--noises", type=float, nargs="+", default=None, help="noise σ values, m")

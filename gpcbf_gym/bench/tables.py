@@ -40,7 +40,7 @@ def __getattr__(name: str) -> Any:
     if name == "PAPER_TABLE1":
         return paper_table1()
     if name == "PAPER_TABLE2":
-        return dict(get_method("gpcbf").paper_table2)
+        return dict(get_method("gpcbf_paper").paper_table2)
     if name == "METHOD_LABELS":
         warnings.warn("gpcbf_gym.bench.tables.METHOD_LABELS is deprecated: use gpcbf_gym.methods.method_label "
                       "or METHODS[name].label", DeprecationWarning, stacklevel=2)

@@ -112,8 +112,6 @@ class CBFQP:
     """Warm-started OSQP solver for the filter QP of a system with ``len(u_lo)`` box inputs."""
 
     def __init__(self, u_lo, u_hi, config: FilterConfig = FilterConfig()) -> None:
-        import osqp
-
         self.u_lo = np.asarray(u_lo, dtype=float)
         self.u_hi = np.asarray(u_hi, dtype=float)
         if self.u_lo.shape != self.u_hi.shape or self.u_lo.ndim != 1:
@@ -134,26 +132,22 @@ class CBFQP:
         self._Ax = np.array(data)
         self._l = np.concatenate([[-np.inf], self.u_lo])
         self._u = np.concatenate([[np.inf], self.u_hi])
-        self._solver = osqp.OSQP()
-        self._solver.setup(
-            self._P,
-            np.zeros(p),
-            self._A,
-            self._l,
-            self._u,
-            verbose=False,
-            eps_abs=config.eps_abs,
-            eps_rel=config.eps_rel,
-            polishing=config.polishing,
-            max_iter=config.max_iter,
-            warm_starting=True,
-        )
+        self._setup()
         self._devnull = os.open(os.devnull, os.O_WRONLY)
         #: the input box as Python floats (the 40 Hz code works on floats, not 2-vectors)
         self.lo_list = [float(v) for v in self.u_lo]
         self.hi_list = [float(v) for v in self.u_hi]
         self._q = np.zeros(p)
         self._q_scale = -2.0 * self.weights
+
+    def _setup(self) -> None:
+        import osqp
+
+        p = self.u_lo.size
+        self._solver = osqp.OSQP()
+        self._solver.setup(self._P, np.zeros(p), self._A, self._l, self._u, verbose=False,
+                           eps_abs=self.config.eps_abs, eps_rel=self.config.eps_rel,
+                           polishing=self.config.polishing, max_iter=self.config.max_iter, warm_starting=True)
         # The osqp package's OSQP class wraps a pybind11 solver object; its update()/solve() add
         # ~15 µs of Python per call (clamping l/u to OSQP_INFTY, a derivative cache, a results
         # namespace built from every info field). Our l is always finite and u never changes,
@@ -162,6 +156,12 @@ class CBFQP:
         ext = getattr(self._solver, "_solver", None)
         needed = ("update_data_vec", "update_data_mat", "solve", "info", "solution")
         self._ext = ext if ext is not None and all(hasattr(ext, k) for k in needed) else None
+
+    def reset(self) -> None:
+        """A fresh solver, as built. OSQP's warm start and adapted step size carry over from one
+        solve to the next; a fresh solver at each episode keeps its QP answers (to round-off) free
+        of the episodes before it, so the same seed gives the same episode."""
+        self._setup()
 
     def __del__(self) -> None:  # pragma: no cover - best effort
         try:

@@ -45,6 +45,11 @@ class FilterInfo:
         nonfinite_action, or sampled (the sampled-data condition moved the QP's input) /
         sampled_infeasible (no input met it: the reported fallback).
     :param clipped: the nominal input lay outside the box and was clipped before filtering.
+    :param residual: L_f h + L_g h·u + γh at the returned input (≥ −cbf_tol unless it is a
+        fallback or the sampled-data condition chose it).
+    :param h_next: h one control period ahead under the returned input, as the sampled-data
+        condition predicts it (None without ``FilterConfig.sample_dt``); ≥ −``sample_slack``
+        unless it is a fallback.
     """
 
     u_nom: np.ndarray
@@ -62,6 +67,7 @@ class FilterInfo:
     refine_updates: int
     map_time_s: float
     refine_time_s: float
+    h_next: Optional[float] = None
 
     def as_dict(self) -> dict:
         # Shallow: the wrapper calls this every step, and dataclasses.asdict deep-copies the
@@ -145,6 +151,7 @@ class SafetyFilter(UpdateCounters):
         """
         self._reset_counters()
         self.clock.reset(t)
+        self.qp.reset()
         if self.mapper is not None:
             self.mapper.reset()
         self.barrier.reset()
@@ -287,6 +294,7 @@ class SafetyFilter(UpdateCounters):
             raise ValueError(f"state must be finite, got {state}")
         h, grad = self.barrier.value_and_grad(state)
         h = float(h)
+        h_next = None
         lf, lg = self.dynamics.lie_derivatives(np.asarray(grad, dtype=float), state)
         un = u_nom.tolist()
         nonfinite = not all(math.isfinite(v) for v in un)
@@ -305,7 +313,9 @@ class SafetyFilter(UpdateCounters):
             r = self.qp.solve(h, lf, lg, un)
             u, res_status, fallback, residual, qp_t = r.u, r.status, r.fallback, r.residual, r.solve_time_s
             if self.config.sample_dt is not None:
-                u, res_status, fallback = self._sampled(state, h, u, un, res_status, fallback)
+                u, res_status, fallback, h_next = self._sampled(state, h, u, un, res_status, fallback)
+                if res_status.startswith("sampled"):  # the row at the input actually returned
+                    residual = float(lf + float(np.dot(lg, u)) + self.config.gamma * h)
             u_nom_rep = u_nom
             # the QP returns u inside the box; compare with the clipped nominal input
             intervened = max(abs(x - min(max(v, l), h_)) for x, v, l, h_ in zip(u.tolist(), un, lo, hi)) > 1e-9
@@ -317,6 +327,7 @@ class SafetyFilter(UpdateCounters):
             fallback=bool(fallback),
             status=res_status,
             residual=float(residual),
+            h_next=h_next,
             clipped=clipped,
             safe_fraction=self._safe_fraction,
             qp_time_s=float(qp_t),
@@ -330,7 +341,7 @@ class SafetyFilter(UpdateCounters):
 
 
     def _sampled(self, state: np.ndarray, h: float, u: np.ndarray, u_nom: list, status: str,
-                 fallback: bool) -> tuple[np.ndarray, str, bool]:
+                 fallback: bool) -> tuple[np.ndarray, str, bool, float]:
         """Enforce h(x⁺) ≥ (1 − γ·dt)·h(x) over the period the input is held (``sample_dt``).
 
         The continuous-time row holds at x, but h is interpolated between grid nodes, so along
@@ -340,6 +351,8 @@ class SafetyFilter(UpdateCounters):
         ``sample_iterations`` times. If it still fails, the fallback is the candidate input
         (the QP's, the last iterate, u* of each linearisation, the box corners) with the largest
         h(x⁺), reported as ``fallback`` with status ``"sampled_infeasible"``.
+
+        :returns: the input, the status, whether it is the fallback, and h(x⁺) under it.
         """
         cfg = self.config
         dt = float(cfg.sample_dt)
@@ -350,18 +363,18 @@ class SafetyFilter(UpdateCounters):
         dyn, value = self.dynamics, self.barrier.value
         lo, hi = self.qp.u_lo, self.qp.u_hi
 
-        def h_next(uu: np.ndarray) -> float:
+        def ahead(uu: np.ndarray) -> float:
             return float(value(dyn.step(state, uu, dt)))
 
-        h1 = h_next(u)
+        h1 = ahead(u)
         if h1 >= target:
             # a continuous row no input meets, whose fallback still holds h at the next sample,
             # is certified by the condition that guarantees safety: not a fallback
-            return (u, "sampled", False) if status == "infeasible" else (u, status, fallback)
+            return (u, "sampled", False, h1) if status == "infeasible" else (u, status, fallback, h1)
         best_u, best_h = u, h1
         if status == "infeasible":  # search from the nominal input, not from u* at the box's edge
             u = np.clip(np.asarray(u_nom, dtype=float), lo, hi)
-            h1 = h_next(u)
+            h1 = ahead(u)
             if h1 > best_h:
                 best_u, best_h = u, h1
         step = 1e-3 * (hi - lo)
@@ -370,20 +383,20 @@ class SafetyFilter(UpdateCounters):
             for i in range(len(u)):  # one-sided difference, stepping inward from a bound
                 e = np.zeros(len(u))
                 e[i] = step[i] if u[i] + step[i] <= hi[i] else -step[i]
-                grad[i] = (h_next(u + e) - h1) / e[i]
+                grad[i] = (ahead(u + e) - h1) / e[i]
             new = solve_box_halfspace_qp(self.qp.weights, u_nom, grad, target - h1 + grad @ u, lo, hi)
             if new is None:  # the linearised row cannot be met in the box: its best input
                 new = np.where(grad > 0, hi, np.where(grad < 0, lo, np.clip(u, lo, hi)))
-            u, h1 = np.asarray(new, dtype=float), h_next(new)
+            u, h1 = np.asarray(new, dtype=float), ahead(new)
             if h1 > best_h:
                 best_u, best_h = u, h1
             if h1 >= target:
-                return u, "sampled", False
+                return u, "sampled", False, h1
         for corner in itertools.product(*zip(lo, hi)):
-            hc = h_next(np.array(corner))
+            hc = ahead(np.array(corner))
             if hc > best_h:
                 best_u, best_h = np.array(corner), hc
-        return best_u, "sampled_infeasible", True
+        return best_u, "sampled_infeasible", True, best_h
 
 
 class ThreadedScheduler:

@@ -48,6 +48,7 @@ import numpy as np
 
 from ..filters.compose import build_gpcbf_filter, env_map_bounds
 from ..filters.safety_filter import SafetyFilter, ThreadedScheduler
+from ..mapping.gp_sdf_config import SOUND_OVERRIDES
 
 __all__ = ["SafetyFilterWrapper", "ConfiguredFilterWrapper", "GPCBF", "build_gpcbf_filter", "TIMING_KEYS",
            "filter_timing", "UncertifiedStartWarning", "start_certificate"]
@@ -367,13 +368,21 @@ class ConfiguredFilterWrapper(SafetyFilterWrapper):
 
 
 class GPCBF(ConfiguredFilterWrapper):
-    """The paper's GP-CBF safety filter as a wrapper: ``GPCBF(env, **config)``.
+    """The GP-CBF safety filter as a wrapper: ``GPCBF(env, **config)``.
+
+    The paper's composition and numbers, with the map's bound of ``GPSDFConfig.sound()``
+    (:data:`~gpcbf_gym.mapping.gp_sdf_config.SOUND_OVERRIDES`): on generated worlds nobody tuned,
+    the paper's bound certified nodes that over-estimate the exact clearance, this one none
+    (``docs/soundness.md``). ``GPCBF(env, **PAPER_BOUND)`` (the method ``gpcbf_paper``) is the
+    paper's bound, for its tables.
 
     Config keys are the fields of ``RefineConfig``, ``GPSDFConfig``, ``FilterConfig`` and
     ``SchedulerConfig`` (e.g. ``gamma=0.2``, ``map_hz=10``, ``refine_hz=3``, ``n_theta=24``,
     ``beta=2.0``), plus ``map_resolution`` (m), ``threaded`` and ``timing``. Unknown keys raise
     ``TypeError``.
     """
+
+    _defaults = dict(SOUND_OVERRIDES)
 
 
 def filter_timing(env: gym.Env) -> dict[str, float]:
