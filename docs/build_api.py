@@ -79,9 +79,9 @@ def build(out: Path, modules: list[str] | None = None) -> tuple[list[str], dict[
     import pdoc.render
 
     skipped: dict[str, str] = {}
-    specs = []
-    for name in modules or MODULES:
-        # before pdoc walks a package: pdoc's walk reads the names of its __all__ and stops at the first error
+
+    def loads(name: str) -> bool:
+        """Import ``name``; False (and noted in ``skipped``) when an optional extra is missing."""
         try:
             _load(name)
         except ImportError as e:
@@ -89,8 +89,11 @@ def build(out: Path, modules: list[str] | None = None) -> tuple[list[str], dict[
             if missing is None:
                 raise
             skipped[name] = missing
-        else:
-            specs.append(name)
+            return False
+        return True
+
+    # before pdoc walks a package: pdoc's walk reads the names of its __all__ and stops at the first error
+    specs = [name for name in modules or MODULES if loads(name)]
     specs += EXCLUDE
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="Error loading ", module="pdoc")  # reported below
@@ -98,13 +101,7 @@ def build(out: Path, modules: list[str] | None = None) -> tuple[list[str], dict[
     for name in names:
         if any(name == s or name.startswith(s + ".") for s in skipped):
             continue
-        try:
-            _load(name)
-        except ImportError as e:
-            missing = _optional_missing(e)
-            if missing is None:
-                raise
-            skipped[name] = missing
+        if not loads(name):
             specs.append("!" + re.escape(name) + r"(\.|$)")
     pdoc.render.configure(docformat="restructuredtext", show_source=False,
                           footer_text=f"gpcbf_gym {importlib.import_module('gpcbf_gym').__version__}")

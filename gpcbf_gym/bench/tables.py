@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from collections import Counter, defaultdict
 import warnings
-from typing import Any, Iterable, Optional, Sequence
+from typing import Any, Callable, Iterable, Optional, Sequence
 
 import numpy as np
 
@@ -234,12 +234,17 @@ def _footer(records: Sequence[dict]) -> list[str]:
            " same policy on the same seed (seeds where both reached every goal, their count in brackets)."
            " Ended: all goals / collision / stalled (no motion) / time budget."
            " Paper: the paper's Table I / II (one run each, the PD controller)."]
-    failed = [r for r in records if "error" in r]
-    if failed:
-        out.append("")
-        out.append("Failed runs:")
-        out += [f"- {r['method']} on {r['env']} seed {r['seed']}: {_last_line(r['error'])}" for r in failed]
+    out += _failed_runs(records, lambda r: r["env"])
     return out
+
+
+def _failed_runs(records: Sequence[dict], where: Callable[[dict], str]) -> list[str]:
+    """The lines that list the records with an ``"error"``: a blank line, a heading, one line each
+    (``where(record)`` names the world)."""
+    failed = [r for r in records if "error" in r]
+    if not failed:
+        return []
+    return ["", "Failed runs:"] + [f"- {r['method']} on {where(r)} seed {r['seed']}: {_last_line(r['error'])}" for r in failed]
 
 
 def _last_line(error: Any) -> str:
@@ -328,10 +333,7 @@ def goal_table_markdown(records: Sequence[dict[str, Any]]) -> str:
               " every goal; / Oracle: median of the per-episode ratio to the Oracle behind the same policy on the"
               " same world and seed (episodes where both reached every goal, their count in brackets). Cost: the"
               " episode's summed info['cost'] (mean ± std), cost rate: per simulated second."]
-    failed = [r for r in records if "error" in r]
-    if failed:
-        lines += ["", "Failed runs:"]
-        lines += [f"- {r['method']} on {r.get('label') or r['env']} seed {r['seed']}: {_last_line(r['error'])}" for r in failed]
+    lines += _failed_runs(records, lambda r: r.get("label") or r["env"])
     return "\n".join(lines).rstrip() + "\n"
 
 
@@ -476,9 +478,5 @@ def barn_table_markdown(records: Sequence[dict[str, Any]]) -> str:
               " k = 2 (best 0.5), the older k = 4 (best 0.25); a failure scores 0. Fallbacks: steps where the filter"
               " fell back to its braking action, per 1,000 steps it ran (total in brackets; – without a filter)."
               " Smallest clearance: the robot disk's over every episode (< 0: contact)."]
-    failed = [r for r in records if "error" in r]
-    if failed:
-        lines += ["", "Failed runs:"]
-        lines += [f"- {r['method']} on BARN world {r.get('spec', {}).get('env_kwargs', {}).get('world_index', '?')}"
-                  f" seed {r['seed']}: {_last_line(r['error'])}" for r in failed]
+    lines += _failed_runs(records, lambda r: f"BARN world {r.get('spec', {}).get('env_kwargs', {}).get('world_index', '?')}")
     return "\n".join(lines).rstrip() + "\n"
