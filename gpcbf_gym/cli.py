@@ -103,7 +103,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     kwargs: dict[str, Any] = {}
     metadata = getattr(controller, "metadata", None) or {}
     if args.method == "gpcbf" and metadata.get("filtered"):
-        # Evaluate a learned policy behind the filter settings it was trained with.
+        # a learned policy runs behind the map and grid settings it was trained behind
         kwargs.update(metadata.get("filter_config") or {})
     if args.method != "none" and args.map_resolution:
         kwargs["map_resolution"] = args.map_resolution
@@ -154,7 +154,8 @@ def _add_run(sub: Any) -> None:
                          epilog=_RUN_EPILOG)
     short = ", ".join(i.split("/", 1)[1].rsplit("-v", 1)[0] for i in ENV_IDS)
     run.add_argument("--env", default="gpcbf_gym/SimpleNav-v0", help=f"registered env id or short name ({short})")
-    run.add_argument("--world", default=None, help="a built-in world name or a world file (YAML/JSON/map_server); uses Nav-v0")
+    run.add_argument("--world", default=None,
+                     help="a built-in world name or a world file (YAML/JSON, a map_server YAML, a Gazebo .world/.sdf); uses Nav-v0")
     run.add_argument("--seed", type=int, default=0, help="reset seed (drives the LiDAR noise)")
     run.add_argument("--max-time", type=float, default=200.0, help="simulated seconds before stopping")
     run.add_argument("--method", default="gpcbf", metavar="METHOD|NAME=module:attr",

@@ -147,12 +147,15 @@ def resolve_method(item: str) -> str:
     factory and registers it under NAME (so it reaches the episode loop, the records and the plots).
 
     :raises KeyError: an unregistered name without a factory.
-    :raises ValueError: a malformed ``NAME=module:attr`` or a factory that cannot be imported.
+    :raises ValueError: a malformed ``NAME=module:attr``, a factory that cannot be imported, or a
+        NAME registered already for another factory (a built-in is never replaced by accident).
     """
     name, sep, path = str(item).partition("=")
     if not sep:
         get_method(name)
         return name
+    if name in METHODS and METHODS[name].factory is not import_factory(path):
+        raise ValueError(f"method {name!r} is registered already; give the factory another name")
     register_method(name, import_factory(path))
     return name
 
@@ -259,9 +262,9 @@ def _gpcbf_paper(env: gym.Env, **config: Any) -> gym.Env:
 
 
 def _build_gpcbf(base: Any, config: dict) -> Any:
-    from .mapping.gp_sdf_config import SOUND_OVERRIDES
+    from .mapping.gp_sdf_config import with_sound_bound
 
-    return _build_composed(base, {**SOUND_OVERRIDES, **config})
+    return _build_composed(base, with_sound_bound(config))
 
 
 def _build_gpcbf_paper(base: Any, config: dict) -> Any:

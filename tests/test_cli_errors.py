@@ -41,6 +41,8 @@ CASES = {
     "run config without =": (["run", "--config", "n_theta"], ["--config expects key=value", "n_theta"], None),
     "missing method factory": (["run", "--method", "mine=no_such_module:make"], ["no_such_module", "cannot import"], None),
     "method factory without attr": (["run", "--method", "mine=gpcbf_gym.methods"], ["module:attr"], None),
+    "method factory over a built-in": (["run", "--method", "gpcbf=gpcbf_gym.methods:no_filter"],
+                                       ["'gpcbf' is registered already"], None),
     "unknown env": (["run", "--env", "Nope"], ["unknown env 'Nope'", "SimpleNav"], None),
     "unknown option": (["run", "--speed", "3"], ["unrecognized arguments: --speed 3"], None),
     "bench unknown method": (["bench", "--methods", "nope", "--envs", "SimpleNav"], ["unknown --methods nope"], None),

@@ -8,7 +8,7 @@ import gpcbf_gym  # noqa: F401  (registers the envs)
 from gpcbf_gym.baselines import Oracle
 from gpcbf_gym.filters.margin import clearance_margin, interpolation_margin, period_margin
 from gpcbf_gym.worlds import barn_world
-from gpcbf_gym.worlds.world import JACKAL_RADIUS
+from gpcbf_gym.worlds.world import JACKAL_RADIUS, Box, World
 from gpcbf_gym.wrappers import GPCBF
 
 
@@ -45,6 +45,16 @@ def test_interpolation_margin_bounds_the_bilinear_excess_around_barn_cylinders(d
     assert excess > 0.2 * margin  # the bound is what the geometry needs, not a guess
 
 
+@pytest.mark.parametrize("d", [0.1, 0.05])
+def test_interpolation_margin_bounds_the_excess_at_box_corners(d):
+    """Convex corners are the sharpest obstacles a world holds (the distance to them is a point's):
+    a rotated box's four corners, cells at an offset that puts no node on a corner."""
+    world = World(name="corners", bounds=(-3.0, -3.0, 3.0, 3.0), start=(-2.5, -2.5, 0.0), goals=((2.5, 2.5),),
+                  obstacles=(Box(center=(0.013, -0.021), size=(0.9, 0.5), angle=0.37),))
+    excess = _bilinear_excess(world, (-0.96, -0.83), d, int(round(1.9 / d)))
+    assert 0.0 < excess <= interpolation_margin(d, d, JACKAL_RADIUS)
+
+
 def test_margins_on_hand_computed_cases():
     assert interpolation_margin(0.1, 0.1, 0.3328) == pytest.approx(0.02 / (8 * 0.3328))
     assert period_margin(1.0, 0.025) == pytest.approx(0.0125)
@@ -76,4 +86,25 @@ def test_the_barrier_constraint_is_the_map_less_the_margin():
     v_max, v_min = 1.0, f.barrier.config.v_min  # ℓ = min(ℓ_sdf − margin, v − v_min) at the top speed node
     top = np.asarray(f.barrier.constraint_values())[:, :, 0, -1]
     np.testing.assert_allclose(top, np.minimum(np.asarray(f.mapper.sdf) - m, v_max - v_min), atol=1e-5)
+    env.close()
+
+
+def test_a_whole_config_object_keeps_the_derived_period_margin_and_its_own_bound():
+    """Passing filter_config=, refine_config= or gp_config= changes what the object says, and
+    nothing else: the sampled-data condition and the margin stay derived, and a gp_config is not
+    overridden by the default's sound bound."""
+    from gpcbf_gym.filters import FilterConfig
+    from gpcbf_gym.mapping import GPSDFConfig
+    from gpcbf_gym.reachability import RefineConfig
+
+    env = gym.make("gpcbf_gym/SimpleNav-v0")
+    coarse = dict(map_resolution=0.5, n_theta=8, n_v=3)
+    derived = GPCBF(env, **coarse).safety_filter.barrier.config.clearance_margin
+    f = GPCBF(env, map_resolution=0.5, filter_config=FilterConfig(gamma=0.3),
+              refine_config=RefineConfig(n_theta=8, n_v=3)).safety_filter
+    assert f.config.gamma == 0.3 and f.config.sample_dt == env.unwrapped.dt
+    assert derived > 0 and f.barrier.config.clearance_margin == pytest.approx(derived)
+    f = GPCBF(env, gp_config=GPSDFConfig.paper(), **coarse).safety_filter
+    assert (f.mapper.config.hit_cap, f.mapper.config.occlusion_margin) == ("far", 0.0)
+    assert GPCBF(env, **coarse).safety_filter.mapper.config.hit_cap == "near"  # the default's sound bound
     env.close()

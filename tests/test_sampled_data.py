@@ -2,8 +2,9 @@
 
 The continuous-time CBF row uses ∇h at the current state, but h is interpolated between grid
 nodes, so along the held input it can fall faster than the row says. On BARN world 0 the
-exact-map Oracle behind the planner touched a cylinder that way at t = 64 s: the state below is
-the step where the QP's answer ("solved") took h from +0.0015 to −0.00008. With the env's
+exact-map Oracle behind the planner, with the continuous row alone, touches a cylinder that way at
+t = 64 s: the state below is the step where the QP's answer ("solved") takes h from +0.0015 to
+−0.00008. With the env's
 period as ``sample_dt`` (what every env builder sets) the filter keeps h(x⁺) ≥ 0 there, and the
 whole episode ends without contact.
 """
@@ -75,7 +76,8 @@ def test_sample_dt_must_be_positive(bad):
 
 @pytest.mark.slow
 def test_barn0_oracle_behind_the_planner_ends_without_contact():
-    """The closed loop that touched (min clearance −1.8 mm at t = 64.1 s) before the condition."""
+    """The closed loop that touches a cylinder with the continuous row alone (min clearance −1.8 mm
+    at t = 64.1 s)."""
     from gpcbf_gym.episode import run_loop
 
     env = Oracle(gym.make("gpcbf_gym/BARN-v0", world_index=0))

@@ -505,7 +505,7 @@ def _check_method_configs(specs: list) -> None:
             env.close()
 
 
-def _plots(records: list, out: Path, safe_set_method: str) -> dict[str, Path]:
+def _plots(records: list, out: Path, safe_set_method: Optional[str]) -> dict[str, Path]:
     from .plots import fig2_trajectories, fig3_safety
 
     by_world: dict[str, list] = defaultdict(list)
@@ -514,7 +514,9 @@ def _plots(records: list, out: Path, safe_set_method: str) -> dict[str, Path]:
             by_world[r["world"]].append(r)
     paths = {}
     for world, rs in by_world.items():
-        paths[f"fig2_{world}"] = fig2_trajectories(rs, out / f"fig2_{world}.png", safe_set_method=safe_set_method)
+        ran = {r["method"] for r in rs}
+        drawn = safe_set_method or next((m for m in ("gpcbf", "gpcbf_paper") if m in ran), "gpcbf")
+        paths[f"fig2_{world}"] = fig2_trajectories(rs, out / f"fig2_{world}.png", safe_set_method=drawn)
         paths[f"fig3_{world}"] = fig3_safety(rs, out / f"fig3_{world}.png")
     return paths
 
@@ -637,7 +639,8 @@ def add_subcommands(subparsers) -> None:
     bench.add_argument("--reference", action="store_true",
                        help="with --generated or --barn: compute the Oracle reference too (only for the safe-set"
                             " share; expensive)")
-    bench.add_argument("--safe-set-method", default="gpcbf", help="whose safe set Fig. 2 draws")
+    bench.add_argument("--safe-set-method", default=None,
+                       help="whose safe set Fig. 2 draws (None: gpcbf if it ran, else gpcbf_paper, else any that mapped)")
     bench.add_argument("--no-plots", action="store_true", help="skip Figs. 2-3 (with --barn: barn_solved.png)")
     _common(bench, "bench_out")
     bench.set_defaults(func=_cmd_bench)

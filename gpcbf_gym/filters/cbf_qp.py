@@ -48,18 +48,19 @@ class FilterConfig:
         (use u* and report ``nonfinite_action`` in the info).
     :param sample_dt: the control period, s, over which the input is held (None: the
         continuous-time condition only). With it, the filter also enforces the sampled-data
-        condition h(x⁺) ≥ (1 − γ·dt)·h(x) on the value function it reads, x⁺ the state one
-        period ahead under the held input: the continuous-time row uses ∇h at x, and between
-        grid nodes the interpolated h bends, so over one period h can fall faster than the row
-        allows (``docs/guarantees.md``). The environment builders set it to the env's ``dt``.
+        condition on the value function it reads, with x⁺ the state one period ahead under the
+        held input: h(x⁺) ≥ −``sample_slack`` while h(x) ≥ −``sample_slack`` (the set stays
+        invariant), and h(x⁺) ≥ (1 − γ·dt)·h(x) below it (h recovers). The continuous-time row
+        uses ∇h at x, and between grid nodes the interpolated h bends, so over one period h can
+        fall faster than the row allows (``docs/guarantees.md``). The env builders set it to the
+        env's ``dt``.
     :param sample_iterations: re-linearisations of the sampled-data condition before the
         filter falls back to the held input that maximises h(x⁺).
     :param sample_slack: the sampled-data condition keeps h ≥ −slack, not h ≥ 0: where the
         gridded h is not exactly viable (a state with h ≥ 0 whose every input leads to h < 0),
         it lets the robot use that much of the clearance margin instead of falling back. The
         env builders add it to ``RefineConfig.clearance_margin``, so the set kept is still
-        inside the free space. 5 mm: on BARN worlds 0, 30, 210 and 270 behind the planner it
-        took the exact-map Oracle from 2–97 fallbacks an episode to 0.
+        inside the free space (5 mm: ``docs/guarantees.md`` has the fallback counts it removes).
     """
 
     gamma: float = 0.2

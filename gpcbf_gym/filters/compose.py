@@ -70,19 +70,27 @@ def build_gpcbf_filter(
     from ..reachability import RefineConfig
 
     cfg = dict(config)
-    margin_given = "clearance_margin" in cfg or "refine_config" in cfg
+    # Derived unless the flat key says otherwise (sample_dt=None: the continuous row alone;
+    # clearance_margin=0: none), also when a whole config object is given with the core's defaults,
+    # so that passing refine_config= or filter_config= never drops them silently.
+    margin_given = "clearance_margin" in cfg
+    sample_dt_given = "sample_dt" in cfg
     refine_cfg = split_config(RefineConfig, cfg, cfg.pop("refine_config", None))
     gp_cfg = split_config(GPSDFConfig, cfg, cfg.pop("gp_config", None)) if make_mapper is None else None
-    sample_dt_given = "sample_dt" in cfg or "filter_config" in cfg
     filter_cfg = split_config(FilterConfig, cfg, cfg.pop("filter_config", None))
-    if not sample_dt_given:  # the held input's period is the env's control step (None: continuous only)
+    if not sample_dt_given and filter_cfg.sample_dt is None:  # the held input's period: the env's step
         filter_cfg = replace(filter_cfg, sample_dt=float(base_env.dt))
     sched_cfg = split_config(SchedulerConfig, cfg, cfg.pop("scheduler_config", None))
     resolution = float(cfg.pop("map_resolution", refine_cfg.xy_resolution))
     grid = Grid2D.from_bounds(env_map_bounds(base_env), resolution)
-    if not margin_given:
+    if not margin_given and refine_cfg.clearance_margin == 0.0:
+        speed = base_env.dynamics.max_speed()
+        if speed is None and filter_cfg.sample_dt is not None:
+            raise TypeError(f"{name}: {type(base_env.dynamics).__name__} declares no max_speed(), which the clearance "
+                            "margin's motion-between-samples term needs; define it or pass clearance_margin=")
+        # every env's robot is the Jackal disk (the mapper subtracts the same radius)
         refine_cfg = replace(refine_cfg, clearance_margin=clearance_margin(
-            *grid.spacing, JACKAL_RADIUS, base_env.dynamics.max_speed(), filter_cfg.sample_dt)
+            *grid.spacing, JACKAL_RADIUS, speed, filter_cfg.sample_dt)
             + (filter_cfg.sample_slack if filter_cfg.sample_dt is not None else 0.0))
     mapper = GPSDFMapper(grid, gp_cfg) if make_mapper is None else make_mapper(base_env, grid, cfg)
     if cfg:

@@ -6,13 +6,18 @@ true clearance, and each has a bound, so ℓ_sdf is lowered by their sum before 
 
 * **Interpolation of ℓ between map nodes.** h ≤ ℓ at the nodes and interpolation is a positive
   combination, so the interpolated h is at most the interpolated ℓ, and a node-wise lower bound
-  of the clearance interpolates to at most the interpolated exact clearance. The exact clearance
-  of a disk robot is the distance to the obstacles minus the radius, and the distance to a convex
-  obstacle is convex with Hessian ≤ 1/d at distance d. The distance to a union of convex pieces
-  is their minimum, and interpolating a minimum gives at most the minimum of the interpolations,
-  so over a cell the bilinear interpolant exceeds the truth by at most
-  (Δx² + Δy²)/(8·d_min), with d_min = the robot radius where the clearance is 0
-  (7.5 mm at 0.1 m, 1.9 mm at 0.05 m, for the 0.3328 m Jackal disk).
+  of the clearance interpolates to at most the interpolated exact clearance. Bilinear weights
+  reproduce affine functions and have Σ wᵢ|cᵢ − x|² ≤ (Δx² + Δy²)/4, so by Taylor's theorem the
+  interpolant exceeds a function by at most H·(Δx² + Δy²)/8, H the largest curvature on the
+  segments from x to the cell's corners. The exact clearance of a disk robot is the distance to
+  the obstacles minus the radius r; the distance to a convex obstacle is convex with curvature
+  1/d at distance d, and interpolating a minimum of such distances gives at most the minimum of
+  the interpolations. With d = r, the distance where the clearance is 0, that is
+  (Δx² + Δy²)/(8·r): 7.5 mm at 0.1 m, 1.9 mm at 0.05 m for the 0.3328 m Jackal disk. It is the
+  leading-order term, not a strict bound: the segments to the corners come closer to the
+  obstacle than r (a strict bound takes d = r − the cell's diagonal, 13 mm at 0.1 m). Against
+  the exact geometry the worst excess stays below it: ``tests/test_margin.py`` measures it
+  around BARN's 0.075 m cylinders and at box corners (the sharpest case, a point obstacle).
 * **Motion between samples.** Within one held period the robot moves at most v_max·dt along
   its path, and every point of it lies within v_max·dt/2 of the nearer sample; the clearance is
   1-Lipschitz, so it dips at most that much below the samples' (12.5 mm at 1 m/s and 40 Hz).

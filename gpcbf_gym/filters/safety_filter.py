@@ -304,6 +304,8 @@ class SafetyFilter(UpdateCounters):
                     f"non-finite nominal action {u_nom}; pass nan_action='fallback' to replace it by the safe fallback"
                 )
             u = self.qp.best_control(lg)
+            if self.config.sample_dt is not None:  # the fallback that best holds h at the next sample
+                u, h_next = self._best_held(state, [u, *map(np.array, itertools.product(*zip(lo, hi)))])
             res_status, fallback, residual, qp_t = "nonfinite_action", True, float(lg @ u + lf + self.config.gamma * h), 0.0
             clipped = False
             u_nom_rep = np.where(np.isfinite(u_nom), u_nom, np.nan)
@@ -342,10 +344,13 @@ class SafetyFilter(UpdateCounters):
 
     def _sampled(self, state: np.ndarray, h: float, u: np.ndarray, u_nom: list, status: str,
                  fallback: bool) -> tuple[np.ndarray, str, bool, float]:
-        """Enforce h(x⁺) ≥ (1 − γ·dt)·h(x) over the period the input is held (``sample_dt``).
+        """Hold the set {h ≥ −slack} over the period the input is held (``sample_dt``):
+        h(x⁺) ≥ −slack while h(x) ≥ −slack, and h(x⁺) ≥ (1 − γ·dt)·h(x) below it.
 
         The continuous-time row holds at x, but h is interpolated between grid nodes, so along
-        the held input it can fall faster than ∇h(x) says. Here x⁺ is predicted with the
+        the held input it can fall faster than ∇h(x) says. Where the QP's input already holds
+        the set, it is returned as it is (the row shaped it); otherwise the input is chosen for
+        the sampled condition alone, nearest the nominal one. Here x⁺ is predicted with the
         dynamics' own step, the condition is linearised in u at the current input (a finite
         difference of h(x⁺(u))), and the exact box/half-space QP is solved again, up to
         ``sample_iterations`` times. If it still fails, the fallback is the candidate input
@@ -356,8 +361,7 @@ class SafetyFilter(UpdateCounters):
         """
         cfg = self.config
         dt = float(cfg.sample_dt)
-        # inside the set {h ≥ −slack}, staying in it is what safety needs (the continuous row
-        # already shapes the approach); outside it, h must not fall further
+        # inside the set {h ≥ −slack}, staying in it is what safety needs; below it, h recovers
         floor = -cfg.sample_slack
         target = (floor if h >= floor else (1.0 - cfg.gamma * dt) * h) - cfg.cbf_tol
         dyn, value = self.dynamics, self.barrier.value
@@ -392,11 +396,15 @@ class SafetyFilter(UpdateCounters):
                 best_u, best_h = u, h1
             if h1 >= target:
                 return u, "sampled", False, h1
-        for corner in itertools.product(*zip(lo, hi)):
-            hc = ahead(np.array(corner))
-            if hc > best_h:
-                best_u, best_h = np.array(corner), hc
+        best_u, best_h = self._best_held(state, [best_u, *map(np.array, itertools.product(*zip(lo, hi)))])
         return best_u, "sampled_infeasible", True, best_h
+
+    def _best_held(self, state: np.ndarray, candidates: list) -> tuple[np.ndarray, float]:
+        """The candidate input with the largest h one period ahead, and that h (the first wins a tie)."""
+        dt = float(self.config.sample_dt)
+        values = [float(self.barrier.value(self.dynamics.step(state, np.asarray(c, dtype=float), dt))) for c in candidates]
+        k = int(np.argmax(values))
+        return np.asarray(candidates[k], dtype=float), values[k]
 
 
 class ThreadedScheduler:

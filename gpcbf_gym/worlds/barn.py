@@ -20,9 +20,9 @@ The rules, as the challenge's ``run.py`` applies them to worlds 0–299:
   without a collision, before 100 s;
 - score = success · OT / clip(T, k·OT, 8·OT), OT = path length / 2 m/s, T the time taken.
 
-The clip's lower multiple k changed in the challenge's repository in 2026: today k = 2 (the best
-score, reached by any T ≤ 2·OT, is 0.5); before, k = 4 (best 0.25), the scale older papers
-quote. :func:`barn_score` takes k. A run at our Jackal's 1 m/s cap along the A* path takes
+Two scales of the clip's lower multiple k are in use: the challenge's ``run.py`` has k = 2 (the
+best score, reached by any T ≤ 2·OT, is 0.5), and older papers quote k = 4 (best 0.25).
+:func:`barn_score` takes k. A run at our Jackal's 1 m/s cap along the A* path takes
 T = 2·OT and so scores the best, 0.5, on today's scale.
 
 How hard a world is: :func:`barn_widest_radius` is the radius of the widest disk that can travel

@@ -48,7 +48,6 @@ import numpy as np
 
 from ..filters.compose import build_gpcbf_filter, env_map_bounds
 from ..filters.safety_filter import SafetyFilter, ThreadedScheduler
-from ..mapping.gp_sdf_config import SOUND_OVERRIDES
 
 __all__ = ["SafetyFilterWrapper", "ConfiguredFilterWrapper", "GPCBF", "build_gpcbf_filter", "TIMING_KEYS",
            "filter_timing", "UncertifiedStartWarning", "start_certificate"]
@@ -358,13 +357,16 @@ class ConfiguredFilterWrapper(SafetyFilterWrapper):
     #: config defaults of this composition, below the user's keys
     _defaults: dict = {}
 
+    def _config_with_defaults(self) -> dict:
+        return {**self._defaults, **self._config}
+
     def __init__(self, env: gym.Env, threaded: bool = False, timing: bool = False, **config: Any):
         gym.utils.RecordConstructorArgs.__init__(self, threaded=threaded, timing=timing, **config)
         self._config = dict(config)
         super().__init__(env, make_filter=self._build_filter, threaded=threaded, timing=timing)
 
     def _build_filter(self, base_env) -> SafetyFilter:
-        return build_gpcbf_filter(base_env, {**self._defaults, **self._config}, name=type(self).__name__, **self._parts)
+        return build_gpcbf_filter(base_env, self._config_with_defaults(), name=type(self).__name__, **self._parts)
 
 
 class GPCBF(ConfiguredFilterWrapper):
@@ -379,10 +381,15 @@ class GPCBF(ConfiguredFilterWrapper):
     Config keys are the fields of ``RefineConfig``, ``GPSDFConfig``, ``FilterConfig`` and
     ``SchedulerConfig`` (e.g. ``gamma=0.2``, ``map_hz=10``, ``refine_hz=3``, ``n_theta=24``,
     ``beta=2.0``), plus ``map_resolution`` (m), ``threaded`` and ``timing``. Unknown keys raise
-    ``TypeError``.
+    ``TypeError``. ``sample_dt`` (the env's ``dt``) and ``clearance_margin`` (derived from the grid and
+    the period) are set unless given as keys: ``sample_dt=None`` is the continuous-time row alone,
+    ``clearance_margin=0`` no margin.
     """
 
-    _defaults = dict(SOUND_OVERRIDES)
+    def _config_with_defaults(self) -> dict:
+        from ..mapping.gp_sdf_config import with_sound_bound  # here: the wrappers' import stays JAX-free
+
+        return with_sound_bound(self._config)
 
 
 def filter_timing(env: gym.Env) -> dict[str, float]:
