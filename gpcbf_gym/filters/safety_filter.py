@@ -305,7 +305,7 @@ class SafetyFilter(UpdateCounters):
                 )
             u = self.qp.best_control(lg)
             if self.config.sample_dt is not None:  # the fallback that best holds h at the next sample
-                u, h_next = self._best_held(state, [u, *map(np.array, itertools.product(*zip(lo, hi)))])
+                u, h_next = self._best_held(state, u)
             res_status, fallback, residual, qp_t = "nonfinite_action", True, float(lg @ u + lf + self.config.gamma * h), 0.0
             clipped = False
             u_nom_rep = np.where(np.isfinite(u_nom), u_nom, np.nan)
@@ -396,12 +396,14 @@ class SafetyFilter(UpdateCounters):
                 best_u, best_h = u, h1
             if h1 >= target:
                 return u, "sampled", False, h1
-        best_u, best_h = self._best_held(state, [best_u, *map(np.array, itertools.product(*zip(lo, hi)))])
+        best_u, best_h = self._best_held(state, best_u)
         return best_u, "sampled_infeasible", True, best_h
 
-    def _best_held(self, state: np.ndarray, candidates: list) -> tuple[np.ndarray, float]:
-        """The candidate input with the largest h one period ahead, and that h (the first wins a tie)."""
+    def _best_held(self, state: np.ndarray, first: np.ndarray) -> tuple[np.ndarray, float]:
+        """Of ``first`` and the input box's corners, the input with the largest h one period
+        ahead, and that h (``first`` wins a tie)."""
         dt = float(self.config.sample_dt)
+        candidates = [first, *map(np.array, itertools.product(*zip(self.qp.lo_list, self.qp.hi_list)))]
         values = [float(self.barrier.value(self.dynamics.step(state, np.asarray(c, dtype=float), dt))) for c in candidates]
         k = int(np.argmax(values))
         return np.asarray(candidates[k], dtype=float), values[k]
