@@ -68,6 +68,34 @@ def test_jackal_step_is_the_exact_step_the_env_integrates_with():
     np.testing.assert_allclose(np.asarray(dyn.rk4_step(x, u, DT)), dyn.exact_step(x, u, DT), atol=1e-6)
 
 
+#: BARN world 288, Oracle + planner, the default filter, seed 0, step 1429: h just below 0, the
+#: planner braking
+STATE_288 = np.array([-2.217975646976468, 5.887639433459522, 3.1184727688447325, 0.13306898771105213])
+U_NOM_288 = np.array([-0.1330689936876297, 0.0])
+
+
+def test_sampled_condition_lets_h_near_the_floor_fall_only_at_its_rate():
+    """The continuous row's own input takes h down 0.0007 in one period, which a condition that
+    only keeps h(x⁺) ≥ −slack accepts; five such steps later no input held the floor (the
+    fallbacks of this episode). The discrete-time condition asks h(x⁺) + s ≥ (1 − γ·dt)(h + s)."""
+    env = Oracle(gym.make("gpcbf_gym/BARN-v0", world_index=288))
+    env.reset(seed=0)
+    f = env.safety_filter
+    cfg = f.config
+    u, info = f(STATE_288, U_NOM_288)
+    floor = -cfg.sample_slack
+    decay = floor + (1.0 - cfg.gamma * DT) * (info.h - floor)
+    assert info.status == "sampled" and not info.fallback
+    assert info.h_next >= decay - cfg.cbf_tol
+    assert f.barrier.value(f.dynamics.step(STATE_288, u, DT)) == pytest.approx(info.h_next)
+    h, grad = f.barrier.value_and_grad(STATE_288)
+    lf, lg = f.dynamics.lie_derivatives(np.asarray(grad, dtype=float), STATE_288)
+    row = f.qp.solve(float(h), lf, lg, U_NOM_288.tolist())
+    assert row.status == "solved"
+    assert floor < f.barrier.value(f.dynamics.step(STATE_288, row.u, DT)) < decay - 5e-4
+    env.close()
+
+
 @pytest.mark.parametrize("bad", [0.0, -0.025, float("nan")])
 def test_sample_dt_must_be_positive(bad):
     with pytest.raises(ValueError, match="sample_dt"):
@@ -84,3 +112,18 @@ def test_barn0_oracle_behind_the_planner_ends_without_contact():
     record, _ = run_loop(env, method="oracle", seed=0, max_time=70.0, policy="planner", progress=False)
     env.close()
     assert record["collisions"] == 0 and record["min_clearance_m"] > 0.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("world, policy, seconds", [(288, "planner", 40.0), (96, "adversarial", 26.0)])
+def test_oracle_holds_h_without_a_fallback(world, policy, seconds):
+    """With the floor-only condition, BARN world 288 behind the planner falls back at t = 35.9 s
+    (114 fallbacks in 100 s), and world 96 behind the adversarial policy falls back 20 times from
+    t = 24.0 s and touches a cylinder at t = 24.5 s. The discrete-time condition keeps both clear."""
+    from gpcbf_gym.episode import run_loop
+
+    env = Oracle(gym.make("gpcbf_gym/BARN-v0", world_index=world))
+    record, _ = run_loop(env, method="oracle", seed=0, max_time=seconds, policy=policy, progress=False)
+    env.close()
+    assert record["collisions"] == 0 and record["min_clearance_m"] > 0.0
+    assert record["fallbacks"] == 0

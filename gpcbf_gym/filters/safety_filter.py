@@ -43,7 +43,8 @@ class FilterInfo:
 
     :param status: QP status: nominal / solved / repaired / infeasible / solver_failed /
         nonfinite_action, or sampled (the sampled-data condition moved the QP's input) /
-        sampled_infeasible (no input met it: the reported fallback).
+        sampled_floor (no input met its rate, this one still keeps h(x⁺) ≥ −slack) /
+        sampled_infeasible (no input keeps h(x⁺) ≥ −slack: the reported fallback).
     :param clipped: the nominal input lay outside the box and was clipped before filtering.
     :param residual: L_f h + L_g h·u + γh at the returned input (≥ −cbf_tol unless it is a
         fallback or the sampled-data condition chose it).
@@ -344,26 +345,33 @@ class SafetyFilter(UpdateCounters):
 
     def _sampled(self, state: np.ndarray, h: float, u: np.ndarray, u_nom: list, status: str,
                  fallback: bool) -> tuple[np.ndarray, str, bool, float]:
-        """Hold the set {h ≥ −slack} over the period the input is held (``sample_dt``):
-        h(x⁺) ≥ −slack while h(x) ≥ −slack, and h(x⁺) ≥ (1 − γ·dt)·h(x) below it.
+        """Hold the set {h ≥ −slack} over the period the input is held (``sample_dt``), by the
+        discrete-time CBF condition on h + slack: h(x⁺) + slack ≥ (1 − γ·dt)·(h(x) + slack).
 
         The continuous-time row holds at x, but h is interpolated between grid nodes, so along
-        the held input it can fall faster than ∇h(x) says. Where the QP's input already holds
-        the set, it is returned as it is (the row shaped it); otherwise the input is chosen for
-        the sampled condition alone, nearest the nominal one. Here x⁺ is predicted with the
-        dynamics' own step, the condition is linearised in u at the current input (a finite
-        difference of h(x⁺(u))), and the exact box/half-space QP is solved again, up to
-        ``sample_iterations`` times. If it still fails, the fallback is the candidate input
-        (the QP's, the last iterate, u* of each linearisation, the box corners) with the largest
-        h(x⁺), reported as ``fallback`` with status ``"sampled_infeasible"``.
+        the held input it can fall faster than ∇h(x) says. The discrete condition lets h approach
+        −slack only geometrically, so the filter turns the robot while a held input can still
+        stop the fall; a condition that only asks h(x⁺) ≥ −slack lets h drop to the floor in a few
+        steps, where the gridded h is not viable (no input holds it), and the filter falls back.
+        Where the QP's input already meets the condition, it is returned as it is (the row shaped
+        it); otherwise the input is chosen for the sampled condition alone, nearest the nominal
+        one. Here x⁺ is predicted with the dynamics' own step, the condition is linearised in u
+        at the current input (a finite difference of h(x⁺(u))), and the exact box/half-space QP
+        is solved again, up to ``sample_iterations`` times. If it still fails, the candidate
+        input (the QP's, the iterates, u* of a linearisation, the box corners) with the largest
+        h(x⁺) is returned: with status ``"sampled_floor"`` where it still keeps h(x⁺) ≥ −slack
+        (safety holds, only the rate does not), and as the ``fallback`` with status
+        ``"sampled_infeasible"`` where it does not.
 
         :returns: the input, the status, whether it is the fallback, and h(x⁺) under it.
         """
         cfg = self.config
         dt = float(cfg.sample_dt)
-        # inside the set {h ≥ −slack}, staying in it is what safety needs; below it, h recovers
         floor = -cfg.sample_slack
-        target = (floor if h >= floor else (1.0 - cfg.gamma * dt) * h) - cfg.cbf_tol
+        decay = floor + (1.0 - cfg.gamma * dt) * (h - floor)  # above the floor while h is; up toward it below
+        target = decay - cfg.cbf_tol
+        # what safety needs: inside {h ≥ −slack}, to stay in it; below it, to recover
+        hold = (floor if h >= floor else decay) - cfg.cbf_tol
         dyn, value = self.dynamics, self.barrier.value
         lo, hi = self.qp.u_lo, self.qp.u_hi
 
@@ -397,6 +405,8 @@ class SafetyFilter(UpdateCounters):
             if h1 >= target:
                 return u, "sampled", False, h1
         best_u, best_h = self._best_held(state, best_u)
+        if best_h >= hold:
+            return best_u, ("sampled" if best_h >= target else "sampled_floor"), False, best_h
         return best_u, "sampled_infeasible", True, best_h
 
     def _best_held(self, state: np.ndarray, first: np.ndarray) -> tuple[np.ndarray, float]:
