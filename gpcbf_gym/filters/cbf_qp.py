@@ -49,8 +49,9 @@ class FilterConfig:
     :param sample_dt: the control period, s, over which the input is held (None: the
         continuous-time condition only). With it, the filter also enforces the sampled-data
         condition on the value function it reads, with x⁺ the state one period ahead under the
-        held input: h(x⁺) ≥ −``sample_slack`` while h(x) ≥ −``sample_slack`` (the set stays
-        invariant), and h(x⁺) ≥ (1 − γ·dt)·h(x) below it (h recovers). The continuous-time row
+        held input: the discrete-time CBF condition h(x⁺) + s ≥ (1 − γ·dt)·(h(x) + s),
+        s = ``sample_slack``, so {h ≥ −s} stays invariant and h recovers below it; an input that
+        misses the rate but keeps h(x⁺) ≥ −s is accepted (``sampled_floor``). The continuous-time row
         uses ∇h at x, and between grid nodes the interpolated h bends, so over one period h can
         fall faster than the row allows (``docs/guarantees.md``). The env builders set it to the
         env's ``dt``.
