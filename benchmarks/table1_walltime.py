@@ -15,7 +15,8 @@ import json
 import time
 
 from gpcbf_gym import baselines
-from gpcbf_gym.bench import cli
+from gpcbf_gym import cli
+from gpcbf_gym.methods import METHODS
 from gpcbf_gym.bench.bench_cli import PAPER_METHODS, run_bench
 
 TARGET_S = 20 * 60.0
@@ -34,7 +35,7 @@ def main() -> None:
     args = ap.parse_args()
     methods, missing = [], []
     for m in PAPER_METHODS:
-        if m in cli.METHODS:
+        if m in METHODS:
             methods.append(m)
         elif hasattr(baselines, _CLASSES[m]):  # written but not registered by name yet
             methods.append(f"{m}=gpcbf_gym.baselines:{_CLASSES[m]}")

@@ -5,7 +5,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from gpcbf_gym.bench import cli
+from gpcbf_gym import cli
+from gpcbf_gym.envs.make import make_env
+from gpcbf_gym.methods import METHODS, register_method
 from gpcbf_gym.bench.runner import EpisodeSpec, decode_mask, encode_mask, oracle_reference, run_spec
 from gpcbf_gym.bench.tables import PAPER_TABLE1, mean_std, table1_markdown, table2_markdown
 
@@ -80,8 +82,8 @@ def test_gpcbf_episode_record_against_the_oracle_reference():
     assert all(0.0 < v <= 1.0 for v in c["coverage"]) and c["coverage"][-1] > c["coverage"][0]  # the safe set grows
     assert max(c["unsound"]) < 0.01  # the conservative GP-SDF bound certifies (almost) nothing outside S*
     # the reference is the ground-truth refineCBF on the method's own grid
-    env = cli.make_env("SimpleNav")
-    wrapped = cli.METHODS["gpcbf"](env, **TINY)
+    env = make_env("SimpleNav")
+    wrapped = METHODS["gpcbf"](env, **TINY)
     b = wrapped.safety_filter.barrier
     ref = oracle_reference(env.unwrapped.world, b.grid2d, env.unwrapped.dynamics, b.config)
     assert list(ref.safe.shape) == rec["oracle_reference"]["grid_shape"] == [51, 51, 16, 11]
@@ -99,7 +101,7 @@ class _Brake(gym.ActionWrapper):
 
 
 def test_time_budget_and_stall_end_a_stuck_method():
-    cli.register_method("brake", lambda env, **kw: _Brake(env))
+    register_method("brake", lambda env, **kw: _Brake(env))
     try:
         rec = run_spec(EpisodeSpec(method="brake", env="SimpleNav", seed=0, max_time=10.0, stall_time=2.0, reference=False))
         assert rec["termination"] == "stalled" and rec["sim_time_s"] == pytest.approx(2.0, abs=0.3)
@@ -108,7 +110,7 @@ def test_time_budget_and_stall_end_a_stuck_method():
         rec = run_spec(EpisodeSpec(method="brake", env="SimpleNav", seed=0, max_time=1.0, stall_time=None, reference=False))
         assert rec["termination"] == "time_budget" and rec["sim_time_s"] == pytest.approx(1.0)
     finally:
-        cli.METHODS.pop("brake")
+        METHODS.pop("brake")
     with pytest.raises(ValueError, match="max_time"):
         EpisodeSpec(method="none", max_time=0.0)
 
@@ -211,7 +213,7 @@ def test_factory_import_path_runs_an_unregistered_method():
     rec = run_spec(spec)
     assert rec["method"] == "plain" and rec["sim_time_s"] == pytest.approx(0.5)
     with pytest.raises(ValueError, match="module:attr"):
-        run_spec(EpisodeSpec(method="plain", factory="gpcbf_gym.bench.cli", max_time=0.5, reference=False))
+        run_spec(EpisodeSpec(method="plain", factory="gpcbf_gym.methods", max_time=0.5, reference=False))
 
 
 def _specs(kind, argv):
@@ -239,9 +241,9 @@ def test_bench_specs_from_flags():
 
 def test_none_takes_only_the_reference_grid_keys():
     env = gym.make("gpcbf_gym/SimpleNav-v0")
-    assert cli.METHODS["none"](env, map_resolution=0.2, n_theta=16) is env
+    assert METHODS["none"](env, map_resolution=0.2, n_theta=16) is env
     with pytest.raises(TypeError, match="bogus"):
-        cli.METHODS["none"](env, bogus=1)
+        METHODS["none"](env, bogus=1)
 
 
 def test_bad_input_is_one_line_not_a_traceback(tmp_path, capsys):

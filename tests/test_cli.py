@@ -8,7 +8,10 @@ import numpy as np
 import pytest
 
 import gpcbf_gym
-from gpcbf_gym.bench import cli
+from gpcbf_gym import cli
+from gpcbf_gym.envs.make import make_env
+from gpcbf_gym.episode import run_episode
+from gpcbf_gym.methods import METHODS, register_method
 
 RECORD_KEYS = {"env", "method", "seed", "goals_reached", "goals_total", "completion_time_s", "distance_m", "collisions", "min_clearance_m", "sim_time_s", "wall_time_s"}
 
@@ -30,12 +33,12 @@ def test_run_with_world_file_and_short_env_name(tmp_path):
     path = Path(gpcbf_gym.__file__).parent / "worlds" / "data" / "ros_map.yaml"
     assert cli.main(["run", "--method", "none", "--world", str(path), "--max-time", "2", "--out", str(tmp_path), "--no-progress"]) == 0
     assert json.loads((tmp_path / "ros_map_none_seed0.json").read_text())["env"] == "gpcbf_gym/Nav-v0"
-    assert cli.make_env("Warehouse").spec.id == "gpcbf_gym/Warehouse-v0"
+    assert make_env("Warehouse").spec.id == "gpcbf_gym/Warehouse-v0"
 
 
 def test_pd_episode_makes_progress_and_records_collisions():
-    env = cli.make_env("SimpleNav")
-    record, traj = cli.run_episode(env, max_time=60.0, progress=False)
+    env = make_env("SimpleNav")
+    record, traj = run_episode(env, max_time=60.0, progress=False)
     assert record["goals_reached"] >= 1
     assert traj.shape[1] == 4 and len(traj) == int(round(record["sim_time_s"] / 0.025)) + 1
     # no safety filter: if it ended early it was a collision, and the record says so
@@ -51,15 +54,15 @@ def test_methods_plug_in_by_name(tmp_path):
             seen["steps"] = seen.get("steps", 0) + 1
             return super().step(action)
 
-    cli.register_method("tag", lambda env, **kw: Tag(env))
+    register_method("tag", lambda env, **kw: Tag(env))
     try:
-        record, _ = cli.run_episode(cli.make_env(), method="tag", max_time=1.0, progress=False)
+        record, _ = run_episode(make_env(), method="tag", max_time=1.0, progress=False)
         assert record["method"] == "tag" and seen["steps"] == 40
     finally:
-        cli.METHODS.pop("tag")
+        METHODS.pop("tag")
     assert cli.main(["run", "--method", "no-such-method", "--out", str(tmp_path)]) == 2
     with pytest.raises(KeyError, match="none"):
-        cli.run_episode(cli.make_env(), method="no-such-method")
+        run_episode(make_env(), method="no-such-method")
 
 
 def test_run_takes_a_method_from_outside_the_package_and_its_config(tmp_path, monkeypatch, capsys):
@@ -81,7 +84,7 @@ def test_run_takes_a_method_from_outside_the_package_and_its_config(tmp_path, mo
         record = json.loads((tmp_path / "SimpleNav_tag_seed0.json").read_text())
         assert record["method"] == "tag" and record["method_config"] == {"gain": 2, "mode": "a"}
     finally:
-        cli.METHODS.pop("tag", None)
+        METHODS.pop("tag", None)
 
 
 def test_default_run_is_a_gpcbf_episode(tmp_path, capsys):
@@ -102,7 +105,7 @@ def test_interventions_and_fallbacks_are_the_filters_own_counts():
             sf = info["safety_filter"]
             flags.append((bool(sf["intervened"]), bool(sf["fallback"])))
 
-    record, _ = cli.run_episode(cli.make_env(), method="gpcbf", max_time=12.0, progress=False, keep_env=True,
+    record, _ = run_episode(make_env(), method="gpcbf", max_time=12.0, progress=False, keep_env=True,
                                 method_kwargs={"map_resolution": 0.2, "n_theta": 16},
                                 controller=lambda obs, info: np.array([1.0, 0.0], dtype=np.float32), on_step=collect)
     wrapped = record.pop("_env")

@@ -183,26 +183,10 @@ def test_the_dstar_lite_controller_composes_the_clock():
     assert info.status == "planned" and np.all(np.isfinite(u))
 
 
-@pytest.mark.parametrize("module, name, new", [("gpcbf_gym.filters.sdf_barrier", "SDFBarrier", SDFBarrier),
-                                               ("gpcbf_gym.reachability.barrier", "RefinedBarrier", RefinedBarrier)])
+@pytest.mark.parametrize("module, name, new", [("gpcbf_gym.filters.sdf_barrier", "SDFBarrier", SDFBarrier)])
 def test_old_module_paths_still_import_with_a_warning(module, name, new):
     sys.modules.pop(module, None)
     with pytest.warns(DeprecationWarning, match="gpcbf_gym.barriers"):
         old = importlib.import_module(module)
     assert getattr(old, name) is new
 
-
-def test_old_package_attribute_still_resolves_with_a_warning():
-    import gpcbf_gym.reachability as reachability
-
-    with pytest.warns(DeprecationWarning, match="gpcbf_gym.barriers"):
-        assert reachability.RefinedBarrier is RefinedBarrier
-
-
-def test_old_wrapper_module_path_still_imports_with_a_warning():
-    from gpcbf_gym.wrappers import GPCBF, build_gpcbf_filter, filter_timing
-
-    sys.modules.pop("gpcbf_gym.wrappers.safety_filter", None)
-    with pytest.warns(DeprecationWarning, match="gpcbf_gym.wrappers.filter_wrapper"):
-        old = importlib.import_module("gpcbf_gym.wrappers.safety_filter")
-    assert old.GPCBF is GPCBF and old.build_gpcbf_filter is build_gpcbf_filter and old.filter_timing is filter_timing

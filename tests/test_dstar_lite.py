@@ -183,16 +183,9 @@ def test_cell_costs_equal_weighted_dijkstra_incrementally(seed):
             assert planner.path()[-1] == g
 
 
-def test_bad_cell_costs_and_deprecated_alias():
+def test_bad_cell_costs():
     blocked = np.zeros((5, 5), bool)
     with pytest.raises(ValueError, match="non-negative"):
         DStarLitePlanner(blocked, (0, 0), (4, 4), cell_cost=-np.ones((5, 5)))
     with pytest.raises(ValueError, match="shape"):
         DStarLitePlanner(blocked, (0, 0), (4, 4), cell_cost=np.ones((4, 5)))
-    import gpcbf_gym.planning as planning
-    from gpcbf_gym.planning import dstar_lite
-
-    with pytest.warns(DeprecationWarning, match="DStarLitePlanner"):
-        assert planning.DStarLite is DStarLitePlanner
-    with pytest.warns(DeprecationWarning):
-        assert dstar_lite.DStarLite is DStarLitePlanner

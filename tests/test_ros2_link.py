@@ -218,7 +218,7 @@ def test_gpcbf_through_the_bridge_reaches_the_goals_without_collision(world_file
 
 @pytest.mark.parametrize("method", ["gpcbf", "sdfcbf", "gpsdf"])
 def test_replay_cli_saves_the_learned_safe_set(link_run, tmp_path, capsys, method):
-    from gpcbf_gym.bench.cli import main
+    from gpcbf_gym.cli import main
 
     assert main(["replay", str(link_run["bag"].with_suffix("") / "run.mcap"), "--method", method, "--map-resolution", "0.2", "--out", str(tmp_path)]) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import gpcbf_gym
-from gpcbf_gym.bench import cli
+from gpcbf_gym import cli
 from gpcbf_gym.training import (
     FAST_FILTER_CONFIG,
     FilteredPolicy,

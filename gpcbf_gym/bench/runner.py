@@ -25,7 +25,7 @@ What a record holds (paper section V, Table I and Figs. 2–3):
 - ``snapshots``: the certified (px, py) set (some heading at v = v_min) after chosen goals,
   bit-packed — Fig. 2.
 
-The Oracle reference S* is a :class:`~gpcbf_gym.reachability.RefinedBarrier` converged on a
+The Oracle reference S* is a :class:`~gpcbf_gym.barriers.RefinedBarrier` converged on a
 :class:`~gpcbf_gym.mapping.GroundTruthMapper` ℓ for the same world and grid, cached per (world,
 grid, refine config) in memory and on disk (``$GPCBF_GYM_CACHE``, default
 ``~/.cache/gpcbf_gym``; ``GPCBF_GYM_CACHE=off`` disables the disk cache).

@@ -22,7 +22,6 @@ bin (:data:`BARN_SPARE_BINS`: the clearance each world's narrowest passage leave
 from __future__ import annotations
 
 from collections import Counter, defaultdict
-import warnings
 from typing import Any, Callable, Iterable, Optional, Sequence
 
 import numpy as np
@@ -41,10 +40,6 @@ def __getattr__(name: str) -> Any:
         return paper_table1()
     if name == "PAPER_TABLE2":
         return dict(get_method("gpcbf_paper").paper_table2)
-    if name == "METHOD_LABELS":
-        warnings.warn("gpcbf_gym.bench.tables.METHOD_LABELS is deprecated: use gpcbf_gym.methods.method_label "
-                      "or METHODS[name].label", DeprecationWarning, stacklevel=2)
-        return {m.name: m.label for m in METHODS.values()}
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 

@@ -1,7 +1,6 @@
 """Planning: the D* Lite incremental planner of the paper's D* Lite baseline and of the
 planner policy (:class:`gpcbf_gym.policies.PlannerPolicy`)."""
 from .dstar_lite import NEIGHBOURS, DStarLitePlanner, nearest_reachable
-from .dstar_lite import __getattr__  # noqa: F401  (the planner's former name, DStarLite, with a warning)
 
 __all__ = ["DStarLitePlanner", "nearest_reachable", "NEIGHBOURS"]
 

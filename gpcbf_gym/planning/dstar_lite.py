@@ -13,15 +13,11 @@ per metre, e.g. for clearance or unexplored space); any move into or out of a bl
 ∞, and a diagonal move is ∞ unless both cells it cuts past are free (no corner cutting through an
 obstacle's corner). The heuristic is the octile distance, consistent for these costs (the factor
 is ≥ 1). Ties in the path extraction go to the lowest neighbour index.
-
-``DStarLite`` is the planner's former name, kept as a deprecated alias: it collides with the
-baseline wrapper :class:`gpcbf_gym.baselines.DStarLite`.
 """
 from __future__ import annotations
 
 import heapq
 import math
-import warnings
 from collections import deque
 from typing import Iterable, Optional
 
@@ -327,11 +323,3 @@ def nearest_reachable(blocked: np.ndarray, start: tuple[int, int], target: tuple
             queue.append((i, j))
     return best
 
-
-def __getattr__(name: str):
-    if name == "DStarLite":
-        warnings.warn("gpcbf_gym.planning.DStarLite is deprecated: use DStarLitePlanner "
-                      "(DStarLite is also the name of the baseline wrapper gpcbf_gym.baselines.DStarLite)",
-                      DeprecationWarning, stacklevel=2)
-        return DStarLitePlanner
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
