@@ -42,7 +42,7 @@ import gymnasium as gym
 import gpcbf_gym  # noqa: F401
 from gpcbf_gym.baselines import PDController
 from gpcbf_gym.mapping import bhm
-from gpcbf_gym.bench.bench_cli import ENV_PRESETS, parse_config
+from gpcbf_gym.cli.bench import ENV_PRESETS, parse_config
 from gpcbf_gym.wrappers import GPCBF
 
 

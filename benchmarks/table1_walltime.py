@@ -17,7 +17,7 @@ import time
 from gpcbf_gym import baselines
 from gpcbf_gym import cli
 from gpcbf_gym.methods import METHODS
-from gpcbf_gym.bench.bench_cli import PAPER_METHODS, run_bench
+from gpcbf_gym.cli.bench import PAPER_METHODS, run_bench
 
 TARGET_S = 20 * 60.0
 _CLASSES = {"oracle": "Oracle", "gpsdf": "GPSDF", "sdfcbf": "SDFCBF", "dstar": "DStarLite", "isdf": "ISDF", "gpcbf": "GPCBF"}

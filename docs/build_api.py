@@ -45,7 +45,7 @@ MODULES = [
     "gpcbf_gym.training",
 ]
 #: never documented: private modules and the argument parsers (``gpcbf-gym <command> --help`` documents those)
-EXCLUDE = [r"!.*\._", r"!.*\.cli$", r"!gpcbf_gym\.command_line$", r"!gpcbf_gym\.bench\.bench_cli$"]
+EXCLUDE = [r"!.*\._", r"!gpcbf_gym\.cli(\..*)?$"]
 
 
 def _load(name: str) -> None:

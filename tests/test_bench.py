@@ -217,7 +217,7 @@ def test_factory_import_path_runs_an_unregistered_method():
 
 
 def _specs(kind, argv):
-    from gpcbf_gym.bench.bench_cli import ablation_specs, bench_specs
+    from gpcbf_gym.cli.bench import ablation_specs, bench_specs
 
     return (bench_specs if kind == "bench" else ablation_specs)(cli.build_parser().parse_args([kind, *argv]))
 

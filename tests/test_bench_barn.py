@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from gpcbf_gym import cli
-from gpcbf_gym.bench import bench_cli, runner
+from gpcbf_gym.bench import runner
+from gpcbf_gym.cli import bench as cli_bench
 from gpcbf_gym.bench.runner import BarnRecorder, EpisodeSpec, run_spec
 from gpcbf_gym.bench.tables import BARN_SPARE_BINS, barn_spare_bin, barn_summary, barn_table_markdown
 from gpcbf_gym.worlds import JACKAL_RADIUS, Box, World, barn_path_length, barn_world, widest_passage_radius
@@ -23,7 +24,7 @@ def _cache(tmp_path_factory, monkeypatch):
 
 
 def _specs(*argv):
-    return bench_cli.bench_specs(cli.build_parser().parse_args(["bench", *argv]))
+    return cli_bench.bench_specs(cli.build_parser().parse_args(["bench", *argv]))
 
 
 # --- the specs -----------------------------------------------------------------------------------
@@ -190,7 +191,7 @@ def test_widest_passage_of_a_known_gap():
 
 
 def test_shipped_barn_passages_are_the_measure_and_match_the_known_facts():
-    data = json.loads((runner.Path(bench_cli.__file__).parents[1] / "worlds" / "data" / "barn"
+    data = json.loads((runner.Path(cli_bench.__file__).parents[1] / "worlds" / "data" / "barn"
                        / "barn_passages.json").read_text())
     for i in (0, 299):  # the shipped value is the function's on the shipped grid
         assert barn_widest_radius(i) == pytest.approx(widest_passage_radius(barn_world(i), data["resolution_m"]), abs=1e-4)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from gpcbf_gym import cli
-from gpcbf_gym.bench import bench_cli
+from gpcbf_gym.cli import bench as cli_bench
 from gpcbf_gym.bench.plots import coverage_band
 from gpcbf_gym.bench.runner import EpisodeSpec, GoalRecorder, jittered_start, make_spec_env, run_spec
 from gpcbf_gym.bench.tables import aggregate, goal_table_markdown, oracle_ratios, stats, table1_markdown
@@ -108,31 +108,31 @@ def test_certified_but_unsafe_steps_count_h_nonnegative_with_negative_clearance(
 
 # --- generated worlds ----------------------------------------------------------------------------
 def test_parse_generated_and_jitter_flags():
-    assert bench_cli.parse_generated(["forest:50", "rooms:3@0.7"]) == [("forest", 50, 0.5), ("rooms", 3, 0.7)]
+    assert cli_bench.parse_generated(["forest:50", "rooms:3@0.7"]) == [("forest", 50, 0.5), ("rooms", 3, 0.7)]
     for bad in ("forest", "forest:0", "forest:x", "volcano:3", "maze:2@1.5", ":3"):
         with pytest.raises(ValueError, match="--generated"):
-            bench_cli.parse_generated([bad])
-    assert bench_cli.parse_start_jitter("0.3") == (0.3, 0.0) and bench_cli.parse_start_jitter("0.3,0.5") == (0.3, 0.5)
-    assert bench_cli.parse_start_jitter(None) is None
+            cli_bench.parse_generated([bad])
+    assert cli_bench.parse_start_jitter("0.3") == (0.3, 0.0) and cli_bench.parse_start_jitter("0.3,0.5") == (0.3, 0.5)
+    assert cli_bench.parse_start_jitter(None) is None
     for bad in ("-1", "a", "1,2,3", "nan"):
         with pytest.raises(ValueError, match="--start-jitter"):
-            bench_cli.parse_start_jitter(bad)
+            cli_bench.parse_start_jitter(bad)
 
 
 def test_generated_specs_seeds_and_budget():
     args = cli.build_parser().parse_args(["bench", "--generated", "forest:2@0.0", "maze:1", "--methods", "oracle", "none",
                                           "--seeds", "0", "1", "--policy", "planner", "--map-resolution", "0.2"])
-    specs = bench_cli.bench_specs(args)
+    specs = cli_bench.bench_specs(args)
     assert len(specs) == (2 + 1) * 2 * 2
     worlds = {(s.generated[0], s.generated[1]) for s in specs}
     assert worlds == {("forest", 100000), ("forest", 100001), ("maze", 100000)}
     assert all(s.policy == "planner" and not s.reference and s.env == "gpcbf_gym/Nav-v0" for s in specs)
     world = generate_world("forest", 100000, 0.0)
     budget = max(60.0, 3.0 * sum(shortest_path_lengths(world)) / 0.5)
-    assert specs[0].max_time == pytest.approx(budget) == bench_cli.generated_time_budget(world)
+    assert specs[0].max_time == pytest.approx(budget) == cli_bench.generated_time_budget(world)
     assert make_spec_env(specs[0]).unwrapped.world == world
     with pytest.raises(SystemExit, match="unknown world kind"):
-        bench_cli.bench_specs(cli.build_parser().parse_args(["bench", "--generated", "volcano:1"]))
+        cli_bench.bench_specs(cli.build_parser().parse_args(["bench", "--generated", "volcano:1"]))
 
 
 def test_bench_generated_tiny_run_writes_records_and_table(tmp_path):
@@ -259,14 +259,14 @@ def test_jittered_spec_starts_elsewhere():
 def test_bench_and_ablation_specs_carry_the_policy_per_method():
     args = cli.build_parser().parse_args(["bench", "--methods", "gpcbf", "gpcbf@planner", "none@planner", "--envs", "SimpleNav",
                                           "--seeds", "0", "1", "--start-jitter", "0.2,0.1"])
-    specs = bench_cli.bench_specs(args)
+    specs = cli_bench.bench_specs(args)
     assert [(s.method, s.policy, s.seed) for s in specs] == [
         ("gpcbf", "pd", 0), ("gpcbf", "pd", 1), ("gpcbf", "planner", 0), ("gpcbf", "planner", 1),
         ("none", "planner", 0), ("none", "planner", 1)]
     assert all(s.start_jitter == (0.2, 0.1) for s in specs)
     args = cli.build_parser().parse_args(["ablation", "--env", "SimpleNav", "--policy", "planner", "--ranges", "8",
                                           "--noises", "0.01"])
-    assert [s.policy for s in bench_cli.ablation_specs(args)] == ["planner"]
+    assert [s.policy for s in cli_bench.ablation_specs(args)] == ["planner"]
     for bad in (["--methods", "gpcbf@"], ["--methods", "gpcbf@nope"], ["--policy", "nope"], ["--start-jitter", "-1"]):
         with pytest.raises(SystemExit):
-            bench_cli.bench_specs(cli.build_parser().parse_args(["bench", "--envs", "SimpleNav", *bad]))
+            cli_bench.bench_specs(cli.build_parser().parse_args(["bench", "--envs", "SimpleNav", *bad]))

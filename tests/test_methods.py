@@ -68,7 +68,7 @@ def test_an_outside_method_runs_through_gpcbf_gym_run(registered, tmp_path, caps
 
 
 def test_an_outside_method_is_benchmarked_and_tabled(registered, tmp_path, capsys):
-    from gpcbf_gym.bench.bench_cli import bench_specs
+    from gpcbf_gym.cli.bench import bench_specs
 
     args = build_parser().parse_args(["bench", "--envs", "SimpleNav"])
     assert "counting" in [s.method for s in bench_specs(args)]  # it has a paper row: in the default set

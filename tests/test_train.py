@@ -195,7 +195,7 @@ def test_bad_inputs_raise():
 def test_train_subcommand_is_registered():
     parser = cli.build_parser()
     args = parser.parse_args(["train", "--no-filter", "--total-timesteps", "10", "--filter-config", '{"map_hz": 5}'])
-    from gpcbf_gym.training.cli import config_from_args
+    from gpcbf_gym.cli.train import config_from_args
 
     cfg = config_from_args(args)
     assert not cfg.filtered and cfg.total_timesteps == 10 and cfg.filter_config == {**FAST_FILTER_CONFIG, "map_hz": 5}  # added to the preset

@@ -16,7 +16,7 @@ examples:
 
 
 def _cmd_sim_bridge(args: argparse.Namespace) -> int:
-    from .sim_bridge import run_bridge
+    from ..envs.ros2.sim_bridge import run_bridge
 
     return run_bridge(args)
 
@@ -26,7 +26,7 @@ def add_subcommands(subparsers: Any) -> None:
 
     :param subparsers: the parser's ``add_subparsers()`` object.
     """
-    from .sim_bridge import add_bridge_arguments
+    from ..envs.ros2.sim_bridge import add_bridge_arguments
 
     bridge = subparsers.add_parser("sim-bridge", help="run the simulation as a Jackal-like ROS 2 node (scan + odometry out, cmd_vel in)",
                                    description="Run the pymunk simulation as a Jackal-like ROS 2 node: LaserScan and "

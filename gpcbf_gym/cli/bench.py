@@ -68,6 +68,7 @@ import numpy as np
 
 from ..envs.make import make_env
 from ..methods import METHODS, paper_methods
+from ._common import parse_config
 
 __all__ = ["add_subcommands", "PAPER_METHODS", "ENV_PRESETS", "DEFAULT_MAX_TIME", "parse_config",
            "parse_generated", "parse_start_jitter", "generated_time_budget", "GENERATED_WORLD_SEED0",
@@ -158,36 +159,6 @@ def generated_time_budget(world) -> float:
     return max(BUDGET_FLOOR_S, BUDGET_FACTOR * total / BUDGET_SPEED)
 
 
-def _value(text: str) -> Any:
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError:
-        return text
-
-
-def parse_config(items: Sequence[str], methods: Sequence[str], flag: str = "--config") -> dict[str, dict[str, Any]]:
-    """``["k=v", "gpcbf.k=v"]`` → method → {k: v}. A ``method.`` prefix must name a method in ``methods``.
-
-    :param flag: the option's name, for the error messages.
-    :raises ValueError: an item without ``=`` or with an unknown method prefix.
-    """
-    out: dict[str, dict[str, Any]] = {m: {} for m in methods}
-    for item in items:
-        if "=" not in item:
-            raise ValueError(f"{flag} expects key=value" + (" or method.key=value" if flag == "--config" else "")
-                             + f", got {item!r}")
-        key, text = item.split("=", 1)
-        if "." in key:
-            method, key = key.split(".", 1)
-            if method not in out:
-                raise ValueError(f"{flag} {item!r}: method {method!r} is not among {', '.join(methods)}")
-            out[method][key] = _value(text)
-        else:
-            for m in methods:
-                out[m][key] = _value(text)
-    return out
-
-
 def _world(env: str, world: Optional[str]):
     """The World an env id (or ``--world``) runs in."""
     e = make_env(env, world)
@@ -215,7 +186,7 @@ def bench_specs(args: argparse.Namespace) -> list:
     :param args: the parsed ``bench`` arguments.
     :raises SystemExit: an unknown method or policy, a bad ``--generated`` / ``--barn`` / flag mix.
     """
-    from .runner import EpisodeSpec
+    from ..bench.runner import EpisodeSpec
 
     rows, factories = _split_factories(args.methods or paper_methods() or ["gpcbf"])
     methods = list(dict.fromkeys(m for m, _ in rows))
@@ -284,7 +255,7 @@ def barn_specs(args: argparse.Namespace, pairs: Sequence[tuple[str, dict[str, An
         ``--goals``, or a ``--max-time`` beyond the challenge's 100 s.
     """
     from ..worlds.barn import BARN_TIME_LIMIT_S, parse_barn_indices
-    from .runner import EpisodeSpec
+    from ..bench.runner import EpisodeSpec
 
     for flag, given in (("--generated", getattr(args, "generated", None)), ("--world", args.world),
                         ("--envs", getattr(args, "envs", None)), ("--goals", args.goals)):
@@ -349,7 +320,7 @@ def _split_factories(items: Sequence[str]) -> tuple[list[tuple[str, Optional[str
 
 def ablation_specs(args: argparse.Namespace) -> list:
     """The EpisodeSpecs of an ``ablation`` invocation (range × noise cells × seeds)."""
-    from .runner import EpisodeSpec
+    from ..bench.runner import EpisodeSpec
 
     if args.method not in METHODS:
         raise SystemExit(f"unknown --method {args.method!r}; available: {', '.join(sorted(METHODS))}")
@@ -431,15 +402,15 @@ def _write_results(out: Path, records: list, meta: dict, summary: Optional[list]
 
 def run_bench(args: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> dict[str, Any]:
     """Run a ``bench`` invocation; returns ``{"records", "meta", "paths"}``."""
-    from .tables import goal_table_markdown, table1_markdown
+    from ..bench.tables import goal_table_markdown, table1_markdown
 
     if getattr(args, "barn", None) is not None:
-        from .tables import barn_summary, barn_table_markdown
+        from ..bench.tables import barn_summary, barn_table_markdown
 
         res = _run_and_write(args, argv, bench_specs(args), "bench", barn_table_markdown, "barn.md", "BARN",
                              by=("method", "policy"), summarize=barn_summary)
         if not args.no_plots and any("error" not in r for r in res["records"]):
-            from .plots import barn_solved
+            from ..bench.plots import barn_solved
 
             res["paths"]["barn_solved"] = barn_solved(res["records"], Path(args.out) / "barn_solved.png")
         return res
@@ -460,8 +431,8 @@ def _run_and_write(args: argparse.Namespace, argv: Optional[Sequence[str]], spec
     """Run ``specs``, write ``results.json`` (records, meta and the aggregates over seeds, grouped
     ``by``, or ``summarize(records)``) and the markdown table; ``{"records", "meta", "paths",
     "table", "summary"}``."""
-    from .parallel import Journal, run_many
-    from .tables import aggregate
+    from ..bench.parallel import Journal, run_many
+    from ..bench.tables import aggregate
 
     if getattr(args, "config", None):
         _check_method_configs(specs)
@@ -488,7 +459,7 @@ def _run_and_write(args: argparse.Namespace, argv: Optional[Sequence[str]], spec
 def _check_method_configs(specs: list) -> None:
     """Build each distinct (method, config) once on its env before any run, so that a bad
     ``--config`` key fails at once with its reason instead of failing every run."""
-    from .runner import build_method, make_spec_env
+    from ..bench.runner import build_method, make_spec_env
 
     seen = set()
     for spec in specs:
@@ -506,7 +477,7 @@ def _check_method_configs(specs: list) -> None:
 
 
 def _plots(records: list, out: Path, safe_set_method: Optional[str]) -> dict[str, Path]:
-    from .plots import fig2_trajectories, fig3_safety
+    from ..bench.plots import fig2_trajectories, fig3_safety
 
     by_world: dict[str, list] = defaultdict(list)
     for r in records:
@@ -523,7 +494,7 @@ def _plots(records: list, out: Path, safe_set_method: Optional[str]) -> dict[str
 
 def run_ablation(args: argparse.Namespace, argv: Optional[Sequence[str]] = None) -> dict[str, Any]:
     """Run an ``ablation`` invocation; returns ``{"records", "meta", "paths"}``."""
-    from .tables import table2_markdown
+    from ..bench.tables import table2_markdown
 
     return _run_and_write(args, argv, ablation_specs(args), "ablation", table2_markdown, "table2.md", "Table II",
                           by=("world", "method", "policy", "label"))

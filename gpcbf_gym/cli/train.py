@@ -12,9 +12,9 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence
 
-from ..command_line import CommandParser, HelpFormatter, run_command
-from .policies import ALGORITHMS
-from .train import FAST_FILTER_CONFIG, TrainConfig
+from ..training.policies import ALGORITHMS
+from ..training.train import FAST_FILTER_CONFIG, TrainConfig
+from ._common import CommandParser, HelpFormatter, run_command
 
 __all__ = ["add_train_arguments", "add_subcommands", "config_from_args", "main"]
 
@@ -92,7 +92,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
 
 def _cmd_train(args: argparse.Namespace) -> int:
     from .._extras import require
-    from .train import train
+    from ..training.train import train
 
     require("gpcbf-gym train", "train", "torch", "stable_baselines3")  # before any work: one line, exit 2
     config = config_from_args(args)  # bad values: ValueError/TypeError, one line via run_command
@@ -110,7 +110,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_train_plot(args: argparse.Namespace) -> int:
-    from .train import plot_training_curves
+    from ..training.train import plot_training_curves
 
     if args.window < 1:
         raise ValueError(f"--window must be >= 1 episode, got {args.window}")

@@ -1,48 +1,20 @@
-"""The ``gpcbf-gym`` command line.
-
-``gpcbf-gym run``: one episode of one method on one env — a progress bar, a printed summary (the
+"""``gpcbf-gym run``: one episode of one method on one env — a progress bar, a printed summary (the
 episode record) and a saved trajectory plot. The methods are those of the registry
 (``gpcbf_gym.methods``); the nominal policy of ``--policy`` (``gpcbf_gym.nominal``: ``pd``, the
-default, ``planner``, or a model file) drives every method.
-
-Feature areas add their own subcommands: each module in ``EXTRA_COMMAND_MODULES`` has
-``add_subcommands(subparsers)``.
-"""
+default, ``planner``, or a model file) drives every method."""
 from __future__ import annotations
 
 import argparse
-import importlib
-import importlib.util
 import json
-import sys
 from pathlib import Path
-from typing import Any, Optional, Sequence
+from typing import Any
 
-from .command_line import CommandParser, HelpFormatter, run_command
-from . import ENV_IDS
-from .methods import METHODS, resolve_method
-from .nominal import POLICIES
+from .. import ENV_IDS
+from ..methods import METHODS, resolve_method
+from ..nominal import POLICIES
+from ._common import parse_config
 
-__all__ = ["EXTRA_COMMAND_MODULES", "build_parser", "main"]
-
-#: Modules that contribute subcommands through ``add_subcommands(subparsers)``.
-EXTRA_COMMAND_MODULES: tuple[str, ...] = (
-    "gpcbf_gym.bench.bench_cli",  # bench, ablation (Table I / II, figures)
-    "gpcbf_gym.training.cli",  # train, train-plot
-    "gpcbf_gym.envs.ros2.cli",  # sim-bridge
-    "gpcbf_gym.replay",  # replay
-)
-
-_DESCRIPTION = "GP-CBF safety filter benchmarks on Jackal navigation envs."
-
-_EPILOG = """\
-examples:
-  gpcbf-gym run                                 # GP-CBF on SimpleNav, seed 0
-  gpcbf-gym run --method none --max-time 30     # the PD controller alone
-  gpcbf-gym bench --envs SimpleNav --seeds 0 1 2
-  gpcbf-gym train --algo sac --total-timesteps 20000
-  gpcbf-gym <command> --help                    # a command's options and their defaults
-"""
+__all__ = ["add_subcommands"]
 
 _RUN_EPILOG = """\
 examples:
@@ -66,16 +38,15 @@ def _format_record(record: dict[str, Any]) -> str:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from .bench.plots import save_trajectory_plot
-    from .envs.make import make_env
-    from .episode import run_episode
-    from .nominal import resolve_policy
+    from ..bench.plots import save_trajectory_plot
+    from ..envs.make import make_env
+    from ..episode import run_episode
+    from ..nominal import resolve_policy
 
     if not args.max_time > 0:
         raise ValueError(f"--max-time must be > 0 s, got {args.max_time}")
     if args.seed < 0:  # Gymnasium's own check comes later, as a traceback
         raise ValueError(f"--seed must be an integer >= 0, got {args.seed}")
-    from .bench.bench_cli import parse_config
 
     try:
         args.method = resolve_method(args.method)
@@ -97,7 +68,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     env = make_env(args.env, args.world, lidar_beams=args.lidar_beams)
     video = None
     if getattr(args, "video", None):
-        from .bench.plots import VideoRecorder
+        from ..bench.plots import VideoRecorder
 
         video = VideoRecorder(Path(args.video), every=args.video_every)  # fails fast on .mp4 without ffmpeg
     kwargs: dict[str, Any] = {}
@@ -140,14 +111,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _module_exists(name: str) -> bool:
-    try:
-        return importlib.util.find_spec(name) is not None
-    except ModuleNotFoundError:  # a parent package is missing
-        return False
+def add_subcommands(sub: Any) -> None:
+    """Add ``run`` to the ``gpcbf-gym`` parser.
 
-
-def _add_run(sub: Any) -> None:
+    :param sub: the parser's ``add_subparsers()`` object.
+    """
     run = sub.add_parser("run", help="run one episode: progress bar, printed summary, saved trajectory plot",
                          description="Run one episode of one method on one env; print its record and save the "
                                      "record (JSON), the states (.npy) and a trajectory plot (PNG) in --out.",
@@ -179,41 +147,3 @@ def _add_run(sub: Any) -> None:
                      help="a setting of the policy's factory, e.g. resolution=0.2 for the planner or name=nav_ppo for"
                           " pretrained (repeatable)")
     run.set_defaults(func=_cmd_run)
-
-
-def build_parser() -> argparse.ArgumentParser:
-    """The ``gpcbf-gym`` parser: ``run`` and every subcommand of ``EXTRA_COMMAND_MODULES``; every
-    subcommand's help shows its options' defaults."""
-    from . import __version__
-
-    parser = CommandParser(prog="gpcbf-gym", description=_DESCRIPTION, epilog=_EPILOG, formatter_class=HelpFormatter)
-    parser.add_argument("--version", action="version", version=f"gpcbf-gym {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", title="commands")
-    _add_run(sub)
-    for module in EXTRA_COMMAND_MODULES:
-        # Each feature area adds its own subcommands (``add_subcommands(sub)``) so the CLI
-        # grows without every feature editing this file. Modules not written yet are skipped;
-        # a module that exists but fails to import raises as usual.
-        if _module_exists(module):
-            importlib.import_module(module).add_subcommands(sub)
-    for command in sub.choices.values():
-        command.formatter_class = HelpFormatter
-    return parser
-
-
-def main(argv: Optional[Sequence[str]] = None) -> int:
-    """``gpcbf-gym [COMMAND] [OPTIONS]``; without a command it prints the help.
-
-    :param argv: the arguments (default ``sys.argv[1:]``).
-    :returns: the exit status.
-    """
-    parser = build_parser()
-    args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
-    if args.command is None:
-        parser.print_help()
-        return 0
-    return run_command(f"gpcbf-gym {args.command}", args.func, args)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -1,17 +1,19 @@
 """What every ``gpcbf-gym`` subcommand shares: the help formatter (every option shows its
-default; an epilog keeps its line breaks), the parser whose usage errors are one line, and the
-one-line report of bad input (exit status 2; ``GPCBF_DEBUG=1`` gives the traceback instead)."""
+default; an epilog keeps its line breaks), the parser whose usage errors are one line, the
+one-line report of bad input (exit status 2; ``GPCBF_DEBUG=1`` gives the traceback instead), and
+the parsing of ``--config`` / ``--policy-config`` ``KEY=VALUE`` items."""
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import textwrap
-from typing import Callable, NoReturn
+from typing import Any, Callable, NoReturn, Sequence
 
 from gymnasium.error import DependencyNotInstalled
 
-__all__ = ["HelpFormatter", "CommandParser", "USER_ERRORS", "one_line", "run_command"]
+__all__ = ["HelpFormatter", "CommandParser", "USER_ERRORS", "one_line", "run_command", "parse_config"]
 
 #: The exceptions that bad input raises (a malformed or missing file, an unknown name or config
 #: key, a bad value, a missing optional extra): :func:`run_command` reports them in one line.
@@ -90,3 +92,33 @@ def run_command(prog: str, func: Callable[[argparse.Namespace], int], args: argp
         hint = "" if isinstance(exc, DependencyNotInstalled) else " (GPCBF_DEBUG=1 for the traceback)"
         print(f"{prog}: error: {_message(exc)}{hint}", file=sys.stderr)
         return 2
+
+
+def _value(text: str) -> Any:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def parse_config(items: Sequence[str], methods: Sequence[str], flag: str = "--config") -> dict[str, dict[str, Any]]:
+    """``["k=v", "gpcbf.k=v"]`` → method → {k: v}. A ``method.`` prefix must name a method in ``methods``.
+
+    :param flag: the option's name, for the error messages.
+    :raises ValueError: an item without ``=`` or with an unknown method prefix.
+    """
+    out: dict[str, dict[str, Any]] = {m: {} for m in methods}
+    for item in items:
+        if "=" not in item:
+            raise ValueError(f"{flag} expects key=value" + (" or method.key=value" if flag == "--config" else "")
+                             + f", got {item!r}")
+        key, text = item.split("=", 1)
+        if "." in key:
+            method, key = key.split(".", 1)
+            if method not in out:
+                raise ValueError(f"{flag} {item!r}: method {method!r} is not among {', '.join(methods)}")
+            out[method][key] = _value(text)
+        else:
+            for m in methods:
+                out[m][key] = _value(text)
+    return out
