@@ -32,7 +32,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import gpcbf_gym  # noqa: E402,F401  (registers the envs)
 from gpcbf_gym.cli.bench import ENV_PRESETS  # noqa: E402
-from gpcbf_gym.nominal import make_policy  # noqa: E402
+from gpcbf_gym.policies import make_policy  # noqa: E402
 from gpcbf_gym.worlds import get_world  # noqa: E402
 from gpcbf_gym.wrappers import GPCBF  # noqa: E402
 

@@ -36,7 +36,6 @@ MODULES = [
     "gpcbf_gym.wrappers",
     "gpcbf_gym.baselines",
     "gpcbf_gym.methods",
-    "gpcbf_gym.nominal",
     "gpcbf_gym.policies",
     "gpcbf_gym.planning",
     "gpcbf_gym.episode",

@@ -2,7 +2,7 @@
 share, and the recorder that turns an episode's infos into its record.
 
 :func:`run_loop` drives an already-wrapped env with a controller (default: the registered
-nominal policy it names, ``gpcbf_gym.nominal``; without a name the paper's PD controller)
+nominal policy it names, ``gpcbf_gym.policies``; without a name the paper's PD controller)
 through the goal sequence until every goal is reached, the env terminates (a collision) or truncates, the time budget ends, or (with ``stall_time``) the robot stalls. What
 is recorded is done by recorder objects, each told of the reset and of every step:
 :class:`EpisodeRecorder` (always first) keeps the episode record of docs/design.md (goals, time,
@@ -20,7 +20,7 @@ import gymnasium as gym
 import numpy as np
 
 from .methods import get_method
-from .nominal import DEFAULT_POLICY, make_policy
+from .policies import DEFAULT_POLICY, make_policy
 from .wrappers.filter_wrapper import filter_timing
 
 __all__ = ["Recorder", "EpisodeRecorder", "run_loop", "run_episode"]
@@ -68,7 +68,7 @@ class EpisodeRecorder(Recorder):
 
     :param method: the method's name, copied into the record.
     :param seed: the reset seed, copied into the record.
-    :param policy: the nominal policy's name (``gpcbf_gym.nominal``), copied into the record.
+    :param policy: the nominal policy's name (``gpcbf_gym.policies``), copied into the record.
     """
 
     def __init__(self, method: str, seed: Optional[int], policy: str = DEFAULT_POLICY) -> None:
@@ -218,7 +218,7 @@ def run_loop(
     :param controller: ``action = controller(obs, info)`` proposing the nominal action; e.g. a
         learned policy from ``gpcbf_gym.training.load_policy``. None: the registered nominal
         policy ``policy`` is made for ``wrapped``.
-    :param policy: the nominal policy's name in ``gpcbf_gym.nominal.POLICIES`` or a model path
+    :param policy: the nominal policy's name in ``gpcbf_gym.policies.POLICIES`` or a model path
         (None: ``pd``, the paper's PD controller); the record's ``policy``. With ``controller``
         it only names it (None: the controller's class name).
     :param policy_config: keyword arguments of the policy's factory (without ``controller``).

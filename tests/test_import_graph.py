@@ -76,7 +76,7 @@ def test_the_module_graph_has_no_cycle():
     assert len(graph) > 50 and "gpcbf_gym.envs.nav_env" in graph
     # the reader sees relative, absolute and in-function imports
     assert "gpcbf_gym.filters.compose" in graph["gpcbf_gym.wrappers.filter_wrapper"]
-    assert "gpcbf_gym.training.policies" in graph["gpcbf_gym.nominal"]
+    assert "gpcbf_gym.training.policies" in graph["gpcbf_gym.policies.registry"]
     cycle = _cycle(graph)
     assert cycle is None, " -> ".join(cycle)
 

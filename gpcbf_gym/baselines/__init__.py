@@ -1,10 +1,10 @@
 """Baselines (paper section V) and the nominal controller: each baseline is a wrapper with the
 GP-CBF wrapper's ``info["safety_filter"]`` schema, swappable for ``GPCBF`` in one line."""
+from ..policies.pd import PDController, pd_control
 from .dstar_lite import DStarLite
 from .gp_sdf import GPSDF
 from .isdf import ISDF
 from .oracle import Oracle
-from .pd import PDController, pd_control
 from .sdf_cbf import SDFCBF
 
 __all__ = ["PDController", "pd_control", "Oracle", "GPSDF", "SDFCBF", "ISDF", "DStarLite"]

@@ -38,7 +38,7 @@ from ..planning import DStarLitePlanner
 from ..planning import nearest_reachable
 from ..filters.compose import env_map_bounds, split_config
 from ..wrappers.filter_wrapper import ConfiguredFilterWrapper
-from .pd import pd_control
+from ..policies.pd import pd_control
 
 __all__ = ["DStarLite", "DStarLiteController"]
 

@@ -176,7 +176,7 @@ def fig3_safety(records: Sequence[dict[str, Any]], path: Path) -> Path:
     :param records: episode records of one world.
     :param path: output PNG.
     """
-    from ..nominal import DEFAULT_POLICY, policy_label
+    from ..policies import DEFAULT_POLICY, policy_label
 
     records, first = _first_per_method(records, "fig3_safety")
     by_row: dict[tuple[str, str], list] = {}
@@ -242,7 +242,7 @@ def barn_solved(records: Sequence[dict[str, Any]], path: Path) -> Path:
     from matplotlib.colors import ListedColormap
     from matplotlib.patches import Patch
 
-    from ..nominal import DEFAULT_POLICY
+    from ..policies import DEFAULT_POLICY
     from ..worlds import JACKAL_RADIUS
     from ..worlds.barn import barn_widest_radius
     from .tables import BARN_SPARE_BINS, _barn_outcome, _row_label

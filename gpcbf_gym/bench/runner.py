@@ -1,6 +1,6 @@
 """The episode runner behind ``gpcbf-gym bench`` / ``ablation``: one (method, env, seed, config)
 episode driven by a nominal policy (``spec.policy``: the paper's PD controller by default, the
-``planner``, a model file; ``gpcbf_gym.nominal``) through the goal sequence (the shared loop,
+``planner``, a model file; ``gpcbf_gym.policies``) through the goal sequence (the shared loop,
 :func:`gpcbf_gym.episode.run_loop`, with a :class:`SafetyRecorder` and a :class:`GoalRecorder`),
 recorded as a JSON-serialisable dict.
 
@@ -109,7 +109,7 @@ class EpisodeSpec:
     :param label: free-form tag copied into the record (e.g. the ablation cell).
     :param factory: ``"module:attr"`` of the method factory, imported in the worker; for methods
         not registered (a spawned or Ray worker sees only what its imports register).
-    :param policy: the nominal policy (``gpcbf_gym.nominal``): a registered name or a model path.
+    :param policy: the nominal policy (``gpcbf_gym.policies``): a registered name or a model path.
     :param policy_config: keyword arguments of the policy's factory.
     :param generated: ``(kind, world_seed, difficulty)``: run on
         ``generate_world(kind, world_seed, difficulty)`` in ``Nav-v0`` (``env`` and ``world`` are
@@ -484,7 +484,7 @@ def run_wrapped(
         to grab video frames.
     :returns: the record and the full 40 Hz state trajectory, shape (T + 1, 4).
     """
-    from ..nominal import make_policy
+    from ..policies import make_policy
 
     base = wrapped.unwrapped
     recorders = [SafetyRecorder(wrapped, spec), GoalRecorder(spec), BarnRecorder()]

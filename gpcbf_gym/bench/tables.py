@@ -27,7 +27,7 @@ from typing import Any, Callable, Iterable, Optional, Sequence
 import numpy as np
 
 from ..methods import METHODS, get_method, method_label
-from ..nominal import DEFAULT_POLICY, policy_label
+from ..policies import DEFAULT_POLICY, policy_label
 
 __all__ = ["PAPER_TABLE1", "PAPER_TABLE2", "paper_table1", "mean_std", "stats", "success", "oracle_ratios",
            "aggregate", "table1_markdown", "table2_markdown", "goal_table_markdown", "BARN_SPARE_BINS", "barn_spare_bin",

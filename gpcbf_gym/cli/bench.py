@@ -14,7 +14,7 @@ Warehouse unless ``--preset none`` or a ``--config map_hz=...`` says otherwise.
 ``--config key=value`` goes to every method's factory; ``--config gpcbf.key=value`` to one method
 (values are parsed as JSON where possible: ``0.2``, ``16``, ``true``).
 
-``--policy`` names the nominal policy behind every method (``gpcbf_gym.nominal``: ``pd``, the
+``--policy`` names the nominal policy behind every method (``gpcbf_gym.policies``: ``pd``, the
 paper's PD controller and the default; ``planner``; a model file); ``--policy-config key=value``
 goes to its factory. Every record says which policy drove (``policy``).
 
@@ -288,7 +288,7 @@ def _policy_fields(args: argparse.Namespace, policy: Optional[str] = None) -> di
     """The EpisodeSpec fields of ``--policy`` (or ``policy``), ``--policy-config``,
     ``--start-jitter`` and ``--stall-window`` (the policy is checked here, so a bad name fails
     before any run)."""
-    from ..nominal import resolve_policy
+    from ..policies import resolve_policy
 
     policy = policy or getattr(args, "policy", None) or "pd"
     try:
@@ -367,7 +367,7 @@ def _env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
 
 def _policy_beams(args: argparse.Namespace) -> Optional[int]:
     """The LiDAR beam count a model policy's observation fixes (None: the policy takes any)."""
-    from ..nominal import resolve_policy
+    from ..policies import resolve_policy
 
     try:
         entry, cfg = resolve_policy(getattr(args, "policy", None))

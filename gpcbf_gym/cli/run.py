@@ -1,6 +1,6 @@
 """``gpcbf-gym run``: one episode of one method on one env — a progress bar, a printed summary (the
 episode record) and a saved trajectory plot. The methods are those of the registry
-(``gpcbf_gym.methods``); the nominal policy of ``--policy`` (``gpcbf_gym.nominal``: ``pd``, the
+(``gpcbf_gym.methods``); the nominal policy of ``--policy`` (``gpcbf_gym.policies``: ``pd``, the
 default, ``planner``, or a model file) drives every method."""
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from typing import Any
 
 from .. import ENV_IDS
 from ..methods import METHODS, resolve_method
-from ..nominal import POLICIES
+from ..policies import POLICIES
 from ._common import parse_config
 
 __all__ = ["add_subcommands"]
@@ -41,7 +41,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from ..bench.plots import save_trajectory_plot
     from ..envs.make import make_env
     from ..episode import run_episode
-    from ..nominal import resolve_policy
+    from ..policies import resolve_policy
 
     if not args.max_time > 0:
         raise ValueError(f"--max-time must be > 0 s, got {args.max_time}")

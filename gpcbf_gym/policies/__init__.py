@@ -1,12 +1,18 @@
 """Nominal policies: ``action = policy(obs, info)``, a normalised action for a gpcbf_gym env,
-reading only ``info`` so they run alone, in front of any safety filter, and on the robot.
+reading only ``info`` so they run alone, in front of any safety filter, and on the robot, and the
+registry of them by name (:mod:`.registry`: ``register_policy``, ``make_policy``, ``POLICIES``)
+that ``--policy`` reads.
 
 - :class:`PDController`: the paper's naive PD goal-sequence controller.
 - :class:`PlannerPolicy`: its own occupancy map, D* Lite, path tracking and stall recovery.
 - :class:`RandomPolicy`, :class:`AdversarialPolicy`: stress policies for safety claims.
 """
-from ..baselines.pd import PDController, pd_control
+from .pd import PDController, pd_control
 from .planner import PlannerConfig, PlannerPolicy
+from .registry import (DEFAULT_POLICY, POLICIES, NominalPolicy, get_policy, make_policy, policy_label, register_policy,
+                       resolve_policy)
 from .stress import AdversarialPolicy, RandomPolicy
 
-__all__ = ["PDController", "pd_control", "PlannerConfig", "PlannerPolicy", "RandomPolicy", "AdversarialPolicy"]
+__all__ = ["PDController", "pd_control", "PlannerConfig", "PlannerPolicy", "RandomPolicy", "AdversarialPolicy",
+           "NominalPolicy", "POLICIES", "DEFAULT_POLICY", "register_policy", "get_policy", "resolve_policy", "make_policy",
+           "policy_label"]

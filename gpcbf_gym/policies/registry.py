@@ -14,7 +14,7 @@ this registry; each entry is one :func:`register_policy` call:
 
 Adding a policy is one call::
 
-    from gpcbf_gym.nominal import register_policy
+    from gpcbf_gym.policies import register_policy
     register_policy("mine", lambda env, **cfg: MyPolicy(env, **cfg), label="Mine")
 
 A factory is called as ``factory(env, **config)`` with the wrapped env (``needs_env=True``), or
@@ -140,37 +140,37 @@ def policy_label(policy: Optional[str]) -> str:
 
 # --- the built-in policies -----------------------------------------------------------------------
 def _pd(env: Any, **config: Any) -> Controller:
-    from .baselines import PDController
+    from .pd import PDController
 
     return PDController(env, **config)
 
 
 def _planner(env: Any, **config: Any) -> Controller:
-    from .policies import PlannerPolicy
+    from .planner import PlannerPolicy
 
     return PlannerPolicy(env, **config)
 
 
 def _model(env: Any, path: str, **config: Any) -> Controller:
-    from .training.policies import load_policy
+    from ..training.policies import load_policy
 
     return load_policy(path, **config)
 
 
 def _random(env: Any, seed: int = 0, **config: Any) -> Controller:
-    from .policies import RandomPolicy
+    from .stress import RandomPolicy
 
     return RandomPolicy(env, seed=seed, **config)
 
 
 def _adversarial(env: Any, **config: Any) -> Controller:
-    from .policies import AdversarialPolicy
+    from .stress import AdversarialPolicy
 
     return AdversarialPolicy(env, **config)
 
 
 def _pretrained(env: Any, **config: Any) -> Controller:
-    from .training.pretrained import load_pretrained
+    from ..training.pretrained import load_pretrained
 
     return load_pretrained(**config)  # name=..., default the first shipped policy
 
