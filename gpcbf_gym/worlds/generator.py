@@ -24,10 +24,9 @@ import numpy as np
 
 from .._checks import check_integer, check_number
 from .feasibility import check_world, clearance_grid, passable_components
-from . import kinds as _kinds  # noqa: F401  (registers the built-in kinds)
+from .kinds import (WORLD_KINDS, Layout, WorldGenConfig, WorldGenerationError, WorldKind, kind_entry,
+                    register_world_kind)  # importing kinds registers the built-in kinds
 from .world import Box, Circle, Obstacle, Polygon, World
-from .world_kinds import (WORLD_KINDS, Layout, WorldGenConfig, WorldGenerationError, WorldKind, kind_entry,
-                          register_world_kind)
 
 __all__ = [
     "WorldGenConfig",
