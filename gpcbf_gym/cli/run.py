@@ -9,9 +9,9 @@ import json
 from pathlib import Path
 from typing import Any
 
-from .. import ENV_IDS
 from ..methods import METHODS, resolve_method
 from ..policies import POLICIES
+from ..registration import ENV_IDS
 from ._common import parse_config
 
 __all__ = ["add_subcommands"]

@@ -6,6 +6,8 @@ from typing import Any
 
 import gymnasium as gym
 
+from ..registration import ENV_IDS  # importing it registers the envs
+
 __all__ = ["resolve_env_id", "make_env"]
 
 
@@ -16,14 +18,12 @@ def resolve_env_id(name: str) -> str:
     :param name: the id or short name.
     :raises ValueError: no registered env has that name.
     """
-    import gpcbf_gym  # registers the envs
-
     if name in gym.registry:
         return name
     for candidate in (f"gpcbf_gym/{name}", f"gpcbf_gym/{name}-v0"):
         if candidate in gym.registry:
             return candidate
-    raise ValueError(f"unknown env {name!r}; registered: {', '.join(gpcbf_gym.ENV_IDS)}")
+    raise ValueError(f"unknown env {name!r}; registered: {', '.join(ENV_IDS)}")
 
 
 def make_env(env: str = "gpcbf_gym/SimpleNav-v0", world: Any = None, world_override: Any = None, **kwargs: Any) -> gym.Env:
@@ -36,8 +36,6 @@ def make_env(env: str = "gpcbf_gym/SimpleNav-v0", world: Any = None, world_overr
     :param kwargs: further ``gym.make`` keyword arguments (``lidar_beams``, ``render_mode``, ...).
     """
     if world is not None:
-        import gpcbf_gym  # noqa: F401  (registers the envs)
-
         return gym.make("gpcbf_gym/Nav-v0", world=world, **kwargs)
     if world_override is not None:
         kwargs["world"] = world_override

@@ -233,7 +233,7 @@ def make_training_env(config: TrainConfig, rank: int = 0, filtered: Optional[boo
     :param filtered: override ``config.filtered``.
     :param monitor_dir: where Monitor writes its CSV (None: no file).
     """
-    import gpcbf_gym  # noqa: F401  (registers the envs in a fresh subprocess)
+    from .. import registration  # noqa: F401  (registers the envs in a fresh subprocess)
     from stable_baselines3.common.monitor import Monitor
 
     env = gym.make(config.env_id(), max_episode_steps=config.max_episode_steps, **config.make_kwargs())
