@@ -1,16 +1,38 @@
 """The package's import graph, read from the source with ``ast`` (imports inside functions
-count): no cycle between modules, and each layer imports only the layers below it."""
+count): no cycle between modules, every module in one layer of :data:`LAYERS`, and each module
+importing only from its own layer or the layers below it (docs/design.md, "Layers")."""
 from __future__ import annotations
 
 import ast
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1] / "gpcbf_gym"
 
-#: Top-level parts of the package from which the env layer must import nothing.
-ABOVE_ENVS = ("wrappers", "baselines", "methods", "episode", "bench", "training", "cli", "command_line", "replay")
+#: The package's layers, bottom to top. An entry names a package (with everything under it) or a
+#: module; a module belongs to its longest entry, and ``gpcbf_gym`` is the package root's
+#: ``__init__`` alone. A module may import from its own layer and the layers below, never above.
+LAYERS: tuple[tuple[str, ...], ...] = (
+    ("gpcbf_gym._checks", "gpcbf_gym._extras", "gpcbf_gym.grid2d", "gpcbf_gym.dynamics"),  # leaf helpers, the robot
+    ("gpcbf_gym.worlds",),
+    ("gpcbf_gym.envs", "gpcbf_gym.registration"),  # the Gymnasium envs (ROS 2 backend included), their ids
+    ("gpcbf_gym.mapping",),
+    ("gpcbf_gym.reachability",),
+    ("gpcbf_gym.barriers", "gpcbf_gym.certified"),
+    ("gpcbf_gym.filters",),
+    ("gpcbf_gym.planning",),
+    # a learned policy as a controller (loading, its observation): what the policy registry builds
+    ("gpcbf_gym.training.task", "gpcbf_gym.training.policies", "gpcbf_gym.training.pretrained"),
+    ("gpcbf_gym.policies",),
+    ("gpcbf_gym.wrappers",),
+    ("gpcbf_gym.baselines",),
+    ("gpcbf_gym.methods",),
+    ("gpcbf_gym.episode",),
+    ("gpcbf_gym.bench",),
+    ("gpcbf_gym.training",),  # the trainer (train, safe_rl); it evaluates through the episode loop
+    ("gpcbf_gym.replay",),
+    ("gpcbf_gym",),  # the package root: envs registered, the public names re-exported
+    ("gpcbf_gym.cli",),
+)
 
 
 def _module_name(path: Path) -> str:
@@ -86,20 +108,44 @@ def test_a_cycle_is_found_when_there_is_one():
     assert _cycle({"a": {"b"}, "b": set()}) is None
 
 
-@pytest.mark.parametrize("layer,forbidden", [
-    ("gpcbf_gym.envs", ABOVE_ENVS + ("mapping", "reachability", "filters", "barriers", "certified")),
-    ("gpcbf_gym.worlds", ABOVE_ENVS + ("envs", "mapping", "reachability", "filters", "barriers")),
-    ("gpcbf_gym.mapping", ABOVE_ENVS),
-    ("gpcbf_gym.reachability", ABOVE_ENVS),
-    ("gpcbf_gym.filters", ABOVE_ENVS),
-    ("gpcbf_gym.wrappers", ("methods", "episode", "bench", "training", "cli", "replay")),
-    ("gpcbf_gym.baselines", ("methods", "episode", "bench", "training", "cli", "replay")),
-    ("gpcbf_gym.methods", ("episode", "bench", "training", "cli", "replay")),
-])
-def test_layers_import_downward_only(layer, forbidden):
+def layer_of(module: str) -> int | None:
+    """The index in :data:`LAYERS` of ``module``'s longest entry (None: in no layer)."""
+    best, best_len = None, -1
+    for index, entries in enumerate(LAYERS):
+        for entry in entries:
+            inside = module == entry or (entry != "gpcbf_gym" and module.startswith(entry + "."))
+            if inside and len(entry) > best_len:
+                best, best_len = index, len(entry)
+    return best
+
+
+def upward_imports(graph: dict[str, set[str]]) -> list[str]:
+    """``"module -> target"`` for every import of a higher layer than the importer's."""
+    bad = []
+    for m in sorted(graph):
+        lm = layer_of(m)
+        for t in sorted(graph[m]):
+            lt = layer_of(t)
+            if lm is not None and lt is not None and lt > lm:
+                bad.append(f"{m} -> {t}")
+    return bad
+
+
+def test_every_module_is_in_one_layer():
     graph = import_graph()
-    bad = sorted(
-        f"{m} -> {t}" for m, targets in graph.items() if m == layer or m.startswith(layer + ".")
-        for t in targets if (t.split(".") + [""])[1] in forbidden
-    )
-    assert not bad, bad
+    assert not [m for m in sorted(graph) if layer_of(m) is None]
+    entries = [e for layer in LAYERS for e in layer]
+    assert len(entries) == len(set(entries))
+    assert not [e for e in entries if e not in graph]  # no entry names a module that is gone
+
+
+def test_imports_only_go_down_the_layers():
+    bad = upward_imports(import_graph())
+    assert not bad, "\n".join(["upward imports:"] + bad)
+
+
+def test_an_upward_import_is_found():
+    assert upward_imports({"gpcbf_gym.envs.make": {"gpcbf_gym", "gpcbf_gym.worlds"}, "gpcbf_gym": set(),
+                           "gpcbf_gym.worlds": set()}) == ["gpcbf_gym.envs.make -> gpcbf_gym"]
+    assert layer_of("gpcbf_gym.training.policies") < layer_of("gpcbf_gym.policies.registry") < layer_of("gpcbf_gym.training.train")
+    assert layer_of("gpcbf_gym.nope") is None and layer_of("gpcbf_gym.cli.bench") == len(LAYERS) - 1
