@@ -116,7 +116,7 @@ def test_time_budget_and_stall_end_a_stuck_method():
 
 
 @pytest.mark.slow
-def test_bench_cli_writes_results_table_and_figures(tmp_path, capsys):
+def test_bench_command_writes_results_table_and_figures(tmp_path, capsys):
     argv = ["bench", "--methods", "none", "gpcbf_paper", "--envs", "SimpleNav", "--seeds", "0", "--max-time", "5",
             "--config", "map_resolution=0.2", "--config", "n_theta=16", "--out", str(tmp_path), "--no-progress"]
     assert cli.main(argv) == 0
