@@ -20,7 +20,7 @@ import numpy as np
 
 import gpcbf_gym  # noqa: F401  (registers the envs)
 from gpcbf_gym.baselines import Oracle
-from gpcbf_gym.nominal import make_policy
+from gpcbf_gym.policies import make_policy
 
 #: the filters compared: the paper's, the condition without slack, the default
 VARIANTS = {

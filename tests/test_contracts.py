@@ -1,7 +1,5 @@
 """The Mapper and Barrier contracts: what every part declares, the defaults a part inherits, and a
 mapper and barrier written only against the contracts, outside the package, in the filter."""
-import importlib
-import sys
 
 import numpy as np
 import pytest
@@ -181,12 +179,4 @@ def test_the_dstar_lite_controller_composes_the_clock():
     assert c.map_updates == 3 and c.replans == 3 and mapper.n_updates == 3  # map ticks 0.1, 0.2 s
     u, info = c(state, np.zeros(2))
     assert info.status == "planned" and np.all(np.isfinite(u))
-
-
-@pytest.mark.parametrize("module, name, new", [("gpcbf_gym.filters.sdf_barrier", "SDFBarrier", SDFBarrier)])
-def test_old_module_paths_still_import_with_a_warning(module, name, new):
-    sys.modules.pop(module, None)
-    with pytest.warns(DeprecationWarning, match="gpcbf_gym.barriers"):
-        old = importlib.import_module(module)
-    assert getattr(old, name) is new
 

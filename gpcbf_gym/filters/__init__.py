@@ -1,8 +1,8 @@
 """Safety filters: the CBF-QP of eq. (20) on OSQP with its explicit fallback, Algorithm 1's clock,
 and the pure GP-CBF filter object that uses them."""
 from .cbf_qp import CBFQP, FilterConfig, QPResult, solve_box_halfspace_qp
-from .safety_filter import FilterInfo, SafetyFilter, ThreadedScheduler, check_parts
-from .scheduler import Algorithm1Clock, Schedulable, SchedulerConfig, Tick
+from .safety_filter import FilterInfo, SafetyFilter, check_parts
+from .scheduler import Algorithm1Clock, Schedulable, SchedulerConfig, ThreadedScheduler, Tick
 
 __all__ = [
     "CBFQP",

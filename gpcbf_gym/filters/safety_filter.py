@@ -33,7 +33,7 @@ from .scheduler import Algorithm1Clock, Schedulable, SchedulerConfig, Tick, Upda
 if TYPE_CHECKING:
     from ..mapping.base import Mapper, MapUpdate
 
-__all__ = ["SchedulerConfig", "FilterInfo", "Barrier", "SafetyFilter", "ThreadedScheduler", "check_parts",
+__all__ = ["SchedulerConfig", "FilterInfo", "Barrier", "SafetyFilter", "check_parts",
            "hand_over_map"]
 
 
@@ -417,82 +417,3 @@ class SafetyFilter(UpdateCounters):
         values = [float(self.barrier.value(self.dynamics.step(state, np.asarray(c, dtype=float), dt))) for c in candidates]
         k = int(np.argmax(values))
         return np.asarray(candidates[k], dtype=float), values[k]
-
-
-class ThreadedScheduler:
-    """Wall-clock map and refine loops in background threads (the real-robot mode).
-
-    Feed it the newest sensor data with ``submit(state, scan)`` from the control loop; it runs
-    ``filter.update_map`` at ``map_hz`` and ``filter.refine`` at ``refine_hz`` on the newest data.
-    The barrier must publish h atomically (ours builds the new arrays, then swaps one reference).
-    """
-
-    def __init__(self, safety_filter: Schedulable) -> None:
-        self.filter = safety_filter
-        self._latest: Optional[tuple[np.ndarray, dict]] = None
-        self._lock = threading.Lock()  # the loops poll on their own clocks; nothing waits on data
-        self._stop = threading.Event()
-        self._threads: list[threading.Thread] = []
-        self.errors: list[BaseException] = []
-
-    def submit(self, state: np.ndarray, scan: Optional[dict]) -> None:
-        with self._lock:
-            self._latest = (np.array(state, dtype=float), scan)
-
-    def _loop(self, period: float, work) -> None:
-        next_t = time.monotonic()
-        while not self._stop.is_set():
-            with self._lock:
-                latest = self._latest
-            if latest is not None:
-                try:
-                    work(*latest)
-                except BaseException as exc:  # reported, never swallowed silently
-                    self.errors.append(exc)
-                    self._stop.set()
-                    return
-            # Skip ticks missed during a stall (e.g. a JIT compile) instead of bursting through
-            # them: only the newest sensor data matters.
-            next_t = max(next_t + period, time.monotonic())
-            self._stop.wait(max(0.0, next_t - time.monotonic()))
-
-    def start(self) -> None:
-        if self._threads:
-            if self._stop.is_set():
-                raise RuntimeError("the loops of a stop() that timed out are still running; cannot start again")
-            return
-        self._stop.clear()
-        f = self.filter
-        f.barrier.warm_up(lean=False)  # the refine loop waits for its updates: that variant
-
-        def do_map(state, scan):
-            f.update_map(state, scan, pipelined=False)
-
-        def do_refine(state, scan):
-            f.refine(state, pipelined=False)  # wall clock: the loop itself is the asynchrony
-
-        self._threads = [
-            threading.Thread(target=self._loop, args=(1.0 / f.schedule.map_hz, do_map), daemon=True, name="gpcbf-map"),
-            threading.Thread(target=self._loop, args=(1.0 / f.schedule.refine_hz, do_refine), daemon=True, name="gpcbf-refine"),
-        ]
-        for t in self._threads:
-            t.start()
-
-    def stop(self, timeout: float = 60.0) -> None:
-        """Stop both loops and wait for them: an update in flight finishes first (a loop checks
-        the stop flag between updates), so none lands after ``stop`` returns, e.g. in the next
-        episode's map. The newest submitted data is dropped.
-
-        :raises RuntimeError: a loop still runs after ``timeout`` s (its thread is kept, and the
-            scheduler cannot start again until it has ended).
-        """
-        self._stop.set()
-        deadline = time.monotonic() + timeout
-        for t in self._threads:
-            t.join(max(0.0, deadline - time.monotonic()))
-        alive = [t.name for t in self._threads if t.is_alive()]
-        if alive:
-            raise RuntimeError(f"safety-filter background loop(s) {alive} did not stop within {timeout} s")
-        self._threads = []
-        with self._lock:
-            self._latest = None

@@ -47,7 +47,8 @@ import gymnasium as gym
 import numpy as np
 
 from ..filters.compose import build_gpcbf_filter, env_map_bounds
-from ..filters.safety_filter import SafetyFilter, ThreadedScheduler
+from ..filters.safety_filter import SafetyFilter
+from ..filters.scheduler import ThreadedScheduler
 
 __all__ = ["SafetyFilterWrapper", "ConfiguredFilterWrapper", "GPCBF", "build_gpcbf_filter", "TIMING_KEYS",
            "filter_timing", "UncertifiedStartWarning", "start_certificate"]
