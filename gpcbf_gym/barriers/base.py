@@ -9,16 +9,21 @@ eq. (18) (:class:`~gpcbf_gym.barriers.RefinedBarrier`) and the raw SDF of the GP
 from __future__ import annotations
 
 import abc
-from typing import Any, ClassVar, Optional, Sequence
+from typing import TYPE_CHECKING, Any, ClassVar, Optional, Sequence
 
 import numpy as np
 
+if TYPE_CHECKING:
+    from ..grid2d import Grid2D
+    from ..reachability.grid import StateGrid
+
 __all__ = ["Barrier"]
 
-#: capability flag → the methods a barrier declaring it overrides
+#: capability flag → the members a barrier declaring it overrides
 _CAPABILITIES = {
     "supports_async_refine": ("refine_async", "publish", "pending"),
     "supports_region_convergence": ("converge_region",),
+    "has_value_grid": ("values", "v_min"),
 }
 
 
@@ -43,6 +48,12 @@ class Barrier(abc.ABC):
       and publishes at once.
     * ``supports_region_convergence``: :meth:`converge_region` converges on a (px, py) box only,
       for the first convergence on a large map. The default converges everywhere.
+    * ``has_value_grid``: h is stored on a grid, and the pictures, the start check and the
+      certified-set counts read it there: :attr:`values` (the array), :attr:`grid2d` (the map
+      grid whose (px, py) nodes it uses), :attr:`grid` (the :class:`StateGrid` ``values`` lie
+      on, or None where they lie on ``grid2d`` alone, h = ℓ_sdf(px, py) on the speeds ≥ v_min)
+      and :attr:`v_min` (the speed floor of eq. (19), m/s). A barrier without it is only asked
+      h(x) and ∇h(x).
 
     :meth:`reset` (forget the episode) and :meth:`warm_up` (compile ahead) default to doing
     nothing. A subclass that sets a capability flag must override that capability's methods
@@ -52,6 +63,11 @@ class Barrier(abc.ABC):
     reads_map_at_refine: ClassVar[bool] = False
     supports_async_refine: ClassVar[bool] = False
     supports_region_convergence: ClassVar[bool] = False
+    has_value_grid: ClassVar[bool] = False
+    #: (has_value_grid) the state grid ``values`` lie on; None: they lie on ``grid2d``
+    grid: Optional["StateGrid"] = None
+    #: (has_value_grid) the map grid ℓ_sdf arrives on
+    grid2d: Optional["Grid2D"] = None
 
     def __init_subclass__(cls, **kwargs) -> None:
         super().__init_subclass__(**kwargs)
@@ -125,6 +141,18 @@ class Barrier(abc.ABC):
     def pending(self) -> bool:
         """Whether a dispatched update is not published yet (default: never)."""
         return False
+
+    # --- the stored value function (has_value_grid) ------------------------------------------
+    @property
+    def values(self) -> np.ndarray:
+        """h on :attr:`grid` (or, where it is None, on :attr:`grid2d`); raises ``RuntimeError``
+        before the first map. Only a barrier declaring ``has_value_grid`` has it."""
+        raise NotImplementedError(f"{type(self).__name__} does not declare has_value_grid")
+
+    @property
+    def v_min(self) -> float:
+        """The speed floor of eq. (19), m/s. Only a barrier declaring ``has_value_grid`` has it."""
+        raise NotImplementedError(f"{type(self).__name__} does not declare has_value_grid")
 
     # --- region convergence (supports_region_convergence) -----------------------------------
     def converge_region(self, box: tuple[float, float, float, float]) -> Any:

@@ -51,6 +51,8 @@ class RefinedBarrier(Barrier):
     supports_async_refine = True
     #: converge_region: the initial convergence on the certified region's box only
     supports_region_convergence = True
+    #: values on the state grid ``grid``; v_min from the refine config
+    has_value_grid = True
 
     def __init__(
         self,
@@ -201,6 +203,11 @@ class RefinedBarrier(Barrier):
             self._version += 1
             self._block = None
             self._pending = None
+
+    @property
+    def v_min(self) -> float:
+        """The speed floor of ℓ, ``config.v_min`` (m/s)."""
+        return self.config.v_min
 
     @property
     def values(self) -> np.ndarray:

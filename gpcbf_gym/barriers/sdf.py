@@ -40,6 +40,8 @@ class SDFBarrier(Barrier):
     #: nothing to refine, so nothing to run in the background or to converge on a region
     supports_async_refine = False
     supports_region_convergence = False
+    #: values = ℓ_sdf on the map grid ``grid2d`` (no state grid: ``grid`` is None)
+    has_value_grid = True
 
     def __init__(
         self,
@@ -53,7 +55,7 @@ class SDFBarrier(Barrier):
             raise ValueError(f"n_v must be >= 2, got {n_v}")
         self.grid2d = grid2d
         self.dynamics = dynamics
-        self.v_min = float(v_min)
+        self._v_min = float(v_min)
         self.speed_axis = speed_axis
         self._lo = np.asarray(grid2d.lo, dtype=float)
         self._dx = np.asarray(grid2d.spacing, dtype=float)
@@ -69,6 +71,11 @@ class SDFBarrier(Barrier):
         """Forget the map (a new episode starts unmapped)."""
         self._l_sdf: Optional[np.ndarray] = None
         self._safe_share_xy = 0.0
+
+    @property
+    def v_min(self) -> float:
+        """The speed floor of h, m/s."""
+        return self._v_min
 
     @property
     def values(self) -> np.ndarray:

@@ -340,11 +340,12 @@ class VideoRecorder:
 
     def _draw(self, wrapped, info: dict) -> np.ndarray:
         # the filtered env's own render() picture, so a video and RecordVideo show the same
+        from ..wrappers.filter_wrapper import filter_barrier
         from ..wrappers.rendering import FilterOverlay
 
         if self._overlay is None:
             self._overlay = FilterOverlay(wrapped.unwrapped.world, size_px=self.size_px)
-        return self._overlay.draw(wrapped, info)
+        return self._overlay.draw(wrapped, info, filter_barrier(wrapped))
 
     def save(self) -> Path:
         """Write the collected frames; returns the path."""

@@ -54,12 +54,12 @@ from ..certified import certified_on_grid, certified_xy_mask
 from ..envs.make import make_env
 from ..episode import Recorder, run_loop
 from ..methods import get_method, import_factory
+from ..wrappers.filter_wrapper import filter_barrier
 
 __all__ = [
     "EpisodeSpec",
     "OracleReference",
     "oracle_reference",
-    "find_barrier",
     "run_spec",
     "run_wrapped",
     "SafetyRecorder",
@@ -279,21 +279,6 @@ def oracle_reference(world, grid2d, dynamics=None, config=None) -> OracleReferen
 
 
 # --- helpers -------------------------------------------------------------------------------------
-def find_barrier(env) -> Any:
-    """The barrier of the first wrapper in ``env``'s chain that has a ``safety_filter`` (or a
-    ``barrier`` attribute), else None."""
-    e = env
-    while e is not None:
-        filt = e.__dict__.get("safety_filter") if hasattr(e, "__dict__") else None
-        if filt is not None and getattr(filt, "barrier", None) is not None:
-            return filt.barrier
-        b = e.__dict__.get("barrier") if hasattr(e, "__dict__") else None
-        if b is not None:
-            return b
-        e = getattr(e, "env", None)
-    return None
-
-
 def encode_mask(mask: np.ndarray) -> dict[str, Any]:
     """A boolean array as JSON: ``{"shape": [...], "bits": base64(packbits)}``."""
     mask = np.asarray(mask, dtype=bool)
@@ -313,14 +298,14 @@ def _r(x: Optional[float], nd: int = 4) -> Optional[float]:
 
 def _reference_grid(base, barrier, method_config: dict):
     """The grid and refine config the Oracle reference must use to be comparable with the
-    method: the method's own barrier grid, else one built from its config keys."""
+    method: the method's own barrier grid where it refines one (a ``RefinedBarrier``), else one
+    built from its config keys."""
+    from ..barriers import RefinedBarrier
     from ..grid2d import Grid2D
     from ..reachability import RefineConfig
 
-    grid2d = getattr(barrier, "grid2d", None)
-    config = getattr(barrier, "config", None)
-    if grid2d is not None and isinstance(config, RefineConfig):
-        return grid2d, config
+    if isinstance(barrier, RefinedBarrier):
+        return barrier.grid2d, barrier.config
     names = {f.name for f in dataclasses.fields(RefineConfig)}
     config = dataclasses.replace(RefineConfig.paper(), **{k: v for k, v in method_config.items() if k in names})
     resolution = float(method_config.get("map_resolution", config.xy_resolution))
@@ -342,7 +327,7 @@ class SafetyRecorder(Recorder):
         base = wrapped.unwrapped
         dt = float(base.dt)
         self.spec = spec
-        self.barrier = find_barrier(wrapped)
+        self.barrier = filter_barrier(wrapped)
         self.reference: Optional[OracleReference] = None
         self.ref_shape: Optional[tuple[int, ...]] = None
         self.v_coords: Optional[np.ndarray] = None

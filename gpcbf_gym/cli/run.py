@@ -42,6 +42,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from ..envs.make import make_env
     from ..episode import run_episode
     from ..policies import resolve_policy
+    from ..wrappers.filter_wrapper import filter_barrier
 
     if not args.max_time > 0:
         raise ValueError(f"--max-time must be > 0 s, got {args.max_time}")
@@ -87,7 +88,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         policy=args.policy or "pd", policy_config=policy_config,
     )
     wrapped = record.pop("_env")
-    barrier = getattr(getattr(wrapped, "safety_filter", None), "barrier", None)
+    barrier = filter_barrier(wrapped)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     stem = f"{record['world']}_{record['method']}_seed{record['seed']}"

@@ -46,12 +46,13 @@ from typing import Any, Callable, Optional
 import gymnasium as gym
 import numpy as np
 
+from ..barriers.base import Barrier
 from ..filters.compose import build_gpcbf_filter, env_map_bounds
 from ..filters.safety_filter import SafetyFilter
 from ..filters.scheduler import ThreadedScheduler
 
 __all__ = ["SafetyFilterWrapper", "ConfiguredFilterWrapper", "GPCBF", "build_gpcbf_filter", "TIMING_KEYS",
-           "filter_timing", "UncertifiedStartWarning", "start_certificate"]
+           "filter_timing", "find_filter_wrapper", "filter_barrier", "UncertifiedStartWarning", "start_certificate"]
 
 
 class UncertifiedStartWarning(UserWarning):
@@ -62,9 +63,9 @@ class UncertifiedStartWarning(UserWarning):
 def start_certificate(barrier: Any, dynamics: Any, state: np.ndarray, n_speeds: int = 11) -> tuple[bool, float]:
     """Whether some speed certifies the start pose: ``(max_v h(px, py, θ, v) >= 0, that max)``.
 
-    The speeds are the barrier's speed nodes where it has a state grid (``barrier.grid``), else
-    ``n_speeds`` points over the dynamics' speed box; a model without a speed state is judged
-    by h at ``state`` alone.
+    The speeds are the barrier's speed nodes where it has a state grid (``has_value_grid`` and a
+    ``grid``), else ``n_speeds`` points over the dynamics' speed box; a model without a speed
+    state is judged by h at ``state`` alone.
 
     :param barrier: a :class:`~gpcbf_gym.barriers.Barrier` with a map. :param dynamics: the model
         (``state_names``, ``state_lo``, ``state_hi``). :param state: the start state.
@@ -76,8 +77,7 @@ def start_certificate(barrier: Any, dynamics: Any, state: np.ndarray, n_speeds: 
         h, _ = barrier.value_and_grad(state)
         return bool(h >= 0.0), float(h)
     k = names.index("v")
-    grid = getattr(barrier, "grid", None)
-    coords = getattr(grid, "coordinate_vectors", None)
+    coords = barrier.grid.coordinate_vectors if barrier.has_value_grid and barrier.grid is not None else None
     speeds = (np.asarray(coords[k], dtype=float) if coords is not None and len(coords) > k
               else np.linspace(dynamics.state_lo[k], dynamics.state_hi[k], int(n_speeds)))
     best = -np.inf
@@ -189,6 +189,12 @@ class SafetyFilterWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         self.interventions = 0
         self.fallbacks = 0
 
+    @property
+    def barrier(self) -> Barrier:
+        """The filter's current barrier (read-only; a world change that rebuilds the filter
+        replaces it). Its ``has_value_grid`` says whether it has a value grid to draw or count."""
+        return self.safety_filter.barrier
+
     # --- data in ------------------------------------------------------------------------------
     def _cache(self, info: dict) -> None:
         if "state" not in info:
@@ -210,7 +216,7 @@ class SafetyFilterWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         init_s = time.perf_counter() - t0
         self.interventions = 0
         self.fallbacks = 0
-        barrier = self.safety_filter.barrier
+        barrier = self.barrier
         h, _ = barrier.value_and_grad(self._state)
         certified, h_max = start_certificate(barrier, self.safety_filter.dynamics, self._state)
         info["safety_filter"] = {
@@ -325,7 +331,7 @@ class SafetyFilterWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         if self._overlay is None:
             self._overlay = FilterOverlay(self.env.unwrapped.world, human=self.render_mode == "human",
                                           fps=int(self.metadata.get("render_fps", 40)))
-        frame = self._overlay.draw(self, self._info)
+        frame = self._overlay.draw(self, self._info, self.barrier)
         return frame if self.render_mode == "rgb_array" else None
 
     def close(self):
@@ -393,15 +399,34 @@ class GPCBF(ConfiguredFilterWrapper):
         return with_sound_bound(self._config)
 
 
+def find_filter_wrapper(env: gym.Env) -> Optional[SafetyFilterWrapper]:
+    """The first :class:`SafetyFilterWrapper` in ``env``'s wrapper chain, or None (an unfiltered env).
+
+    :param env: an env, filtered or not, possibly wrapped further.
+    """
+    e = env
+    while isinstance(e, gym.Wrapper):
+        if isinstance(e, SafetyFilterWrapper):
+            return e
+        e = e.env
+    return None
+
+
+def filter_barrier(env: gym.Env) -> Optional[Barrier]:
+    """The :attr:`SafetyFilterWrapper.barrier` of the first filter in ``env``'s wrapper chain, or
+    None (an unfiltered env).
+
+    :param env: an env, filtered or not, possibly wrapped further.
+    """
+    wrapper = find_filter_wrapper(env)
+    return None if wrapper is None else wrapper.barrier
+
+
 def filter_timing(env: gym.Env) -> dict[str, float]:
     """The ``last_timing`` of the first :class:`SafetyFilterWrapper` in ``env``'s wrapper chain
     (a copy; keys :data:`TIMING_KEYS`), or ``{}`` when there is none (an unfiltered env).
 
     :param env: an env, filtered or not, possibly wrapped further.
     """
-    e = env
-    while e is not None:
-        if isinstance(e, SafetyFilterWrapper):
-            return dict(e.last_timing)
-        e = getattr(e, "env", None)
-    return {}
+    wrapper = find_filter_wrapper(env)
+    return {} if wrapper is None else dict(wrapper.last_timing)

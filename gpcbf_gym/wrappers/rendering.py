@@ -19,9 +19,10 @@ from typing import Any, Optional
 
 import numpy as np
 
+from ..barriers.base import Barrier
 from ..envs.rendering import NavRenderer, draw_motion, draw_safe_set
 
-__all__ = ["PREVIEW_S", "safe_set_at_speed", "preview_path", "draw_filter", "find_filter", "FilterOverlay"]
+__all__ = ["PREVIEW_S", "safe_set_at_speed", "preview_path", "draw_filter", "FilterOverlay"]
 
 #: seconds of motion drawn for u_nom and u_safe: long enough to see a turn or a brake at 1 m/s
 PREVIEW_S = 1.5
@@ -29,25 +30,28 @@ _NOMINAL = "#ff7f0e"
 _SAFE = "#1f3fbf"
 
 
-def safe_set_at_speed(barrier: Any, v: float) -> Optional[tuple[np.ndarray, list[float], float]]:
+def safe_set_at_speed(barrier: Barrier, v: float) -> Optional[tuple[np.ndarray, list[float], float]]:
     """``(mask, extent, v_drawn)``: the (px, py) nodes certified at some heading at speed
     ``v_drawn`` (the barrier's speed node nearest ``max(v, v_min)``, at least v_min), and the nodal
-    extent ``[xmin, xmax, ymin, ymax]``; None for a barrier without values yet (before reset).
+    extent ``[xmin, xmax, ymin, ymax]``; None for a barrier without a value grid
+    (``has_value_grid``) or without values yet (before reset).
 
     :param barrier: a 4-D value function on ``barrier.grid`` (``RefinedBarrier``), or a 2-D one on
         ``barrier.grid2d`` (``SDFBarrier``: h = min(ℓ_sdf, v − v_min), safe where ℓ_sdf ≥ 0 at v ≥ v_min).
     :param v: the robot's speed, m/s.
     """
+    if not barrier.has_value_grid:
+        return None
     try:
         h = np.asarray(barrier.values)
-    except (AttributeError, RuntimeError, ValueError):
+    except (RuntimeError, ValueError):
         return None
-    v_min = float(getattr(getattr(barrier, "config", None), "v_min", getattr(barrier, "v_min", 0.1)))
+    v_min = float(barrier.v_min)
     v_at = max(float(v), v_min)
-    if h.ndim == 2 and getattr(barrier, "grid2d", None) is not None:
+    if h.ndim == 2 and barrier.grid2d is not None:
         g = barrier.grid2d
         xs, ys, mask = g.xs, g.ys, h >= 0.0
-    elif h.ndim == 4 and getattr(barrier, "grid", None) is not None:
+    elif h.ndim == 4 and barrier.grid is not None:
         xs, ys, vs = (np.asarray(c) for c in barrier.grid.coordinate_vectors[:2] + barrier.grid.coordinate_vectors[3:4])
         iv = int(np.argmin(np.abs(vs - v_at)))
         if vs[iv] < v_min - 1e-9:  # the nearest node lies below the floor: the next one up
@@ -74,7 +78,7 @@ def preview_path(dynamics: Any, state: np.ndarray, u: np.ndarray, horizon: float
     return np.asarray(pts)
 
 
-def draw_filter(ax, barrier: Any, dynamics: Any, info: dict) -> str:
+def draw_filter(ax, barrier: Optional[Barrier], dynamics: Any, info: dict) -> str:
     """Draw the safe set at the robot's speed and the u_nom / u_safe previews on ``ax``; returns
     the title text (h at the robot, the speed drawn, whether the filter changed the input).
 
@@ -104,17 +108,6 @@ def draw_filter(ax, barrier: Any, dynamics: Any, info: dict) -> str:
     return ("\n" + "   ".join(parts)) if parts else ""
 
 
-def find_filter(env: Any) -> Any:
-    """The ``safety_filter`` of the first wrapper in ``env``'s chain that has one, else None."""
-    e = env
-    while e is not None:
-        f = e.__dict__.get("safety_filter") if hasattr(e, "__dict__") else None
-        if f is not None:
-            return f
-        e = getattr(e, "env", None)
-    return None
-
-
 class FilterOverlay:
     """Frames of a (filtered) env: the env's scene (:class:`NavRenderer`) with :func:`draw_filter`
     over it.
@@ -126,18 +119,23 @@ class FilterOverlay:
     def __init__(self, world: Any, human: bool = False, fps: int = 40, size_px: int = 480) -> None:
         self.renderer = NavRenderer(world, human=human, fps=fps, size_px=size_px)
 
-    def draw(self, env: Any, info: dict) -> np.ndarray:
-        """The frame of ``env`` (a NavEnv, filtered or not) for its latest ``info``, RGB uint8."""
+    def draw(self, env: Any, info: dict, barrier: Optional[Barrier] = None) -> np.ndarray:
+        """The frame of ``env`` (a NavEnv, filtered or not) for its latest ``info``, RGB uint8.
+
+        :param env: the env. :param info: its latest info.
+        :param barrier: the filter's barrier (``SafetyFilterWrapper.barrier``, or
+            :func:`~gpcbf_gym.wrappers.filter_wrapper.filter_barrier` of a wrapped env); None for an
+            unfiltered env: the scene alone.
+        """
         base = env.unwrapped
-        filt = find_filter(env)
-        trajectory = getattr(base, "trajectory", None)
+        trajectory = getattr(base, "trajectory", None)  # the ROS 2 backend keeps none to draw
         state = np.asarray(info["state"], dtype=float)
         if trajectory is None or len(trajectory) == 0:
             trajectory = state[None, :2]
         overlay = None
-        if filt is not None:
+        if barrier is not None:
             def overlay(ax):
-                return draw_filter(ax, getattr(filt, "barrier", None), base.dynamics, info)
+                return draw_filter(ax, barrier, base.dynamics, info)
         return self.renderer.draw(state=state, scan=info.get("scan") or {}, goal_index=int(info["goal_index"]),
                                   goals_reached=int(info["goals_reached"]), trajectory=np.asarray(trajectory),
                                   sim_time=float(info["sim_time"]), overlay=overlay)
