@@ -48,13 +48,22 @@ def replay_method(path: str | Path, method: str = "gpcbf", world: Optional[World
 
 
 class _FilterHost:
-    """What a method's ``build_filter`` reads from an env: its world, robot model and control
-    period (the robot's: ``JackalROS2Env`` and the simulator both command at 40 Hz)."""
+    """What a method's ``build_filter`` reads from an env (the members of
+    :class:`~gpcbf_gym.envs.base.RobotEnv` but the action mapping, which a replay does not use):
+    its world (the bag's, fixed), robot model and control period (the robot's: ``JackalROS2Env``
+    and the simulator both command at 40 Hz)."""
+
+    world_varies = False
 
     def __init__(self, world: World, dynamics: Any, dt: float = 0.025) -> None:
         self.world = world
         self.dynamics = dynamics
         self.dt = float(dt)
+
+    @property
+    def map_bounds(self) -> tuple[float, float, float, float]:
+        """The world's bounds, m."""
+        return tuple(float(b) for b in self.world.bounds)
 
 
 def replay_record(result: Any, method: str) -> dict[str, Any]:

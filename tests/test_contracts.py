@@ -180,3 +180,23 @@ def test_the_dstar_lite_controller_composes_the_clock():
     u, info = c(state, np.zeros(2))
     assert info.status == "planned" and np.all(np.isfinite(u))
 
+
+
+def test_the_envs_are_robot_envs_and_the_wrapper_names_what_is_missing():
+    import gymnasium as gym
+
+    from gpcbf_gym.envs.base import RobotEnv
+    from gpcbf_gym.wrappers import SafetyFilterWrapper
+
+    for env_id in ("gpcbf_gym/SimpleNav-v0", "gpcbf_gym/RandomNav-v0"):
+        env = gym.make(env_id, lidar_beams=8)
+        assert isinstance(env.unwrapped, RobotEnv)
+        env.close()
+
+    class NoWorld(gym.Env):  # the action box of a NavEnv, nothing else
+        action_space = gym.spaces.Box(-1.0, 1.0, (2,))
+        observation_space = gym.spaces.Box(-1.0, 1.0, (2,))
+        dynamics = Jackal4D()
+
+    with pytest.raises(TypeError, match="RobotEnv.*`dt`, `world`, `map_bounds`, `world_varies`, `action_to_control`"):
+        SafetyFilterWrapper(NoWorld(), make_filter=lambda base: None)

@@ -7,7 +7,7 @@ It holds no Gymnasium code: the wrappers (``gpcbf_gym.wrappers``), the method re
 from __future__ import annotations
 
 from dataclasses import fields, replace
-from typing import Any, Callable, Optional
+from typing import TYPE_CHECKING, Any, Callable, Optional
 
 from ..grid2d import Grid2D
 from ..worlds.world import JACKAL_RADIUS
@@ -15,20 +15,20 @@ from .cbf_qp import FilterConfig
 from .margin import clearance_margin
 from .safety_filter import SafetyFilter, SchedulerConfig
 
+if TYPE_CHECKING:  # the contract's module is light, but its package loads the simulator
+    from ..envs.base import RobotEnv
+
 __all__ = ["split_config", "build_gpcbf_filter", "env_map_bounds"]
 
 
-def env_map_bounds(base_env: Any) -> tuple[float, float, float, float]:
-    """The box a filter for ``base_env`` sizes its grids by: ``base_env.map_bounds`` where the env
-    declares it (the box holding every world it can simulate, so the grids and their compiled
-    kernels survive a world change), else ``base_env.world.bounds``.
+def env_map_bounds(base_env: RobotEnv) -> tuple[float, float, float, float]:
+    """The box a filter for ``base_env`` sizes its grids by: ``base_env.map_bounds``, the box
+    holding every world it can simulate (so the grids and their compiled kernels survive a world
+    change), as floats.
 
-    :param base_env: anything with ``world`` (and optionally ``map_bounds``).
+    :param base_env: the env (:class:`~gpcbf_gym.envs.base.RobotEnv`).
     """
-    bounds = getattr(base_env, "map_bounds", None)
-    if bounds is None:
-        bounds = base_env.world.bounds
-    return tuple(float(b) for b in bounds)
+    return tuple(float(b) for b in base_env.map_bounds)
 
 
 def split_config(cls: type, overrides: dict, base: Any = None) -> Any:
@@ -46,7 +46,7 @@ def split_config(cls: type, overrides: dict, base: Any = None) -> Any:
 
 
 def build_gpcbf_filter(
-    base_env: Any,
+    base_env: RobotEnv,
     config: dict,
     make_mapper: Optional[Callable[[Any, Grid2D, dict], Any]] = None,
     make_barrier: Optional[Callable[[Any, Grid2D, Any], Any]] = None,
@@ -54,8 +54,8 @@ def build_gpcbf_filter(
 ) -> SafetyFilter:
     """The paper's composition for ``base_env``: GPSDFMapper → RefinedBarrier → CBF-QP.
 
-    :param base_env: anything with ``world`` and ``dynamics``; the grid spans
-        :func:`env_map_bounds` (its ``map_bounds``, else the world's bounds).
+    :param base_env: the env (:class:`~gpcbf_gym.envs.base.RobotEnv`: ``dynamics``, ``dt``,
+        ``world``, ``world_varies``); the grid spans its ``map_bounds``.
     :param config: fields of ``RefineConfig``, ``GPSDFConfig``, ``FilterConfig`` and
         ``SchedulerConfig``, ``map_resolution`` (m), or whole configs as ``refine_config``,
         ``gp_config``, ``filter_config``, ``scheduler_config``.
@@ -98,7 +98,7 @@ def build_gpcbf_filter(
     if make_barrier is None:
         # an env whose world changes at reset: every world's convergence on the compiled shapes
         barrier = RefinedBarrier(grid, base_env.dynamics, refine_cfg,
-                                 fixed_shapes=bool(getattr(base_env, "world_varies", False)))
+                                 fixed_shapes=bool(base_env.world_varies))
     else:
         barrier = make_barrier(base_env, grid, refine_cfg)
     return SafetyFilter(base_env.dynamics, mapper, barrier, filter_cfg, sched_cfg)

@@ -64,11 +64,11 @@ def pretrained_policy(env: gym.Env, name: str = PRETRAINED_POLICIES[0]) -> Polic
 
     :param env: the env the controller will drive.
     :param name: a name in :data:`PRETRAINED_POLICIES`.
-    :raises TypeError: an env without the nav ``info`` contract (no ``world``/``lidar``).
+    :raises TypeError: an env that is not a :class:`~gpcbf_gym.envs.base.RobotEnv`.
     """
-    base = env.unwrapped
-    if not hasattr(base, "action_to_control"):
-        raise TypeError(f"the pretrained policy drives gpcbf_gym nav envs; got {type(base).__name__}")
+    from ..envs.base import check_robot_env
+
+    check_robot_env(env.unwrapped, "the pretrained policy")
     return load_pretrained(name)
 
 

@@ -173,17 +173,21 @@ class NavTask(gym.Wrapper):
     def __init__(self, env: gym.Env, config: NavTaskConfig = NavTaskConfig()) -> None:
         if not isinstance(config, NavTaskConfig):
             raise TypeError(f"config must be a NavTaskConfig, got {type(config).__name__}")
+        from ..envs.base import check_robot_env
+
         super().__init__(env)
         self.config = config
         self.observer = NavTaskObserver(config)
         self.observation_space = self.observer.space
-        self.dt = float(getattr(env.unwrapped, "dt", 0.025))
+        self.dt = float(check_robot_env(env.unwrapped, "NavTask").dt)
         self._prev = np.zeros(2, dtype=np.float32)
 
     def set_difficulty(self, difficulty: float | tuple[float, float]) -> None:
         """Set a RandomNavEnv's ``difficulty`` (a number or a ``(lo, hi)`` range) for the next resets."""
+        from ..envs.random_nav import RandomNavEnv
+
         base = self.env.unwrapped
-        if not hasattr(base, "difficulty_range"):
+        if not isinstance(base, RandomNavEnv):
             raise TypeError(f"{type(base).__name__} has no difficulty; use gpcbf_gym/RandomNav-v0")
         lo, hi = (float(difficulty),) * 2 if np.isscalar(difficulty) else (float(difficulty[0]), float(difficulty[1]))
         if not (0.0 <= lo <= hi <= 1.0):

@@ -21,9 +21,8 @@ compiles no new JAX kernel. When ``env.unwrapped.world`` is a new object after `
 wrapper hands it to the filter's mapper (:meth:`~gpcbf_gym.mapping.Mapper.follow_world`: the
 Oracle's ground-truth map takes the new world's SDF; a learned map has nothing to keep, its
 ``reset`` forgets the old one); the filter's own reset then clears the map and value function as
-at every reset. Only when the map bounds themselves change (an env without ``map_bounds`` whose
-worlds differ in size), or the filter has no mapper, is the filter rebuilt with ``make_filter``
-(new shapes: that compiles).
+at every reset. Only when the map bounds themselves change (an env whose ``map_bounds`` follow
+its world's size) is the filter rebuilt with ``make_filter`` (new shapes: that compiles).
 
 A start the filter cannot certify (h < 0 at the start pose at every speed of the barrier's grid:
 the filter can only brake or fall back, i.e. the robot stays put) is reported at reset in
@@ -123,8 +122,9 @@ def _check_not_forked_after_jax() -> None:
 class SafetyFilterWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
     """Filter every action of the wrapped NavEnv through a :class:`SafetyFilter`.
 
-    :param env: a gpcbf_gym navigation env (its ``unwrapped`` must provide ``dynamics``,
-        ``action_to_control``, ``control_to_action``, and ``info["state"]``/``info["scan"]``).
+    :param env: a gpcbf_gym navigation env: its ``unwrapped`` is a
+        :class:`~gpcbf_gym.envs.base.RobotEnv` (checked here) and its ``info`` has
+        ``state`` and ``scan``.
     :param make_filter: ``make_filter(base_env) -> SafetyFilter``, called once per wrapper, so
         every sub-env of a vector env gets its own filter.
     :param threaded: run map and refine on the wall clock in background threads (the real-robot
@@ -135,8 +135,8 @@ class SafetyFilterWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
 
     A world change at reset (``env.unwrapped.world`` a new object) is followed as the module
     docstring says: the mapper takes the new world (:meth:`~gpcbf_gym.mapping.Mapper.follow_world`)
-    when the env's map bounds are unchanged, and ``make_filter`` is called again otherwise (or
-    when the filter has no mapper). ``make_filter`` should size its grids by
+    when the env's map bounds are unchanged, and ``make_filter`` is called again otherwise.
+    ``make_filter`` should size its grids by
     :func:`~gpcbf_gym.filters.compose.env_map_bounds` so the shapes, and the compiled kernels,
     stay. ``world_changes`` counts the changes followed.
 
@@ -150,10 +150,9 @@ class SafetyFilterWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
                  timing: bool = False):
         if not isinstance(env.action_space, gym.spaces.Box) or env.action_space.shape != (2,):
             raise TypeError(f"SafetyFilterWrapper expects a Box action space of shape (2,), got {env.action_space}")
-        base = env.unwrapped
-        for attr in ("dynamics", "action_to_control", "control_to_action"):
-            if not hasattr(base, attr):
-                raise TypeError(f"SafetyFilterWrapper needs a gpcbf_gym NavEnv-like env with `{attr}`; got {type(base).__name__}")
+        from ..envs.base import check_robot_env  # here: importing the wrappers loads no simulator
+
+        base = check_robot_env(env.unwrapped, "SafetyFilterWrapper")
         # the filter certifies base-env actions and hands them to `env`: an action wrapper in
         # between (RescaleAction, TransformAction, ...) would make the robot execute something else
         inner = env
@@ -171,8 +170,8 @@ class SafetyFilterWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         self.safety_filter = make_filter(base)
         self._make_filter = make_filter
         # the world and map bounds the filter was built for (a reset on another world follows it)
-        self._world = getattr(base, "world", None)
-        self._bounds = env_map_bounds(base) if self._world is not None else None
+        self._world = base.world
+        self._bounds = env_map_bounds(base)
         #: the world changes followed at resets since construction
         self.world_changes = 0
         self.threaded = bool(threaded)
@@ -210,7 +209,7 @@ class SafetyFilterWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         self._cache(info)
         t0 = time.perf_counter()
         base = self.env.unwrapped
-        if getattr(base, "world", None) is not self._world:
+        if base.world is not self._world:
             self._follow_world(base)
         self.safety_filter.reset(self._state, self._scan, t=float(info.get("sim_time", 0.0)))
         init_s = time.perf_counter() - t0
@@ -246,9 +245,8 @@ class SafetyFilterWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         """Make the filter fit ``base.world``, the env's new world (see the class docstring)."""
         world = base.world
         bounds = env_map_bounds(base)
-        mapper = getattr(self.safety_filter, "mapper", None)
-        if bounds == self._bounds and mapper is not None:
-            mapper.follow_world(world)
+        if bounds == self._bounds:
+            self.safety_filter.mapper.follow_world(world)
         else:
             self.safety_filter = self._make_filter(base)
             if self._scheduler is not None:
@@ -322,11 +320,11 @@ class SafetyFilterWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
     # --- rendering ----------------------------------------------------------------------------
     def render(self):
         """The env's frame with the filter drawn over it (see :mod:`gpcbf_gym.wrappers.rendering`):
-        an RGB array in ``rgb_array`` mode, a window in ``human`` mode. Before the first reset, or
-        for an env that is not a NavEnv, the wrapped env's own ``render()``."""
+        an RGB array in ``rgb_array`` mode, a window in ``human`` mode. Before the first reset, the
+        wrapped env's own ``render()``."""
         from .rendering import FilterOverlay
 
-        if self.render_mode is None or self._state is None or not hasattr(self.env.unwrapped, "world"):
+        if self.render_mode is None or self._state is None:
             return self.env.render()
         if self._overlay is None:
             self._overlay = FilterOverlay(self.env.unwrapped.world, human=self.render_mode == "human",

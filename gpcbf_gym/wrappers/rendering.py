@@ -128,7 +128,7 @@ class FilterOverlay:
             unfiltered env: the scene alone.
         """
         base = env.unwrapped
-        trajectory = getattr(base, "trajectory", None)  # the ROS 2 backend keeps none to draw
+        trajectory = getattr(base, "trajectory", None)  # not part of RobotEnv: an env may keep none
         state = np.asarray(info["state"], dtype=float)
         if trajectory is None or len(trajectory) == 0:
             trajectory = state[None, :2]

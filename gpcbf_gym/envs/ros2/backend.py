@@ -16,7 +16,7 @@ from __future__ import annotations
 import threading
 import time
 from pathlib import Path
-from typing import Any, Callable, Optional
+from typing import Any, Callable, ClassVar, Optional
 
 import gymnasium as gym
 import numpy as np
@@ -132,6 +132,8 @@ class JackalROS2Env(NormalisedActions, gym.Env):
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 40}
+    #: the world file is fixed for the session
+    world_varies: ClassVar[bool] = False
 
     def __init__(
         self,
@@ -459,6 +461,11 @@ class JackalROS2Env(NormalisedActions, gym.Env):
         with self._lock:
             self.commands.stop()
         self._publish(0.0, 0.0)
+
+    @property
+    def map_bounds(self) -> tuple[float, float, float, float]:
+        """``(xmin, ymin, xmax, ymax)``, m: the world file's bounds (they size the filter's map grid)."""
+        return tuple(float(b) for b in self.world.bounds)
 
     @property
     def trajectory(self) -> np.ndarray:
