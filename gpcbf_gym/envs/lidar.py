@@ -17,14 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..worlds.world import Box, Circle, Polygon, World
+from ..worlds.world import World
 
 __all__ = ["LidarConfig", "RayCaster", "beam_angles"]
-
-
-def _counter_clockwise(v: np.ndarray) -> np.ndarray:
-    area = 0.5 * np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1])
-    return v if area > 0 else v[::-1].copy()
 
 
 @dataclass(frozen=True)
@@ -90,23 +85,20 @@ class RayCaster:
         a.append(walls)
         e.append(np.roll(walls, -1, axis=0) - walls)
         shape.append(np.full(4, -1))
-        circles = []
+        disks = []
         for ob in world.obstacles:
-            if isinstance(ob, Circle):
-                circles.append(ob)
-            elif isinstance(ob, (Box, Polygon)):
-                v = _counter_clockwise(ob.vertices())
+            round_parts, rings = ob.cast_geometry()
+            disks += round_parts
+            for v in rings:  # counter-clockwise
                 a.append(v)
                 e.append(np.roll(v, -1, axis=0) - v)
                 shape.append(np.full(len(v), len(shape) - 1))
-            else:
-                raise TypeError(f"unsupported obstacle type {type(ob).__name__}")
         self._a = np.concatenate(a)  # (M, 2) segment starts
         self._e = np.concatenate(e)  # (M, 2) segment vectors
         self._shape = np.concatenate(shape)  # (M,) polygon index, −1 for walls
         self._n_polys = len(shape) - 1
-        self._c = np.array([c.center for c in circles], dtype=float).reshape(-1, 2)
-        self._r2 = np.array([c.radius**2 for c in circles], dtype=float)
+        self._c = np.array([c for c, _ in disks], dtype=float).reshape(-1, 2)
+        self._r2 = np.array([r**2 for _, r in disks], dtype=float)
 
     def _faces(self, ox: float, oy: float) -> np.ndarray:
         """Indices of the segments a ray from (ox, oy) can hit first."""

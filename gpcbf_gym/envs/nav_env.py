@@ -19,9 +19,9 @@ from gymnasium import spaces
 from ..dynamics import Jackal4D
 from ..worlds.builtin import get_world
 from ..worlds.loaders import load_world
-from ..worlds.world import JACKAL_RADIUS, Box, Circle, Polygon, World
+from ..worlds.world import JACKAL_RADIUS, World
 from ._task import GoalSequence, NormalisedActions, check_cost_margin, nav_observation, nav_observation_space, step_cost
-from .lidar import LidarConfig, RayCaster, _counter_clockwise, beam_angles
+from .lidar import LidarConfig, RayCaster, beam_angles
 from .trajectory import TrajectoryBuffer
 
 __all__ = ["NavEnv", "resolve_world", "build_space"]
@@ -65,17 +65,7 @@ def build_space(world: World) -> pymunk.Space:
     ]:
         shapes.append(pymunk.Poly(body, [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]))
     for ob in world.obstacles:
-        if isinstance(ob, Circle):
-            shapes.append(pymunk.Circle(body, ob.radius, offset=tuple(map(float, ob.center))))
-        elif isinstance(ob, Box):
-            shapes.append(pymunk.Poly(body, [tuple(v) for v in ob.vertices().tolist()]))
-        elif isinstance(ob, Polygon):
-            v = _counter_clockwise(ob.vertices())
-            ring = [tuple(p) for p in v.tolist()] + [tuple(v[0].tolist())]
-            for piece in pymunk.autogeometry.convex_decomposition(ring, 0.0):
-                shapes.append(pymunk.Poly(body, [tuple(p) for p in piece]))
-        else:
-            raise TypeError(f"unsupported obstacle type {type(ob).__name__}")
+        shapes += ob.pymunk_shapes(body)
     for s in shapes:
         s.filter = pymunk.ShapeFilter(categories=_OBSTACLE_CATEGORY)
     space.add(*shapes)

@@ -9,7 +9,7 @@ from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
 
-from ..worlds.world import JACKAL_RADIUS, Box, Circle, Polygon, World
+from ..worlds.world import JACKAL_RADIUS, World
 
 __all__ = ["draw_world", "draw_robot", "draw_safe_set", "draw_motion", "NavRenderer"]
 
@@ -27,10 +27,7 @@ def draw_world(ax, world: World, goals_reached: int = 0, goal_index: int = 0, la
     xmin, ymin, xmax, ymax = world.bounds
     ax.add_patch(mpatches.Rectangle((xmin, ymin), xmax - xmin, ymax - ymin, fill=False, lw=3, ec=_OBSTACLE))
     for ob in world.obstacles:
-        if isinstance(ob, Circle):
-            ax.add_patch(mpatches.Circle(ob.center, ob.radius, fc=_OBSTACLE, ec="none"))
-        elif isinstance(ob, (Box, Polygon)):
-            ax.add_patch(mpatches.Polygon(ob.vertices(), closed=True, fc=_OBSTACLE, ec="none"))
+        ax.add_patch(ob.patch(fc=_OBSTACLE, ec="none"))
     for i, g in enumerate(world.goals):
         done = i < goals_reached
         current = i == goal_index and not done

@@ -26,7 +26,7 @@ from .._checks import check_integer, check_number
 from .feasibility import check_world, clearance_grid, passable_components
 from .kinds import (WORLD_KINDS, Layout, WorldGenConfig, WorldGenerationError, WorldKind, kind_entry,
                     register_world_kind)  # importing kinds registers the built-in kinds
-from .world import Box, Circle, Obstacle, Polygon, World
+from .world import Obstacle, World
 
 __all__ = [
     "WorldGenConfig",
@@ -124,15 +124,6 @@ def _place(cfg: WorldGenConfig, obstacles: tuple[Obstacle, ...], start_xy, rng: 
     return world, grid
 
 
-def _plain(ob: Obstacle) -> Obstacle:
-    """``ob`` with Python floats (numpy scalars do not go into a YAML world file)."""
-    if isinstance(ob, Circle):
-        return Circle((float(ob.center[0]), float(ob.center[1])), float(ob.radius))
-    if isinstance(ob, Box):
-        return Box((float(ob.center[0]), float(ob.center[1])), (float(ob.size[0]), float(ob.size[1])), float(ob.angle))
-    return Polygon(tuple((float(x), float(y)) for x, y in ob.points))
-
-
 @dataclass(frozen=True)
 class _Geometry:
     """Bounds and obstacles without a start or goals, for the clearance grid before they exist."""
@@ -175,7 +166,7 @@ def generate_world(kind: str, seed: int | np.random.Generator | None = None, dif
     last: Sequence[str] = ("the start or goals could not be placed",)
     for _ in range(cfg.max_tries):
         obstacles, start_xy = k.build(cfg, rng)
-        placed = _place(cfg, tuple(_plain(ob) for ob in obstacles), start_xy, rng, name)
+        placed = _place(cfg, tuple(ob.with_python_floats() for ob in obstacles), start_xy, rng, name)
         if placed is None:
             continue
         world, grid = placed

@@ -149,30 +149,6 @@ def _start_keepout(cfg: WorldGenConfig) -> float:
     return JACKAL_RADIUS + cfg.start_clearance + 0.3
 
 
-def _boundary(ob: Obstacle) -> np.ndarray:
-    if isinstance(ob, Circle):
-        n = max(16, int(np.ceil(2 * np.pi * ob.radius / _SAMPLE_STEP)))
-        return ob.vertices(n)
-    v = ob.vertices()
-    e = np.roll(v, -1, axis=0) - v
-    out = []
-    for a, d in zip(v, e):
-        n = max(1, int(np.ceil(np.linalg.norm(d) / _SAMPLE_STEP)))
-        out.append(a + np.linspace(0.0, 1.0, n, endpoint=False)[:, None] * d)
-    return np.concatenate(out)
-
-
-def _radii(ob: Obstacle) -> tuple[np.ndarray, float, float]:
-    """(centre, inner radius, outer radius): the shape holds the inner disk and lies in the outer one."""
-    if isinstance(ob, Circle):
-        return np.asarray(ob.center, float), ob.radius, ob.radius
-    if isinstance(ob, Box):
-        return np.asarray(ob.center, float), min(ob.size) / 2.0, float(np.hypot(*ob.size)) / 2.0
-    v = ob.vertices()
-    c = v.mean(axis=0)
-    return c, max(0.0, -float(ob.signed_distance(c))), float(np.linalg.norm(v - c, axis=1).max())
-
-
 class _Separated:
     """Obstacles kept at least ``gap`` apart from each other and from the walls.
 
@@ -205,15 +181,15 @@ class _Separated:
     def add(self, ob: Obstacle) -> None:
         """Add ``ob`` unchecked (the caller spaced it)."""
         self.obstacles.append(ob)
-        self._samples.append(_boundary(ob))
-        self._disks.append(_radii(ob))
+        self._samples.append(ob.boundary_points(_SAMPLE_STEP))
+        self._disks.append(ob.disk_bounds())
 
     def try_add(self, ob: Obstacle, region: tuple[float, float, float, float] | None = None) -> bool:
         """Add ``ob`` if it keeps ``gap`` from the walls (or inside ``region``), every obstacle and the
         keep-clear disks."""
         x0, y0, x1, y1 = region or (0.0, 0.0, *self.size)
         g = self.gap
-        c, r_in, r_out = _radii(ob)
+        c, r_in, r_out = ob.disk_bounds()
         if c[0] - r_in < x0 + g or c[0] + r_in > x1 - g or c[1] - r_in < y0 + g or c[1] + r_in > y1 - g:
             return False
         near = []
@@ -223,7 +199,7 @@ class _Separated:
                 return False
             if d - r_out - rk_out < g:
                 near.append(k)
-        b = _boundary(ob)
+        b = ob.boundary_points(_SAMPLE_STEP)
         if b[:, 0].min() < x0 + g or b[:, 0].max() > x1 - g or b[:, 1].min() < y0 + g or b[:, 1].max() > y1 - g:
             return False
         for p, r in self.keep_clear:

@@ -205,14 +205,7 @@ def _check_goals_clear(world: World, source: str) -> None:
 
 def world_to_dict(world: World) -> dict:
     """The inverse of ``world_from_dict`` (for saving a world as YAML/JSON)."""
-    obs = []
-    for ob in world.obstacles:
-        if isinstance(ob, Circle):
-            obs.append({"type": "circle", "center": list(ob.center), "radius": ob.radius})
-        elif isinstance(ob, Box):
-            obs.append({"type": "box", "center": list(ob.center), "size": list(ob.size), "angle": ob.angle})
-        else:
-            obs.append({"type": "polygon", "points": [list(p) for p in ob.points]})
+    obs = [ob.to_dict() for ob in world.obstacles]
     return {
         "name": world.name,
         "bounds": list(world.bounds),
@@ -370,12 +363,7 @@ def _sdf_bounds(obstacles: Sequence[Obstacle], spec: dict, source: str,
         xmin, ymin, xmax, ymax = preset
         if np.all((points[:, 0] > xmin) & (points[:, 0] < xmax) & (points[:, 1] > ymin) & (points[:, 1] < ymax)):
             return list(preset)
-    corners = [points]
-    for ob in obstacles:
-        if isinstance(ob, Circle):
-            corners.append(np.asarray(ob.center) + ob.radius * np.array([[-1.0, -1.0], [1.0, 1.0]]))
-        else:
-            corners.append(ob.vertices())
+    corners = [points] + [ob.bounding_box() for ob in obstacles]
     every = np.concatenate(corners)
     lo, hi = every.min(axis=0) - SDF_MARGIN, every.max(axis=0) + SDF_MARGIN
     return [float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])]

@@ -1,17 +1,23 @@
 """The ``World``: a bounded 2-D room with walls, obstacles, a start pose and a goal sequence.
 
 It is pure data plus an exact, vectorized signed distance (eq. (10) of the paper) used as
-ground truth by the simulator, the Oracle baseline and the tests. Nothing here imports pymunk
-or Gymnasium.
+ground truth by the simulator, the Oracle baseline and the tests. Nothing here imports pymunk,
+matplotlib or Gymnasium at import time.
+
+Each obstacle shape (:class:`Circle`, :class:`Box`, :class:`Polygon`, subclasses of
+:class:`Shape`) answers for itself what the simulator, the ray caster, the drawing, the world
+files and the generator need of it, so no caller dispatches on the shape's type.
 """
 from __future__ import annotations
 
+import abc
 from dataclasses import dataclass, field
-from typing import Sequence, Union
+from typing import Any, Sequence, Union
 
 import numpy as np
 
 __all__ = [
+    "Shape",
     "Circle",
     "Box",
     "Polygon",
@@ -33,8 +39,73 @@ def _finite_pair(value, what: str) -> None:
         raise ValueError(f"{what} must be two finite numbers, got {value!r}")
 
 
+def _counter_clockwise(v: np.ndarray) -> np.ndarray:
+    area = 0.5 * np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1])
+    return v if area > 0 else v[::-1].copy()
+
+
+def _ring_samples(v: np.ndarray, step: float) -> np.ndarray:
+    """Points along the closed ring ``v`` at most ``step`` apart, the vertices included."""
+    e = np.roll(v, -1, axis=0) - v
+    out = []
+    for a, d in zip(v, e):
+        n = max(1, int(np.ceil(np.linalg.norm(d) / step)))
+        out.append(a + np.linspace(0.0, 1.0, n, endpoint=False)[:, None] * d)
+    return np.concatenate(out)
+
+
+class Shape(abc.ABC):
+    """An obstacle shape: what every part that reads a world asks of an obstacle.
+
+    A new shape subclasses it (as a frozen dataclass) and implements the abstract methods; the
+    world, the simulator, the ray caster, the drawing, the world files and the generator then
+    take it. Its world-file ``type`` must also be known to ``world_from_dict`` to be read back.
+    """
+
+    @abc.abstractmethod
+    def signed_distance(self, p: np.ndarray) -> np.ndarray:
+        """Signed distance from points ``p`` (..., 2) to the shape, m (negative inside)."""
+
+    @abc.abstractmethod
+    def vertices(self) -> np.ndarray:
+        """The outline as (n, 2) points (a polygon's own; a circle's, sampled)."""
+
+    @abc.abstractmethod
+    def bounding_box(self) -> np.ndarray:
+        """``[[xmin, ymin], [xmax, ymax]]``: the axis-aligned box holding the shape."""
+
+    @abc.abstractmethod
+    def boundary_points(self, step: float) -> np.ndarray:
+        """Points on the boundary at most about ``step`` m apart, (n, 2)."""
+
+    @abc.abstractmethod
+    def disk_bounds(self) -> tuple[np.ndarray, float, float]:
+        """``(centre, inner radius, outer radius)``: the shape holds the inner disk and lies in the outer one."""
+
+    @abc.abstractmethod
+    def cast_geometry(self) -> tuple[list[tuple[np.ndarray, float]], list[np.ndarray]]:
+        """The exact primitives a ray caster intersects: ``(disks, rings)``, disks as
+        ``(centre, radius)``, rings as counter-clockwise (n, 2) vertex arrays."""
+
+    @abc.abstractmethod
+    def pymunk_shapes(self, body: Any) -> list:
+        """The shape as pymunk shapes on the static ``body`` (imports pymunk)."""
+
+    @abc.abstractmethod
+    def patch(self, **style: Any) -> Any:
+        """The shape as a matplotlib patch drawn with ``style`` (imports matplotlib)."""
+
+    @abc.abstractmethod
+    def to_dict(self) -> dict:
+        """The shape as a world-file entry (``type`` and its fields; ``world_from_dict`` reads it back)."""
+
+    @abc.abstractmethod
+    def with_python_floats(self) -> "Shape":
+        """The same shape with Python floats (numpy scalars do not go into a YAML world file)."""
+
+
 @dataclass(frozen=True)
-class Circle:
+class Circle(Shape):
     center: tuple[float, float]
     radius: float
 
@@ -50,9 +121,57 @@ class Circle:
         t = np.linspace(0, 2 * np.pi, n, endpoint=False)
         return np.asarray(self.center) + self.radius * np.stack([np.cos(t), np.sin(t)], -1)
 
+    def bounding_box(self) -> np.ndarray:
+        return np.asarray(self.center) + self.radius * np.array([[-1.0, -1.0], [1.0, 1.0]])
+
+    def boundary_points(self, step: float) -> np.ndarray:
+        return self.vertices(max(16, int(np.ceil(2 * np.pi * self.radius / step))))
+
+    def disk_bounds(self) -> tuple[np.ndarray, float, float]:
+        return np.asarray(self.center, float), self.radius, self.radius
+
+    def cast_geometry(self) -> tuple[list[tuple[np.ndarray, float]], list[np.ndarray]]:
+        return [(np.asarray(self.center, float), self.radius)], []
+
+    def pymunk_shapes(self, body: Any) -> list:
+        import pymunk
+
+        return [pymunk.Circle(body, self.radius, offset=tuple(map(float, self.center)))]
+
+    def patch(self, **style: Any) -> Any:
+        import matplotlib.patches as mpatches
+
+        return mpatches.Circle(self.center, self.radius, **style)
+
+    def to_dict(self) -> dict:
+        return {"type": "circle", "center": list(self.center), "radius": self.radius}
+
+    def with_python_floats(self) -> "Circle":
+        return Circle((float(self.center[0]), float(self.center[1])), float(self.radius))
+
+
+class _PolygonalShape(Shape):
+    """What a shape with a vertex ring shares: the box, the boundary samples, the ray-cast ring
+    and the drawing."""
+
+    def bounding_box(self) -> np.ndarray:
+        v = self.vertices()
+        return np.stack([v.min(axis=0), v.max(axis=0)])
+
+    def boundary_points(self, step: float) -> np.ndarray:
+        return _ring_samples(self.vertices(), step)
+
+    def cast_geometry(self) -> tuple[list[tuple[np.ndarray, float]], list[np.ndarray]]:
+        return [], [_counter_clockwise(self.vertices())]
+
+    def patch(self, **style: Any) -> Any:
+        import matplotlib.patches as mpatches
+
+        return mpatches.Polygon(self.vertices(), closed=True, **style)
+
 
 @dataclass(frozen=True)
-class Polygon:
+class Polygon(_PolygonalShape):
     """A simple polygon (vertices in order, either orientation). Need not be convex for SDF."""
 
     points: tuple[tuple[float, float], ...]
@@ -86,9 +205,28 @@ class Polygon:
     def signed_distance(self, p: np.ndarray) -> np.ndarray:
         return _polygon_sdf(p, self.vertices())
 
+    def disk_bounds(self) -> tuple[np.ndarray, float, float]:
+        v = self.vertices()
+        c = v.mean(axis=0)
+        return c, max(0.0, -float(self.signed_distance(c))), float(np.linalg.norm(v - c, axis=1).max())
+
+    def pymunk_shapes(self, body: Any) -> list:
+        import pymunk
+
+        # pymunk takes convex pieces only
+        v = _counter_clockwise(self.vertices())
+        ring = [tuple(p) for p in v.tolist()] + [tuple(v[0].tolist())]
+        return [pymunk.Poly(body, [tuple(p) for p in piece]) for piece in pymunk.autogeometry.convex_decomposition(ring, 0.0)]
+
+    def to_dict(self) -> dict:
+        return {"type": "polygon", "points": [list(p) for p in self.points]}
+
+    def with_python_floats(self) -> "Polygon":
+        return Polygon(tuple((float(x), float(y)) for x, y in self.points))
+
 
 @dataclass(frozen=True)
-class Box:
+class Box(_PolygonalShape):
     center: tuple[float, float]
     size: tuple[float, float]
     angle: float = 0.0
@@ -115,6 +253,21 @@ class Box:
         outside = np.linalg.norm(np.maximum(q, 0.0), axis=-1)
         inside = np.minimum(np.max(q, axis=-1), 0.0)
         return outside + inside
+
+    def disk_bounds(self) -> tuple[np.ndarray, float, float]:
+        return np.asarray(self.center, float), min(self.size) / 2.0, float(np.hypot(*self.size)) / 2.0
+
+    def pymunk_shapes(self, body: Any) -> list:
+        import pymunk
+
+        return [pymunk.Poly(body, [tuple(v) for v in self.vertices().tolist()])]
+
+    def to_dict(self) -> dict:
+        return {"type": "box", "center": list(self.center), "size": list(self.size), "angle": self.angle}
+
+    def with_python_floats(self) -> "Box":
+        return Box((float(self.center[0]), float(self.center[1])), (float(self.size[0]), float(self.size[1])),
+                   float(self.angle))
 
 
 Obstacle = Union[Circle, Box, Polygon]
@@ -200,8 +353,8 @@ class World:
         if not (np.isfinite(self.goal_radius) and self.goal_radius > 0):
             raise ValueError(f"world {self.name!r}: goal_radius must be a positive finite number, got {self.goal_radius!r}")
         for ob in self.obstacles:
-            if not isinstance(ob, (Circle, Box, Polygon)):
-                raise TypeError(f"world {self.name!r}: obstacles must be Circle, Box or Polygon, got {type(ob).__name__}")
+            if not isinstance(ob, Shape):
+                raise TypeError(f"world {self.name!r}: obstacles must be Circle, Box or Polygon (a Shape), got {type(ob).__name__}")
         for what, p in [("start", tuple(self.start[:2]))] + [(f"goals[{i}]", tuple(g)) for i, g in enumerate(self.goals)]:
             _finite_pair(p, f"world {self.name!r}: {what}")
             if not (xmin < p[0] < xmax and ymin < p[1] < ymax):
