@@ -12,6 +12,13 @@ adding a method is one :func:`register_method` call::
     from gpcbf_gym.methods import register_method
     register_method("mine", lambda env, **cfg: MyFilter(env, **cfg), label="Mine")
 
+A new map source or value function in GP-CBF's composition is one class and one call too:
+:func:`register_mapper` (your :class:`~gpcbf_gym.mapping.Mapper` → RefinedBarrier → CBF-QP) and
+:func:`register_barrier` (GP-SDF → your :class:`~gpcbf_gym.barriers.Barrier` → CBF-QP)::
+
+    register_mapper("mine", MyMapper, label="My map")      # MyMapper(grid) is a Mapper
+    register_barrier("mine_h", MyBarrier, label="My h")    # MyBarrier(grid2d, dynamics, refine_config)
+
 A method registered this way is seen by the processes that import the registering module; a
 ``bench`` worker process (spawned, or on Ray) sees it when the worker imports it too, or when
 the spec names the factory by import path (``bench --methods NAME=module:attr``).
@@ -28,6 +35,8 @@ __all__ = [
     "Method",
     "METHODS",
     "register_method",
+    "register_mapper",
+    "register_barrier",
     "get_method",
     "import_factory",
     "resolve_method",
@@ -107,6 +116,88 @@ def register_method(
                     build_filter=build_filter, color=color, maps=bool(maps))
     METHODS[name] = method
     return method
+
+
+def _composed(name: str, make_mapper: Optional[Callable] = None, make_barrier: Optional[Callable] = None,
+              sound_bound: bool = False) -> tuple[Callable[..., gym.Env], Callable[[Any, dict], Any]]:
+    """``(factory, build_filter)`` of GP-CBF's composition (``build_gpcbf_filter``) with the parts
+    ``make_mapper`` / ``make_barrier`` swapped in; ``sound_bound``: the GP-SDF mapper's keys start
+    from the default GP-CBF's bound."""
+
+    def build_filter(base: Any, config: dict) -> Any:
+        from .filters.compose import build_gpcbf_filter
+
+        if sound_bound:
+            from .mapping.gp_sdf_config import with_sound_bound
+
+            config = with_sound_bound(config)
+        return build_gpcbf_filter(base, dict(config), make_mapper=make_mapper, make_barrier=make_barrier, name=name)
+
+    def factory(env: gym.Env, threaded: bool = False, timing: bool = False, **config: Any) -> gym.Env:
+        from .wrappers.filter_wrapper import SafetyFilterWrapper
+
+        return SafetyFilterWrapper(env, make_filter=lambda base: build_filter(base, config), threaded=threaded,
+                                   timing=timing)
+
+    factory.__qualname__ = factory.__name__ = f"make_{name}"
+    return factory, build_filter
+
+
+def register_mapper(name: str, mapper: type, *, config: Optional[type] = None, label: Optional[str] = None,
+                    color: Optional[str] = None) -> Method:
+    """Register method ``name``: ``mapper`` → RefinedBarrier → CBF-QP, GP-CBF with another map source.
+
+    It takes the keys of GP-CBF but the GP-SDF mapper's (``RefineConfig``, ``FilterConfig``,
+    ``SchedulerConfig`` fields, ``map_resolution``), and those of ``config``; it maps scans
+    (``bench``'s per-env presets apply) and can replay a bag.
+
+    :param name: the method's name (as :func:`register_method`).
+    :param mapper: a :class:`~gpcbf_gym.mapping.Mapper` subclass, built as ``mapper(grid)`` on the
+        map grid, or ``mapper(grid, config)``.
+    :param config: the mapper's config dataclass (with a ``paper()`` preset); its fields become
+        method keys. None: the mapper takes none.
+    :param label: its name in tables (default: ``name``). :param color: its figure colour.
+    :raises TypeError: ``mapper`` is not a Mapper subclass.
+    """
+    from .mapping.base import Mapper
+
+    if not (isinstance(mapper, type) and issubclass(mapper, Mapper)):
+        raise TypeError(f"method {name!r}: mapper must be a gpcbf_gym.mapping.Mapper subclass, got {mapper!r}")
+
+    def make_mapper(base_env: Any, grid: Any, cfg: dict) -> Any:
+        if config is None:
+            return mapper(grid)
+        from .filters.compose import split_config
+
+        return mapper(grid, split_config(config, cfg))
+
+    factory, build_filter = _composed(name, make_mapper=make_mapper)
+    return register_method(name, factory, label=label, color=color, maps=True, build_filter=build_filter)
+
+
+def register_barrier(name: str, barrier: type, *, label: Optional[str] = None, color: Optional[str] = None) -> Method:
+    """Register method ``name``: the GP-SDF mapper (the default GP-CBF's bound) → ``barrier`` →
+    CBF-QP, GP-CBF with another value function.
+
+    It takes GP-CBF's keys; the ``RefineConfig`` ones reach the barrier as its config. It maps
+    scans (``bench``'s per-env presets apply) and can replay a bag.
+
+    :param name: the method's name (as :func:`register_method`).
+    :param barrier: a :class:`~gpcbf_gym.barriers.Barrier` subclass, built as
+        ``barrier(grid2d, dynamics, refine_config)`` (``RefinedBarrier``'s signature).
+    :param label: its name in tables (default: ``name``). :param color: its figure colour.
+    :raises TypeError: ``barrier`` is not a Barrier subclass.
+    """
+    from .barriers.base import Barrier
+
+    if not (isinstance(barrier, type) and issubclass(barrier, Barrier)):
+        raise TypeError(f"method {name!r}: barrier must be a gpcbf_gym.barriers.Barrier subclass, got {barrier!r}")
+
+    def make_barrier(base_env: Any, grid: Any, refine_cfg: Any) -> Any:
+        return barrier(grid, base_env.dynamics, refine_cfg)
+
+    factory, build_filter = _composed(name, make_barrier=make_barrier, sound_bound=True)
+    return register_method(name, factory, label=label, color=color, maps=True, build_filter=build_filter)
 
 
 def get_method(name: str) -> Method:
