@@ -63,7 +63,7 @@ class RefinedBarrier(Barrier):
         fixed_shapes: bool = False,
     ):
         if speed_axis == "auto":  # the state named "v" (3 for the Jackal; none for Unicycle3D)
-            names = tuple(getattr(dynamics, "state_names", None) or ())
+            names = tuple(dynamics.state_names)
             if names:
                 speed_axis = names.index("v") if "v" in names else None
             else:  # unnamed states: the earlier default, axis 3 of a 4-D model
@@ -77,7 +77,7 @@ class RefinedBarrier(Barrier):
         self.grid = StateGrid.from_grid2d(grid2d, dynamics, rest)
         self.grid2d = grid2d
         dx, dy = grid2d.spacing
-        reach = dynamics.reach_m() if hasattr(dynamics, "reach_m") else None
+        reach = dynamics.reach_m()
         # per axis: a window that spans the grid along an axis is the full grid there
         short = [config.window_m < grid2d.hi[k] - grid2d.lo[k] for k in (0, 1)]
         if reach is not None and any(short) and config.window_m / 2.0 < reach + max(dx, dy):

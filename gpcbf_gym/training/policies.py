@@ -285,13 +285,11 @@ class FilteredPolicy:
     """
 
     def __init__(self, policy: Any, env: gym.Env, safety_filter: Any = None, **config: Any) -> None:
+        from ..envs.base import check_robot_env
         from ..filters.compose import build_gpcbf_filter
 
         self.policy = policy if isinstance(policy, PolicyController) else load_policy(policy)
-        self.base = env.unwrapped
-        for attr in ("dynamics", "action_to_control", "control_to_action", "world"):
-            if not hasattr(self.base, attr):
-                raise TypeError(f"FilteredPolicy needs a gpcbf_gym NavEnv-like env with `{attr}`; got {type(self.base).__name__}")
+        self.base = check_robot_env(env.unwrapped, "FilteredPolicy")
         self.safety_filter = safety_filter if safety_filter is not None else build_gpcbf_filter(self.base, config)
         self.last_info: Optional[dict] = None
         self._t_last: Optional[float] = None

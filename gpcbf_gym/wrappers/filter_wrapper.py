@@ -46,6 +46,7 @@ import gymnasium as gym
 import numpy as np
 
 from ..barriers.base import Barrier
+from ..dynamics import ControlAffineDynamics
 from ..filters.compose import build_gpcbf_filter, env_map_bounds
 from ..filters.safety_filter import SafetyFilter
 from ..filters.scheduler import ThreadedScheduler
@@ -59,7 +60,7 @@ class UncertifiedStartWarning(UserWarning):
     it can only brake or fall back and the robot does not leave the start."""
 
 
-def start_certificate(barrier: Any, dynamics: Any, state: np.ndarray, n_speeds: int = 11) -> tuple[bool, float]:
+def start_certificate(barrier: Barrier, dynamics: ControlAffineDynamics, state: np.ndarray, n_speeds: int = 11) -> tuple[bool, float]:
     """Whether some speed certifies the start pose: ``(max_v h(px, py, θ, v) >= 0, that max)``.
 
     The speeds are the barrier's speed nodes where it has a state grid (``has_value_grid`` and a
@@ -71,7 +72,7 @@ def start_certificate(barrier: Any, dynamics: Any, state: np.ndarray, n_speeds: 
     :param n_speeds: speeds to try without a barrier grid.
     """
     state = np.asarray(state, dtype=float)
-    names = tuple(getattr(dynamics, "state_names", None) or ())
+    names = tuple(dynamics.state_names)
     if "v" not in names:
         h, _ = barrier.value_and_grad(state)
         return bool(h >= 0.0), float(h)
