@@ -119,24 +119,25 @@ def register_method(
 
 
 def _composed(name: str, make_mapper: Optional[Callable] = None, make_barrier: Optional[Callable] = None,
-              sound_bound: bool = False) -> tuple[Callable[..., gym.Env], Callable[[Any, dict], Any]]:
+              mapper_keys: Optional[Callable[[dict], Any]] = None) -> tuple[Callable[..., gym.Env], Callable[[Any, Any], Any]]:
     """``(factory, build_filter)`` of GP-CBF's composition (``build_gpcbf_filter``) with the parts
-    ``make_mapper`` / ``make_barrier`` swapped in; ``sound_bound``: the GP-SDF mapper's keys start
-    from the default GP-CBF's bound."""
+    ``make_mapper`` / ``make_barrier`` swapped in and the mapper's section of the flat keys
+    ``mapper_keys`` (``gpcbf_gym.filters.config``)."""
 
-    def build_filter(base: Any, config: dict) -> Any:
+    def build_filter(base: Any, config: Any) -> Any:
         from .filters.compose import build_gpcbf_filter
 
-        if sound_bound:
-            from .mapping.gp_sdf_config import with_sound_bound
+        return build_gpcbf_filter(base, config, make_mapper=make_mapper, make_barrier=make_barrier, name=name,
+                                  mapper_keys=mapper_keys)
 
-            config = with_sound_bound(config)
-        return build_gpcbf_filter(base, dict(config), make_mapper=make_mapper, make_barrier=make_barrier, name=name)
-
-    def factory(env: gym.Env, threaded: bool = False, timing: bool = False, **config: Any) -> gym.Env:
+    def factory(env: gym.Env, threaded: bool = False, timing: bool = False, config: Any = None,
+                **flat: Any) -> gym.Env:
         from .wrappers.filter_wrapper import SafetyFilterWrapper
 
-        return SafetyFilterWrapper(env, make_filter=lambda base: build_filter(base, config), threaded=threaded,
+        if config is not None and flat:
+            raise TypeError(f"{name} takes config= or flat config keys, not both; got config= and {sorted(flat)}")
+        given = flat if config is None else config
+        return SafetyFilterWrapper(env, make_filter=lambda base: build_filter(base, given), threaded=threaded,
                                    timing=timing)
 
     factory.__qualname__ = factory.__name__ = f"make_{name}"
@@ -164,14 +165,15 @@ def register_mapper(name: str, mapper: type, *, config: Optional[type] = None, l
     if not (isinstance(mapper, type) and issubclass(mapper, Mapper)):
         raise TypeError(f"method {name!r}: mapper must be a gpcbf_gym.mapping.Mapper subclass, got {mapper!r}")
 
-    def make_mapper(base_env: Any, grid: Any, cfg: dict) -> Any:
-        if config is None:
-            return mapper(grid)
-        from .filters.compose import split_config
+    def make_mapper(base_env: Any, grid: Any, mapper_config: Any) -> Any:
+        return mapper(grid) if config is None else mapper(grid, mapper_config)
 
-        return mapper(grid, split_config(config, cfg))
+    def mapper_keys(flat: dict) -> Any:
+        from .filters.config import take_fields
 
-    factory, build_filter = _composed(name, make_mapper=make_mapper)
+        return take_fields(config, flat)
+
+    factory, build_filter = _composed(name, make_mapper=make_mapper, mapper_keys=None if config is None else mapper_keys)
     return register_method(name, factory, label=label, color=color, maps=True, build_filter=build_filter)
 
 
@@ -196,7 +198,9 @@ def register_barrier(name: str, barrier: type, *, label: Optional[str] = None, c
     def make_barrier(base_env: Any, grid: Any, refine_cfg: Any) -> Any:
         return barrier(grid, base_env.dynamics, refine_cfg)
 
-    factory, build_filter = _composed(name, make_barrier=make_barrier, sound_bound=True)
+    from .filters.config import sound_gp_sdf_keys
+
+    factory, build_filter = _composed(name, make_barrier=make_barrier, mapper_keys=sound_gp_sdf_keys)
     return register_method(name, factory, label=label, color=color, maps=True, build_filter=build_filter)
 
 
@@ -300,11 +304,12 @@ def _wrapper(module: str, cls_name: str, doc: str) -> Callable[..., gym.Env]:
     return factory
 
 
-def _filter_builder(name: str, part_module: Optional[str] = None, **part_names: str) -> Callable[[Any, dict], Any]:
+def _filter_builder(name: str, part_module: Optional[str] = None, **part_names: str) -> Callable[[Any, Any], Any]:
     """``build_filter`` of a method composed by ``build_gpcbf_filter``, with the parts
-    ``part_names`` (``make_mapper="isdf_mapper"``) read from ``part_module`` on use."""
+    ``part_names`` (``make_mapper="isdf_mapper"``, ``mapper_keys="isdf_keys"``) read from
+    ``part_module`` on use; it takes a ``GPCBFConfig`` or flat keys."""
 
-    def build(base: Any, config: dict) -> Any:
+    def build(base: Any, config: Any) -> Any:
         import importlib
 
         from .filters.compose import build_gpcbf_filter
@@ -319,6 +324,7 @@ def _filter_builder(name: str, part_module: Optional[str] = None, **part_names: 
 
 
 _build_composed = _filter_builder("GPCBF")
+_build_gpcbf = _filter_builder("GPCBF", "gpcbf_gym.filters.config", mapper_keys="sound_gp_sdf_keys")
 
 # The paper's Table I (section V) and Table II (GP-CBF, Warehouse, first 7 goals).
 register_method(
@@ -334,7 +340,8 @@ register_method(
     "sdfcbf", _wrapper("gpcbf_gym.baselines", "SDFCBF", "SDF-CBF (No GP): occupancy + distance transform → refineCBF → QP."),
     label="SDF-CBF (No GP)", color="#ff7f0e", maps=True,
     paper_table1={"SimpleNav": (5, 5, 142, 64), "Warehouse": (2, 9, 178, 55)},
-    build_filter=_filter_builder("SDFCBF", "gpcbf_gym.baselines.sdf_cbf", make_mapper="occupancy_mapper"))
+    build_filter=_filter_builder("SDFCBF", "gpcbf_gym.baselines.sdf_cbf", make_mapper="occupancy_mapper",
+                                  mapper_keys="occupancy_keys"))
 register_method(
     "dstar", _wrapper("gpcbf_gym.baselines", "DStarLite", "D* Lite on the GP-SDF map, PD waypoint tracking, no filter."),
     label="D* Lite", color="#9467bd", maps=True,
@@ -343,25 +350,24 @@ register_method(
     "isdf", _wrapper("gpcbf_gym.baselines", "ISDF", "iSDF: online neural SDF → refineCBF → QP."),
     label="iSDF", color="#2ca02c", maps=True,
     paper_table1={"SimpleNav": (5, 5, 134, 44), "Warehouse": (0, 9, 43, 12.5)},
-    build_filter=_filter_builder("ISDF", "gpcbf_gym.baselines.isdf", make_mapper="isdf_mapper"))
-def _gpcbf_paper(env: gym.Env, **config: Any) -> gym.Env:
-    """GP-CBF with the paper's map bound (eq. 15 as published): the method of its tables."""
+    build_filter=_filter_builder("ISDF", "gpcbf_gym.baselines.isdf", make_mapper="isdf_mapper",
+                                  mapper_keys="isdf_keys"))
+def _gpcbf_paper(env: gym.Env, config: Any = None, **flat: Any) -> gym.Env:
+    """GP-CBF with the paper's map bound (eq. 15 as published): the method of its tables. The
+    bound's keys (:data:`~gpcbf_gym.mapping.gp_sdf_config.PAPER_BOUND`) lie below the flat keys;
+    a whole ``config=`` is used as it is."""
     from .mapping.gp_sdf_config import PAPER_BOUND
     from .wrappers import GPCBF
 
-    return GPCBF(env, **{**PAPER_BOUND, **config})
+    if config is not None:
+        return GPCBF(env, config=config, **flat)
+    return GPCBF(env, **{**PAPER_BOUND, **flat})
 
 
-def _build_gpcbf(base: Any, config: dict) -> Any:
-    from .mapping.gp_sdf_config import with_sound_bound
-
-    return _build_composed(base, with_sound_bound(config))
-
-
-def _build_gpcbf_paper(base: Any, config: dict) -> Any:
+def _build_gpcbf_paper(base: Any, config: Any) -> Any:
     from .mapping.gp_sdf_config import PAPER_BOUND
 
-    return _build_composed(base, {**PAPER_BOUND, **config})
+    return _build_composed(base, {**PAPER_BOUND, **config} if isinstance(config, Mapping) else config)
 
 
 # The paper's GP-CBF, with the paper's rows of Tables I and II; the default GP-CBF differs from it

@@ -24,7 +24,8 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Optional
+from dataclasses import dataclass, fields
+from typing import Any, Mapping, Optional
 
 import numpy as np
 
@@ -36,11 +37,72 @@ from ..grid2d import Grid2D
 from ..mapping.base import Mapper, MapUpdate
 from ..planning import DStarLitePlanner
 from ..planning import nearest_reachable
-from ..filters.compose import env_map_bounds, split_config
+from ..filters.config import GRID_KEY, GridConfig, env_map_bounds, gp_sdf_keys, map_resolution, take_fields
 from ..wrappers.filter_wrapper import ConfiguredFilterWrapper
 from ..policies.pd import pd_control
 
-__all__ = ["DStarLite", "DStarLiteController"]
+__all__ = ["DStarLite", "DStarLiteController", "DStarConfig", "PlanConfig"]
+
+
+@dataclass(frozen=True)
+class PlanConfig:
+    """The planner and its tracking (flat keys of the same names).
+
+    :param plan_resolution: the planner grid's spacing, m.
+    :param margin: cells with ℓ_sdf < margin are blocked, m.
+    :param lookahead: waypoint distance along the path, m.
+    :param v_min: speed floor in h = min(ℓ_sdf, v − v_min) (reporting only), m/s.
+    """
+
+    plan_resolution: float = 0.2
+    margin: float = 0.05
+    lookahead: float = 0.5
+    v_min: float = 0.1
+
+
+@dataclass(frozen=True)
+class DStarConfig:
+    """The D* Lite baseline's settings: :meth:`from_flat` builds them from flat keys.
+
+    :param grid: the GP-SDF map grid (:class:`~gpcbf_gym.filters.config.GridConfig`).
+    :param mapper: the ``GPSDFConfig`` (the paper's). :param schedule: the map rate (``SchedulerConfig``).
+    :param qp: only its ``nan_action`` matters (``FilterConfig``). :param plan: :class:`PlanConfig`.
+    """
+
+    grid: GridConfig
+    mapper: Any
+    schedule: SchedulerConfig
+    qp: FilterConfig
+    plan: PlanConfig
+
+    @classmethod
+    def from_flat(cls, env: Any, flat: Optional[Mapping[str, Any]] = None, name: str = "DStarLite") -> "DStarConfig":
+        """The config that flat keys give for ``env`` (its ``map_bounds``): fields of
+        ``GPSDFConfig``, ``SchedulerConfig`` and :class:`PlanConfig`, ``nan_action``,
+        ``map_resolution`` (m; default :func:`~gpcbf_gym.filters.config.map_resolution`'s), or
+        whole ``gp_config`` / ``scheduler_config``.
+
+        :raises TypeError: a key none of them takes.
+        """
+        cfg = dict(flat or {})
+        mapper = gp_sdf_keys(cfg)
+        schedule = take_fields(SchedulerConfig, cfg, cfg.pop("scheduler_config", None))
+        qp = FilterConfig(nan_action=cfg.pop("nan_action")) if "nan_action" in cfg else FilterConfig()
+        # fixed across the env's worlds: the grids keep their shapes
+        grid = GridConfig(bounds=env_map_bounds(env), resolution=map_resolution(cfg))
+        cfg.pop(GRID_KEY, None)
+        plan = PlanConfig(**{f.name: float(cfg.pop(f.name)) for f in fields(PlanConfig) if f.name in cfg})
+        if cfg:
+            raise TypeError(f"{name} got unknown config keys: {sorted(cfg)}")
+        return cls(grid=grid, mapper=mapper, schedule=schedule, qp=qp, plan=plan)
+
+    def flat(self) -> dict[str, Any]:
+        """Every setting as flat keys; ``from_flat(env, config.flat())`` rebuilds it."""
+        out = {f.name: getattr(self.mapper, f.name) for f in fields(self.mapper)}
+        out.update({f.name: getattr(self.schedule, f.name) for f in fields(self.schedule)})
+        out.update({f.name: getattr(self.plan, f.name) for f in fields(self.plan)})
+        out.update(nan_action=self.qp.nan_action, **{GRID_KEY: self.grid.resolution})
+        return out
 
 
 class DStarLiteController(UpdateCounters):
@@ -63,8 +125,8 @@ class DStarLiteController(UpdateCounters):
     :param k_v: PD speed gain. :param k_omega: PD heading gain.
     """
 
-    def __init__(self, dynamics, mapper, plan_grid: Grid2D, margin: float = 0.05, lookahead: float = 0.5,
-                 v_min: float = 0.1, filter_config: FilterConfig = FilterConfig(),
+    def __init__(self, dynamics, mapper, plan_grid: Grid2D, margin: float = PlanConfig.margin,
+                 lookahead: float = PlanConfig.lookahead, v_min: float = PlanConfig.v_min, filter_config: FilterConfig = FilterConfig(),
                  scheduler_config: SchedulerConfig = SchedulerConfig(), k_v: float = 1.0, k_omega: float = 2.0) -> None:
         if lookahead <= 0:
             raise ValueError(f"lookahead must be positive, got {lookahead}")
@@ -266,14 +328,14 @@ class DStarLite(ConfiguredFilterWrapper):
 
     :param env: a gpcbf_gym NavEnv.
     :param threaded: wall-clock background map loop instead of the sim-time schedule.
-    :param config: fields of ``GPSDFConfig`` and ``SchedulerConfig``, ``nan_action``,
-        ``map_resolution`` (m, the GP-SDF grid; default 0.1), ``plan_resolution`` (m, the planner
-        grid; default 0.2), ``margin`` (m, default 0.05), ``lookahead`` (m, default 0.5),
-        ``v_min`` (default 0.1). Unknown keys raise ``TypeError``.
+    :param config: a :class:`DStarConfig`, or flat keys: fields of ``GPSDFConfig``,
+        ``SchedulerConfig`` and :class:`PlanConfig` (``plan_resolution``, ``margin``,
+        ``lookahead``, ``v_min``), ``nan_action`` and ``map_resolution`` (m, the GP-SDF grid).
+        Unknown keys raise ``TypeError``.
     """
 
     def _build_filter(self, base_env) -> DStarLiteController:
-        return build_dstar_controller(base_env, self._config)
+        return build_dstar_controller(base_env, self._given_config if self._given_config is not None else self._flat)
 
     def _cache(self, info: dict) -> None:
         super()._cache(info)
@@ -288,21 +350,19 @@ class DStarLite(ConfiguredFilterWrapper):
         return obs, reward, terminated, truncated, info
 
 
-def build_dstar_controller(base_env, config: dict) -> DStarLiteController:
-    """GPSDFMapper on the map grid + D* Lite on the planning grid for ``base_env``."""
-    from ..mapping import GPSDFConfig, GPSDFMapper
+def build_dstar_controller(base_env, config: Any) -> DStarLiteController:
+    """GPSDFMapper on the map grid + D* Lite on the planning grid for ``base_env``.
 
-    cfg = dict(config)
-    gp_cfg = split_config(GPSDFConfig, cfg, cfg.pop("gp_config", None))
-    sched_cfg = split_config(SchedulerConfig, cfg, cfg.pop("scheduler_config", None))
-    filter_cfg = FilterConfig(nan_action=cfg.pop("nan_action", "raise"))
-    resolution = float(cfg.pop("map_resolution", 0.1))
-    plan_resolution = float(cfg.pop("plan_resolution", 0.2))
-    kw = {k: float(cfg.pop(k)) for k in ("margin", "lookahead", "v_min") if k in cfg}
-    if cfg:
-        raise TypeError(f"DStarLite got unknown config keys: {sorted(cfg)}")
-    bounds = env_map_bounds(base_env)  # fixed across the env's worlds: the grids keep their shapes
-    grid = Grid2D.from_bounds(bounds, resolution)
-    plan_grid = Grid2D.from_bounds(bounds, plan_resolution)
-    return DStarLiteController(base_env.dynamics, GPSDFMapper(grid, gp_cfg), plan_grid,
-                               filter_config=filter_cfg, scheduler_config=sched_cfg, **kw)
+    :param base_env: the env. :param config: a :class:`DStarConfig` (for the env's map bounds) or flat keys.
+    """
+    from ..mapping import GPSDFMapper
+
+    if not isinstance(config, DStarConfig):
+        config = DStarConfig.from_flat(base_env, config)
+    elif tuple(config.grid.bounds) != env_map_bounds(base_env):
+        raise ValueError(f"DStarLite: config's grid spans {tuple(config.grid.bounds)}, but the env's map bounds are "
+                         f"{env_map_bounds(base_env)}; build it with DStarConfig.from_flat(env, ...)")
+    plan_grid = Grid2D.from_bounds(config.grid.bounds, config.plan.plan_resolution)
+    return DStarLiteController(base_env.dynamics, GPSDFMapper(config.grid.build(), config.mapper), plan_grid,
+                               margin=config.plan.margin, lookahead=config.plan.lookahead, v_min=config.plan.v_min,
+                               filter_config=config.qp, scheduler_config=config.schedule)

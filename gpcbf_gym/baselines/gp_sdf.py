@@ -45,7 +45,8 @@ class GPSDF(ConfiguredFilterWrapper):
 
     :param env: a gpcbf_gym NavEnv.
     :param threaded: wall-clock background map loop instead of the sim-time schedule.
-    :param config: fields of ``GPSDFConfig``, ``FilterConfig``, ``SchedulerConfig``,
+    :param config: a :class:`~gpcbf_gym.filters.config.GPCBFConfig`, or flat keys: fields of
+        ``GPSDFConfig``, ``FilterConfig``, ``SchedulerConfig``,
         ``RefineConfig`` (only ``v_min`` and ``n_v`` matter) and ``map_resolution`` (m).
         Unknown keys raise ``TypeError``.
     """

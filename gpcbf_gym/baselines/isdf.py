@@ -5,21 +5,32 @@ from __future__ import annotations
 
 from typing import Any
 
-from ..filters.compose import split_config
+from ..filters.config import take_fields
 from ..wrappers.filter_wrapper import ConfiguredFilterWrapper
 
-__all__ = ["ISDF", "isdf_mapper"]
+__all__ = ["ISDF", "isdf_mapper", "isdf_keys"]
 
 
-def isdf_mapper(base_env: Any, grid: Any, cfg: dict) -> Any:
-    """The iSDF mapper on ``grid``; pops the ``ISDFConfig`` keys (or ``isdf_config``) from ``cfg``.
+def isdf_keys(flat: dict) -> Any:
+    """The mapper section of iSDF's config: ``ISDFConfig.paper()`` (or a whole ``isdf_config``)
+    with its fields of ``flat`` replaced; they are removed from ``flat``.
+
+    :param flat: the flat config keys.
+    """
+    from ..mapping.isdf import ISDFConfig
+
+    return take_fields(ISDFConfig, flat, flat.pop("isdf_config", None))
+
+
+def isdf_mapper(base_env: Any, grid: Any, mapper_config: Any) -> Any:
+    """The iSDF mapper on ``grid``.
 
     :param base_env: the env (unused; the part signature of ``build_gpcbf_filter``).
-    :param grid: the map grid. :param cfg: the remaining config keys.
+    :param grid: the map grid. :param mapper_config: its ``ISDFConfig``.
     """
-    from ..mapping.isdf import ISDFConfig, ISDFMapper
+    from ..mapping.isdf import ISDFMapper
 
-    return ISDFMapper(grid, split_config(ISDFConfig, cfg, cfg.pop("isdf_config", None)))
+    return ISDFMapper(grid, mapper_config)
 
 
 class ISDF(ConfiguredFilterWrapper):
@@ -30,9 +41,10 @@ class ISDF(ConfiguredFilterWrapper):
 
     :param env: a gpcbf_gym NavEnv.
     :param threaded: wall-clock background map/refine loops instead of the sim-time schedule.
-    :param config: fields of ``ISDFConfig``, ``RefineConfig``,
+    :param config: a :class:`~gpcbf_gym.filters.config.GPCBFConfig` (its ``mapper`` an
+        ``ISDFConfig``), or flat keys: fields of ``ISDFConfig``, ``RefineConfig``,
         ``FilterConfig``, ``SchedulerConfig`` and ``map_resolution`` (m). Unknown keys raise
         ``TypeError``.
     """
 
-    _parts = {"make_mapper": isdf_mapper}
+    _parts = {"make_mapper": isdf_mapper, "mapper_keys": isdf_keys}

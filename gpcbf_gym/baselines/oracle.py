@@ -10,10 +10,11 @@ from ..wrappers.filter_wrapper import ConfiguredFilterWrapper
 __all__ = ["Oracle", "ground_truth_mapper"]
 
 
-def ground_truth_mapper(base_env: Any, grid: Any, cfg: dict) -> Any:
+def ground_truth_mapper(base_env: Any, grid: Any, mapper_config: Any = None) -> Any:
     """The world's exact SDF on ``grid`` (takes no config keys).
 
-    :param base_env: the env (its ``world``). :param grid: the map grid. :param cfg: unused.
+    :param base_env: the env (its ``world``). :param grid: the map grid.
+    :param mapper_config: the config's mapper section (None: there is none).
     """
     from ..mapping import GroundTruthMapper
 
@@ -25,7 +26,8 @@ class Oracle(ConfiguredFilterWrapper):
 
     :param env: a gpcbf_gym NavEnv (its ``unwrapped.world`` supplies the true SDF).
     :param threaded: wall-clock background map/refine loops instead of the sim-time schedule.
-    :param config: fields of ``RefineConfig``, ``FilterConfig``, ``SchedulerConfig`` and
+    :param config: a :class:`~gpcbf_gym.filters.config.GPCBFConfig` (its ``mapper`` None), or
+        flat keys: fields of ``RefineConfig``, ``FilterConfig``, ``SchedulerConfig`` and
         ``map_resolution`` (m). Unknown keys raise ``TypeError``.
     """
 

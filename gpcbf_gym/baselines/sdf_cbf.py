@@ -6,22 +6,32 @@ from __future__ import annotations
 
 from typing import Any
 
-from ..filters.compose import split_config
+from ..filters.config import take_fields
 from ..wrappers.filter_wrapper import ConfiguredFilterWrapper
 
-__all__ = ["SDFCBF", "occupancy_mapper"]
+__all__ = ["SDFCBF", "occupancy_mapper", "occupancy_keys"]
 
 
-def occupancy_mapper(base_env: Any, grid: Any, cfg: dict) -> Any:
-    """The occupancy + distance-transform mapper on ``grid``; pops the ``OccupancyConfig`` keys
-    (or ``occupancy_config``) from ``cfg``.
+def occupancy_keys(flat: dict) -> Any:
+    """The mapper section of SDF-CBF's config: ``OccupancyConfig.paper()`` (or a whole
+    ``occupancy_config``) with its fields of ``flat`` replaced; they are removed from ``flat``.
+
+    :param flat: the flat config keys.
+    """
+    from ..mapping.occupancy import OccupancyConfig
+
+    return take_fields(OccupancyConfig, flat, flat.pop("occupancy_config", None))
+
+
+def occupancy_mapper(base_env: Any, grid: Any, mapper_config: Any) -> Any:
+    """The occupancy + distance-transform mapper on ``grid``.
 
     :param base_env: the env (unused; the part signature of ``build_gpcbf_filter``).
-    :param grid: the map grid. :param cfg: the remaining config keys.
+    :param grid: the map grid. :param mapper_config: its ``OccupancyConfig``.
     """
-    from ..mapping.occupancy import OccupancyConfig, OccupancyMapper
+    from ..mapping.occupancy import OccupancyMapper
 
-    return OccupancyMapper(grid, split_config(OccupancyConfig, cfg, cfg.pop("occupancy_config", None)))
+    return OccupancyMapper(grid, mapper_config)
 
 
 class SDFCBF(ConfiguredFilterWrapper):
@@ -29,8 +39,9 @@ class SDFCBF(ConfiguredFilterWrapper):
 
     :param env: a gpcbf_gym NavEnv.
     :param threaded: wall-clock background map/refine loops instead of the sim-time schedule.
-    :param config: fields of ``OccupancyConfig``, ``RefineConfig``, ``FilterConfig``,
+    :param config: a :class:`~gpcbf_gym.filters.config.GPCBFConfig` (its ``mapper`` an
+        ``OccupancyConfig``), or flat keys: fields of ``OccupancyConfig``, ``RefineConfig``, ``FilterConfig``,
         ``SchedulerConfig`` and ``map_resolution`` (m). Unknown keys raise ``TypeError``.
     """
 
-    _parts = {"make_mapper": occupancy_mapper}
+    _parts = {"make_mapper": occupancy_mapper, "mapper_keys": occupancy_keys}

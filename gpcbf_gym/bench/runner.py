@@ -301,14 +301,12 @@ def _reference_grid(base, barrier, method_config: dict):
     method: the method's own barrier grid where it refines one (a ``RefinedBarrier``), else one
     built from its config keys."""
     from ..barriers import RefinedBarrier
+    from ..filters.config import refine_keys
     from ..grid2d import Grid2D
-    from ..reachability import RefineConfig
 
     if isinstance(barrier, RefinedBarrier):
         return barrier.grid2d, barrier.config
-    names = {f.name for f in dataclasses.fields(RefineConfig)}
-    config = dataclasses.replace(RefineConfig.paper(), **{k: v for k, v in method_config.items() if k in names})
-    resolution = float(method_config.get("map_resolution", config.xy_resolution))
+    config, resolution = refine_keys(method_config)
     return Grid2D.from_bounds(base.world.bounds, resolution), config
 
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass, replace
 
 from .._checks import check_integer, check_number
 
-__all__ = ["GPSDFConfig", "SOUND_OVERRIDES", "PAPER_BOUND", "with_sound_bound"]
+__all__ = ["GPSDFConfig", "SOUND_OVERRIDES", "PAPER_BOUND"]
 
 #: The settings :meth:`GPSDFConfig.sound` changes from the paper's (docs/soundness.md): the near
 #: hit cap and occlusion-shadow trimming with a margin that grows with range. ``GPCBF(env)`` uses
@@ -21,15 +21,6 @@ SOUND_OVERRIDES: dict = {"hit_cap": "near", "occlusion_margin": 0.3, "occlusion_
 #: The paper's values of those settings: ``GPCBF(env, **PAPER_BOUND)``, the method ``gpcbf_paper``,
 #: is the paper's bound (eq. 15 as published), for its Tables I and II.
 PAPER_BOUND: dict = {"hit_cap": "far", "occlusion_margin": 0.0, "occlusion_margin_per_m": 0.0}
-
-
-def with_sound_bound(config: dict) -> dict:
-    """``config`` with :data:`SOUND_OVERRIDES` below its own keys: the default GP-CBF's map bound.
-    A whole ``gp_config`` object is the caller's choice and is left as it is.
-
-    :param config: a filter composition's flat config.
-    """
-    return dict(config) if "gp_config" in config else {**SOUND_OVERRIDES, **config}
 
 
 @dataclass(frozen=True)

@@ -48,6 +48,7 @@ import numpy as np
 from ..barriers.base import Barrier
 from ..dynamics import ControlAffineDynamics
 from ..filters.compose import build_gpcbf_filter, env_map_bounds
+from ..filters.config import sound_gp_sdf_keys
 from ..filters.safety_filter import SafetyFilter
 from ..filters.scheduler import ThreadedScheduler
 
@@ -349,34 +350,45 @@ class ConfiguredFilterWrapper(SafetyFilterWrapper):
 
     It records the constructor arguments (first, so ``gym.make(env.spec)`` rebuilds the same
     filtered env: the first record wins) and builds the filter with ``build_gpcbf_filter``, the
-    parts in ``_parts`` (its ``make_mapper`` / ``make_barrier``) swapped in; errors are labelled
-    with the class name. A subclass with another composition overrides ``_build_filter``.
+    parts in ``_parts`` (its ``make_mapper`` / ``make_barrier`` / ``mapper_keys``) swapped in;
+    errors are labelled with the class name. A subclass with another composition overrides
+    ``_build_filter``.
 
     :param env: a gpcbf_gym NavEnv.
     :param threaded: wall-clock background map/refine loops instead of the sim-time schedule.
     :param timing: also report the wall-clock measurements in ``info["safety_filter_timing"]``.
-    :param config: the composition's config keys; unknown keys raise ``TypeError``.
+    :param config: the composition's typed config (:class:`~gpcbf_gym.filters.config.GPCBFConfig`
+        built for this env's map bounds), instead of flat keys.
+    :param flat: the composition's config as flat keys; unknown keys raise ``TypeError``.
+    :raises TypeError: both ``config`` and flat keys.
     """
 
     #: keyword arguments of ``build_gpcbf_filter`` that this wrapper swaps in
     _parts: dict = {}
-    #: config defaults of this composition, below the user's keys
+    #: flat keys of this composition's preset, below the user's keys
     _defaults: dict = {}
 
-    def _config_with_defaults(self) -> dict:
-        return {**self._defaults, **self._config}
-
-    def __init__(self, env: gym.Env, threaded: bool = False, timing: bool = False, **config: Any):
-        gym.utils.RecordConstructorArgs.__init__(self, threaded=threaded, timing=timing, **config)
-        self._config = dict(config)
+    def __init__(self, env: gym.Env, threaded: bool = False, timing: bool = False, config: Any = None, **flat: Any):
+        if config is not None and flat:
+            raise TypeError(f"{type(self).__name__} takes config= or flat config keys, not both; got config= and "
+                            f"{sorted(flat)}")
+        record = dict(flat) if config is None else {"config": config}
+        gym.utils.RecordConstructorArgs.__init__(self, threaded=threaded, timing=timing, **record)
+        self._given_config = config  # None: built from the flat keys for each env wrapped
+        self._flat = dict(flat)
         super().__init__(env, make_filter=self._build_filter, threaded=threaded, timing=timing)
 
+    def _flat_with_defaults(self) -> dict:
+        return {**self._defaults, **self._flat}
+
     def _build_filter(self, base_env) -> SafetyFilter:
-        return build_gpcbf_filter(base_env, self._config_with_defaults(), name=type(self).__name__, **self._parts)
+        config = self._given_config if self._given_config is not None else self._flat_with_defaults()
+        return build_gpcbf_filter(base_env, config, name=type(self).__name__, **self._parts)
 
 
 class GPCBF(ConfiguredFilterWrapper):
-    """The GP-CBF safety filter as a wrapper: ``GPCBF(env, **config)``.
+    """The GP-CBF safety filter as a wrapper: ``GPCBF(env, **config)`` or
+    ``GPCBF(env, config=GPCBFConfig.from_flat(env.unwrapped, {...}))``.
 
     The paper's composition and numbers, with the map's bound of ``GPSDFConfig.sound()``
     (:data:`~gpcbf_gym.mapping.gp_sdf_config.SOUND_OVERRIDES`): on generated worlds nobody tuned,
@@ -389,13 +401,10 @@ class GPCBF(ConfiguredFilterWrapper):
     ``beta=2.0``), plus ``map_resolution`` (m), ``threaded`` and ``timing``. Unknown keys raise
     ``TypeError``. ``sample_dt`` (the env's ``dt``) and ``clearance_margin`` (derived from the grid and
     the period) are set unless given as keys: ``sample_dt=None`` is the continuous-time row alone,
-    ``clearance_margin=0`` no margin.
+    ``clearance_margin=0`` no margin (:meth:`~gpcbf_gym.filters.config.GPCBFConfig.from_flat`).
     """
 
-    def _config_with_defaults(self) -> dict:
-        from ..mapping.gp_sdf_config import with_sound_bound  # here: the wrappers' import stays JAX-free
-
-        return with_sound_bound(self._config)
+    _parts = {"mapper_keys": sound_gp_sdf_keys}
 
 
 def find_filter_wrapper(env: gym.Env) -> Optional[SafetyFilterWrapper]:
