@@ -148,11 +148,14 @@ class PlannerConfig:
 class PlannerPolicy:
     """``action = policy(obs, info)``: a nominal policy that plans around what it has seen.
 
-    :param env: the (possibly wrapped) env; its ``unwrapped`` gives the input box, the action
-        mapping, ``dt`` and, unless ``bounds`` is given, ``world.bounds``.
+    :param env: the (possibly wrapped) env; its ``unwrapped`` is a
+        :class:`~gpcbf_gym.envs.base.RobotEnv` (checked here) that gives the input box, the action
+        mapping, ``dt`` and, unless ``bounds`` is given, ``world.bounds`` (the world's own box, not
+        ``map_bounds``: the planner's grid is the current world's).
     :param config: a :class:`PlannerConfig`; ``None`` takes the defaults.
     :param bounds: ``(xmin, ymin, xmax, ymax)`` of the map, m (default: the env's world bounds).
     :param overrides: fields of :class:`PlannerConfig` (e.g. ``resolution=0.2``).
+    :raises TypeError: the env is not a RobotEnv, or an unknown config key.
     :raises ValueError: no bounds available, or a bad config value.
     """
 
@@ -164,13 +167,15 @@ class PlannerPolicy:
             if unknown:
                 raise TypeError(f"PlannerPolicy got unknown config keys: {sorted(unknown)}")
             cfg = PlannerConfig(**{**{f.name: getattr(cfg, f.name) for f in fields(cfg)}, **overrides})
+        from ..envs.base import check_robot_env  # here: importing the policies loads no simulator
+
         self.config = cfg
         self.env = env
-        base = env.unwrapped
+        base = check_robot_env(env.unwrapped, "PlannerPolicy")
         self._u_lo = np.asarray(base.dynamics.u_lo, dtype=float)
         self._u_hi = np.asarray(base.dynamics.u_hi, dtype=float)
         self._to_action = base.control_to_action
-        self._dt = float(getattr(base, "dt", 0.025))
+        self._dt = float(base.dt)
         self._fixed_bounds = None if bounds is None else tuple(float(b) for b in bounds)
         self._world = None
         self.grid: Optional[Grid2D] = None
@@ -181,7 +186,7 @@ class PlannerPolicy:
     def _bounds(self) -> tuple[float, float, float, float]:
         if self._fixed_bounds is not None:
             return self._fixed_bounds
-        world = getattr(self.env.unwrapped, "world", None)
+        world = self.env.unwrapped.world
         if world is None:
             raise ValueError("PlannerPolicy needs bounds=(xmin, ymin, xmax, ymax): the env has no world")
         return tuple(float(b) for b in world.bounds)
@@ -189,7 +194,7 @@ class PlannerPolicy:
     def reset(self) -> None:
         """Forget the map, the plan and the progress (call at episode start; a new episode is
         also detected from ``info``: fewer goals reached, sim time going back, a jump in position)."""
-        self._world = getattr(self.env.unwrapped, "world", None)
+        self._world = self.env.unwrapped.world
         bounds = self._bounds()
         cfg = self.config
         self.grid = Grid2D.from_bounds(bounds, cfg.resolution)
@@ -233,7 +238,7 @@ class PlannerPolicy:
             t0, r0, x0, y0 = self._last
             if reached < r0 or t < t0 or math.hypot(x - x0, y - y0) > self.config.new_episode_jump_m:
                 self.reset()
-        if getattr(self.env.unwrapped, "world", None) is not self._world:
+        if self.env.unwrapped.world is not self._world:
             self.reset()  # a new world (e.g. drawn at reset): new bounds, new map
 
     # --- map -----------------------------------------------------------------------------------
