@@ -34,7 +34,7 @@ def rollout(env, policy, seed, seconds=EPISODE_S):
         obs, _, term, trunc, info = env.step(policy(obs, info))
         sf = info["safety_filter"]
         records.append((info["clearance"], info["collision"], sf["fallback"], sf["residual"], sf["intervened"],
-                        sf["status"] == "sampled", sf["h"], sf["h_next"]))
+                        sf["status"].startswith("sampled"), sf["status"] == "sampled_floor", sf["h"], sf["h_next"]))
         assert np.all(np.isfinite(sf["action_safe"])) and np.all(np.abs(sf["action_safe"]) <= 1.0)
         if term or trunc:
             break
@@ -76,15 +76,20 @@ def test_zero_collisions_over_seeds(envs_by_noise, policy):
     for seed in range(12):
         env = envs_by_noise[NOISE_LEVELS[seed % len(NOISE_LEVELS)]]
         rec, info = rollout(env, POLICIES[policy](env, seed), seed)
-        clearance, collision, fallback, residual, intervened, sampled, h, h_next = rec.T
+        clearance, collision, fallback, residual, intervened, sampled, rate_miss, h, h_next = rec.T
         assert clearance.min() > 0.0, f"{policy} seed {seed} σ={env.unwrapped.lidar.noise_std}: clearance {clearance.min():.3f}"
         assert not collision.any()
         # every input but a fallback meets the continuous-time row or, where the sampled-data
-        # condition chose it, holds h at the next sample
+        # condition chose it, the discrete-time condition h(x⁺) + s ≥ (1 − γ·dt)(h + s); a
+        # "sampled_floor" input misses that rate but still keeps h(x⁺) ≥ −s
         cfg = env.safety_filter.config
+        s = cfg.sample_slack
         assert np.all(residual[(fallback == 0) & (sampled == 0)] >= -1e-6)
-        floor = np.where(h >= -cfg.sample_slack, -cfg.sample_slack, (1 - cfg.gamma * cfg.sample_dt) * h)
-        assert np.all((h_next >= floor - 1e-6)[fallback == 0])
+        decay = -s + (1 - cfg.gamma * cfg.sample_dt) * (h + s)
+        kept = fallback == 0
+        assert np.all((h_next >= decay - 1e-6)[kept & (rate_miss == 0)])
+        assert np.all((h_next >= -s - 1e-6)[kept & (rate_miss == 1)])
+        assert np.all((h >= -s)[rate_miss == 1])  # below the floor only the rate counts
         interventions += int(intervened.sum())
     if policy == "adversarial":
         assert interventions > 0  # the filter actually had to act

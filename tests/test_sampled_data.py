@@ -1,13 +1,17 @@
-"""The sampled-data condition: over one held control period, h at the next sample stays ≥ 0.
+"""The sampled-data condition: over one held control period, h at the next sample approaches
+its floor −slack no faster than the discrete-time CBF rate, and stays above it.
 
 The continuous-time CBF row uses ∇h at the current state, but h is interpolated between grid
 nodes, so along the held input it can fall faster than the row says. On BARN world 0 the
 exact-map Oracle behind the planner, with the continuous row alone, touches a cylinder that way at
 t = 64 s: the state below is the step where the QP's answer ("solved") takes h from +0.0015 to
-−0.00008. With the env's
-period as ``sample_dt`` (what every env builder sets) the filter keeps h(x⁺) ≥ 0 there, and the
-whole episode ends without contact.
+−0.00008. With the env's period as ``sample_dt`` (what every env builder sets) the filter keeps
+h(x⁺) ≥ 0 there (no slack in that replay), and the whole episode ends without contact. An analytic
+barrier (a wall ahead) reaches each branch of the condition: the rate met, the rate missed with
+the floor kept (``sampled_floor``), the fallback, and recovery below the floor.
 """
+import math
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -15,7 +19,8 @@ import pytest
 import gpcbf_gym  # noqa: F401  (registers the envs)
 from gpcbf_gym.baselines import Oracle
 from gpcbf_gym.dynamics import Jackal4D
-from gpcbf_gym.filters import FilterConfig
+from gpcbf_gym.barriers import Barrier
+from gpcbf_gym.filters import FilterConfig, SafetyFilter
 
 #: BARN world 0, Oracle + planner, seed 0, step 2523: the state, the planner's input
 STATE = np.array([-1.6182417637935076, 6.711453989041398, 1.8565828677684468, 0.13851843987849935])
@@ -102,6 +107,12 @@ def test_sample_dt_must_be_positive(bad):
         FilterConfig(sample_dt=bad)
 
 
+@pytest.mark.parametrize("gamma, dt", [(0.0, DT), (50.0, DT), (0.2, 6.0)])
+def test_the_rate_must_lie_in_the_unit_interval(gamma, dt):
+    with pytest.raises(ValueError, match="gamma · sample_dt"):
+        FilterConfig(gamma=gamma, sample_dt=dt)
+
+
 @pytest.mark.slow
 def test_barn0_oracle_behind_the_planner_ends_without_contact():
     """The closed loop that touches a cylinder with the continuous row alone (min clearance −1.8 mm
@@ -127,3 +138,60 @@ def test_oracle_holds_h_without_a_fallback(world, policy, seconds):
     env.close()
     assert record["collisions"] == 0 and record["min_clearance_m"] > 0.0
     assert record["fallbacks"] == 0
+
+
+class _Plane(Barrier):
+    """h(x) = c − p_x: a wall ahead of a robot heading +x, an exact analytic barrier."""
+
+    def __init__(self, c: float) -> None:
+        self.c = float(c)
+
+    def set_constraint(self, l_sdf, dirty=None) -> None:
+        pass
+
+    def refine(self, center=None) -> None:
+        pass
+
+    def converge(self) -> None:
+        pass
+
+    def value_and_grad(self, state):
+        return self.c - float(state[0]), np.array([-1.0, 0.0, 0.0, 0.0])
+
+    def safe_fraction(self) -> float:
+        return 1.0
+
+
+def _plane_filter(c: float) -> SafetyFilter:
+    return SafetyFilter(Jackal4D(), None, _Plane(c), FilterConfig(sample_dt=DT))
+
+
+@pytest.mark.parametrize("c, heading, status, fallback", [
+    # at full speed toward the wall every input loses ~0.025 of h in one period: from h = 0.03 that
+    # misses the rate but keeps the floor; from h = 0.01 it does not keep the floor either
+    (0.03, 0.0, "sampled_floor", False),
+    (0.01, 0.0, "sampled_infeasible", True),
+    # below the floor only the recovery rate counts: no floor to fall back on
+    (-0.02, 0.0, "sampled_infeasible", True),
+    # below the floor, driving away from the wall recovers h at more than the rate
+    (-0.02, math.pi, "nominal", False),
+])
+def test_the_condition_rate_floor_and_fallback_on_an_analytic_barrier(c, heading, status, fallback):
+    f = _plane_filter(c)
+    cfg = f.config
+    state = np.array([0.0, 0.0, heading, 1.0])
+    u, info = f(state, np.array([0.5, 0.0]))
+    assert (info.status, info.fallback) == (status, fallback)
+    h, s = info.h, cfg.sample_slack
+    h_next = f.barrier.value(f.dynamics.step(state, u, DT))
+    assert h_next == pytest.approx(info.h_next)
+    decay = -s + (1.0 - cfg.gamma * DT) * (h + s)
+    if status == "sampled_floor":
+        assert -s - cfg.cbf_tol <= h_next < decay
+    elif status == "sampled_infeasible":
+        # the fallback is the candidate with the largest h one period ahead: full braking
+        assert h_next < (-s if h >= -s else decay) and u[0] == f.dynamics.u_lo[0]
+        corners = [np.array([a, w]) for a in (-0.5, 0.5) for w in (-1.5, 1.5)]
+        assert h_next >= max(f.barrier.value(f.dynamics.step(state, c_, DT)) for c_ in corners) - 1e-12
+    else:
+        assert h_next >= decay

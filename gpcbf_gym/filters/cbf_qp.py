@@ -61,7 +61,7 @@ class FilterConfig:
         gridded h is not exactly viable (a state with h ≥ 0 whose every input leads to h < 0),
         it lets the robot use that much of the clearance margin instead of falling back. The
         env builders add it to ``RefineConfig.clearance_margin``, so the set kept is still
-        inside the free space (5 mm: ``docs/guarantees.md`` has the fallback counts it removes).
+        inside the free space (5 mm; ``docs/guarantees.md`` compares it with none).
     """
 
     gamma: float = 0.2
@@ -83,6 +83,10 @@ class FilterConfig:
         check_integer("max_iter", self.max_iter, 1)
         if self.sample_dt is not None:
             check_number("sample_dt", self.sample_dt, positive=True)
+            if not 0.0 < self.gamma * self.sample_dt <= 1.0:
+                # outside (0, 1] the discrete-time condition's rate 1 − γ·dt no longer keeps h
+                # above its floor
+                raise ValueError(f"gamma · sample_dt must lie in (0, 1], got {self.gamma} · {self.sample_dt}")
         check_integer("sample_iterations", self.sample_iterations, 1)
         check_number("sample_slack", self.sample_slack)
         if self.nan_action not in ("raise", "fallback"):

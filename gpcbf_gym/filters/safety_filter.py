@@ -10,9 +10,9 @@ is used from the next (``SchedulerConfig.async_refine``); meanwhile its kernel r
 background. The map likewise reaches the barrier one map tick after its scan (``async_map``), so
 the mapper's GP kernels run while the env steps.
 
-``ThreadedScheduler`` runs the same map and refine loops on the wall clock in background threads
-for the real robot; the barrier publishes each new h atomically (double buffering), so the 40 Hz
-control loop never reads a half-written value function.
+:class:`~gpcbf_gym.filters.scheduler.ThreadedScheduler` runs the same map and refine loops on the
+wall clock in background threads for the real robot; the barrier publishes each new h atomically
+(double buffering), so the 40 Hz control loop never reads a half-written value function.
 """
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ import numpy as np
 from ..barriers.base import Barrier
 from ..dynamics import ControlAffineDynamics
 from .cbf_qp import CBFQP, FilterConfig, solve_box_halfspace_qp
-from .scheduler import Algorithm1Clock, Schedulable, SchedulerConfig, Tick, UpdateCounters
+from .scheduler import Algorithm1Clock, SchedulerConfig, Tick, UpdateCounters
 
 if TYPE_CHECKING:
     from ..mapping.base import Mapper, MapUpdate
@@ -43,14 +43,16 @@ class FilterInfo:
 
     :param status: QP status: nominal / solved / repaired / infeasible / solver_failed /
         nonfinite_action, or sampled (the sampled-data condition moved the QP's input) /
-        sampled_floor (no input met its rate, this one still keeps h(x⁺) ≥ −slack) /
-        sampled_infeasible (no input keeps h(x⁺) ≥ −slack: the reported fallback).
+        sampled_floor (no candidate input met its rate, this one still keeps h(x⁺) ≥ −slack; only
+        while h ≥ −slack) / sampled_infeasible (no candidate met what safety needs: h(x⁺) ≥ −slack
+        while h ≥ −slack, the recovery rate below it; the reported fallback).
     :param clipped: the nominal input lay outside the box and was clipped before filtering.
     :param residual: L_f h + L_g h·u + γh at the returned input (≥ −cbf_tol unless it is a
         fallback or the sampled-data condition chose it).
     :param h_next: h one control period ahead under the returned input, as the sampled-data
-        condition predicts it (None without ``FilterConfig.sample_dt``); ≥ −``sample_slack``
-        unless it is a fallback.
+        condition predicts it (None without ``FilterConfig.sample_dt``); unless it is a fallback,
+        ≥ −``sample_slack`` while h ≥ −``sample_slack``, and up at the recovery rate below it
+        (each to ``cbf_tol``).
     """
 
     u_nom: np.ndarray
