@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import gpcbf_gym  # noqa: F401
-from gpcbf_gym.barriers import RefinedBarrier
+from gpcbf_gym.barriers import Barrier, RefinedBarrier
 from gpcbf_gym.baselines import DStarLite, Oracle, PDController
 from gpcbf_gym.grid2d import Grid2D
 from gpcbf_gym.reachability import RefineConfig
@@ -199,3 +199,43 @@ def test_tiled_region_convergence_matches_the_region_kernel():
     assert (region.values >= 0).sum() > 0
     np.testing.assert_allclose(tiled.values, region.values, atol=2e-3)
     assert np.mean((tiled.values >= 0) != (region.values >= 0)) < 1e-3
+
+
+class _SpeedBarrier(Barrier):
+    """h(x) = 1 − v: a fixed constraint that no map feeds (the filter has no mapper)."""
+
+    def set_constraint(self, l_sdf, dirty=None):
+        pass
+
+    def refine(self, center=None):
+        pass
+
+    def converge(self):
+        pass
+
+    def value_and_grad(self, state):
+        return 1.0 - float(state[3]), np.array([0.0, 0.0, 0.0, -1.0])
+
+    def safe_fraction(self):
+        return 1.0
+
+
+def test_a_filter_without_a_mapper_is_rebuilt_for_a_new_world():
+    from gpcbf_gym.filters import SafetyFilter
+    from gpcbf_gym.wrappers import SafetyFilterWrapper
+
+    made = []
+
+    def make_filter(base):
+        made.append(SafetyFilter(base.dynamics, None, _SpeedBarrier()))
+        return made[-1]
+
+    env = SafetyFilterWrapper(gym.make("gpcbf_gym/RandomNav-v0", kind="forest"), make_filter)
+    worlds = []
+    for seed in SEEDS[:2]:
+        env.reset(seed=seed)
+        worlds.append(env.unwrapped.world)
+        env.step(np.zeros(2, dtype=np.float32))
+    assert worlds[0] is not worlds[1] and env.world_changes >= 1
+    assert len(made) == 1 + env.world_changes and env.safety_filter is made[-1]
+    env.close()

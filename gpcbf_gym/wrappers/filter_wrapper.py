@@ -22,7 +22,8 @@ wrapper hands it to the filter's mapper (:meth:`~gpcbf_gym.mapping.Mapper.follow
 Oracle's ground-truth map takes the new world's SDF; a learned map has nothing to keep, its
 ``reset`` forgets the old one); the filter's own reset then clears the map and value function as
 at every reset. Only when the map bounds themselves change (an env whose ``map_bounds`` follow
-its world's size) is the filter rebuilt with ``make_filter`` (new shapes: that compiles).
+its world's size), or the filter has no mapper (its constraint is fixed), is the filter rebuilt
+with ``make_filter`` (new shapes: that compiles).
 
 A start the filter cannot certify (h < 0 at the start pose at every speed of the barrier's grid:
 the filter can only brake or fall back, i.e. the robot stays put) is reported at reset in
@@ -137,7 +138,8 @@ class SafetyFilterWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
 
     A world change at reset (``env.unwrapped.world`` a new object) is followed as the module
     docstring says: the mapper takes the new world (:meth:`~gpcbf_gym.mapping.Mapper.follow_world`)
-    when the env's map bounds are unchanged, and ``make_filter`` is called again otherwise.
+    when the env's map bounds are unchanged, and ``make_filter`` is called again otherwise (or
+    when the filter has no mapper).
     ``make_filter`` should size its grids by
     :func:`~gpcbf_gym.filters.compose.env_map_bounds` so the shapes, and the compiled kernels,
     stay. ``world_changes`` counts the changes followed.
@@ -247,7 +249,7 @@ class SafetyFilterWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         """Make the filter fit ``base.world``, the env's new world (see the class docstring)."""
         world = base.world
         bounds = env_map_bounds(base)
-        if bounds == self._bounds:
+        if bounds == self._bounds and self.safety_filter.mapper is not None:
             self.safety_filter.mapper.follow_world(world)
         else:
             self.safety_filter = self._make_filter(base)
