@@ -35,14 +35,20 @@ TARGET_US = 50.0
 
 def _summary(times_s, statuses) -> dict:
     t = np.asarray(times_s) * 1e6
-    solved = np.isin(np.asarray(statuses), ["solved", "repaired"])
+    statuses = np.asarray(statuses)
+    solved = np.isin(statuses, ["solved", "repaired"])
+    # the sampled-data condition's own steps: re-linearisations and, at worst, the box corners
+    sampled = np.char.startswith(statuses.astype(str), "sampled")
+    nominal = ~solved & ~sampled
     return {
         "median_us": float(np.median(t)),
         "p90_us": float(np.percentile(t, 90)),
         "p99_us": float(np.percentile(t, 99)),
-        "median_us_nominal_steps": float(np.median(t[~solved])) if (~solved).any() else None,
+        "median_us_nominal_steps": float(np.median(t[nominal])) if nominal.any() else None,
         "median_us_qp_steps": float(np.median(t[solved])) if solved.any() else None,
+        "median_us_sampled_steps": float(np.median(t[sampled])) if sampled.any() else None,
         "qp_share": float(solved.mean()),
+        "sampled_share": float(sampled.mean()),
     }
 
 

@@ -129,7 +129,7 @@ def main() -> None:
             out[f"hj_{accuracy}"] = {"s_per_substep": t, "Mpts_per_s": points / t / 1e6}
         out["speedup_vs_hj_low"] = out["hj_low"]["s_per_substep"] / t_ours
     except ImportError:
-        out["hj"] = "hj_reachability not installed (pip install -e ".[hj]")"
+        out["hj"] = 'hj_reachability not installed (pip install -e ".[test]")'
 
     # --- windowed update: SimpleNav vs Warehouse --------------------------------------------------
     def update_cost(world: World) -> tuple[float, list[int], list[int]]:

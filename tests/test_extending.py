@@ -121,7 +121,7 @@ def test_run_takes_the_new_parts(method, tmp_path):
                  "--no-progress", "--out", str(tmp_path), *FAST]) == 0
     (path,) = tmp_path.glob(f"SimpleNav_{method}_seed0_ext_creep*.json")
     record = json.loads(path.read_text())
-    assert record["method"] == method and record["policy_config"] == {"throttle": 0.5}
+    assert record["method"] == method and record["policy"] == "ext_creep" and record["policy_config"] == {"throttle": 0.5}
     assert record["map_updates"] > 0 and record["collisions"] == 0
 
 
@@ -141,3 +141,12 @@ def test_registration_refuses_what_is_not_a_part():
     with pytest.raises(TypeError, match="Barrier subclass"):
         register_barrier("ext_bad", FreeDiskMapper)
     assert "ext_bad" not in METHODS
+
+
+def test_the_registered_methods_are_built_from_the_new_classes():
+    import gymnasium as gym
+
+    with METHODS["ext_map"](gym.make("gpcbf_gym/SimpleNav-v0", lidar_beams=36), map_resolution=0.5) as env:
+        assert isinstance(env.safety_filter.mapper, FreeDiskMapper)
+    with METHODS["ext_h"](gym.make("gpcbf_gym/SimpleNav-v0", lidar_beams=36), map_resolution=0.5) as env:
+        assert isinstance(env.barrier, ClearanceBarrier)
