@@ -61,7 +61,8 @@ class Recorder:
 class EpisodeRecorder(Recorder):
     """The episode record from the infos of a gpcbf_gym env: ``state``, ``clearance``,
     ``collision``, ``sim_time``, ``goals_reached``, ``goals_total`` and, behind a filter,
-    ``safety_filter`` (``intervened``, ``fallback``, ``init_time_s``, the map/refine counters).
+    ``safety_filter`` (``intervened``, ``fallback``, ``status``: ``rate_misses`` counts the
+    ``sampled_floor`` steps, ``init_time_s``, the map/refine counters).
 
     It also holds the state trajectory (``states``) and the goal times, which the loop's
     termination rules read.
@@ -81,6 +82,7 @@ class EpisodeRecorder(Recorder):
         self.collisions = 0
         self.interventions = 0
         self.fallbacks = 0
+        self.rate_misses = 0
         self.init_time_s = 0.0
         self.goals_total = 0
         self.termination = "time_budget"
@@ -127,6 +129,8 @@ class EpisodeRecorder(Recorder):
         if sf is not None:
             self.interventions += int(bool(sf.get("intervened", False)))
             self.fallbacks += int(bool(sf.get("fallback", False)))
+            # kept h at or above its floor, but not at the sampled-data condition's rate
+            self.rate_misses += int(sf.get("status") == "sampled_floor")
         goals = int(info["goals_reached"])
         t = float(info["sim_time"])
         self.goal_times += [round(t, 3)] * (goals - self._goals)
@@ -165,6 +169,7 @@ class EpisodeRecorder(Recorder):
             "wall_time_s": time.perf_counter() - self._t0,
             "interventions": self.interventions,
             "fallbacks": self.fallbacks,
+            "rate_misses": self.rate_misses,
             "init_time_s": self.init_time_s,
             "termination": self.termination,
             "goal_times_s": list(self.goal_times),

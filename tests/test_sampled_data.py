@@ -137,7 +137,10 @@ def test_oracle_holds_h_without_a_fallback(world, policy, seconds):
     record, _ = run_loop(env, method="oracle", seed=0, max_time=seconds, policy=policy, progress=False)
     env.close()
     assert record["collisions"] == 0 and record["min_clearance_m"] > 0.0
+    # the floor held at every step; where no candidate met the rate (10 and 32 steps here), it was
+    # the floor that held, and the record says how often
     assert record["fallbacks"] == 0
+    assert 0 <= record["rate_misses"] <= 0.05 * seconds / DT
 
 
 class _Plane(Barrier):
