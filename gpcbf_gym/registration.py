@@ -1,6 +1,7 @@
 """The package's env ids and their registration with Gymnasium (``gymnasium.make`` finds them once
 this module is imported; importing ``gpcbf_gym`` imports it). A module of its own, below the envs,
-so that ``gpcbf_gym.envs.make`` can name the registered ids without importing the package root.
+so that ``gpcbf_gym.envs.make`` can name the registered ids without an upward import (importing
+this module still runs ``gpcbf_gym/__init__`` first, as any submodule import does).
 """
 from gymnasium.envs.registration import register, registry
 

@@ -140,7 +140,7 @@ def test_oracle_holds_h_without_a_fallback(world, policy, seconds):
     # the floor held at every step; where no candidate met the rate (10 and 32 steps here), it was
     # the floor that held, and the record says how often
     assert record["fallbacks"] == 0
-    assert 0 <= record["rate_misses"] <= 0.05 * seconds / DT
+    assert record["rate_misses"] <= 0.05 * seconds / DT
 
 
 class _Plane(Barrier):

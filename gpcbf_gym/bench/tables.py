@@ -471,7 +471,7 @@ def barn_table_markdown(records: Sequence[dict[str, Any]]) -> str:
               " other end (the time limit, or a stall --stall-time ended). Shares over episodes (count in"
               " brackets). Score: success · OT / clip(T, k·OT, 8·OT), OT = A* path length / 2 m/s; today's scale"
               " k = 2 (best 0.5), the older k = 4 (best 0.25); a failure scores 0. Fallbacks: steps where the filter"
-              " fell back to its braking action, per 1,000 steps it ran (total in brackets; – without a filter)."
+              " fell back to its most cautious input, per 1,000 steps it ran (total in brackets; – without a filter)."
               " Smallest clearance: the robot disk's over every episode (< 0: contact)."]
     lines += _failed_runs(records, lambda r: f"BARN world {r.get('spec', {}).get('env_kwargs', {}).get('world_index', '?')}")
     return "\n".join(lines).rstrip() + "\n"
