@@ -8,7 +8,9 @@ import pytest
 from gpcbf_gym import cli
 from gpcbf_gym.envs.make import make_env
 from gpcbf_gym.methods import METHODS, register_method
-from gpcbf_gym.bench.runner import EpisodeSpec, decode_mask, encode_mask, oracle_reference, run_spec
+from gpcbf_gym.bench.reference import decode_mask, encode_mask, oracle_reference
+from gpcbf_gym.bench.spec import EpisodeSpec
+from gpcbf_gym.bench.runner import run_spec
 from gpcbf_gym.bench.tables import PAPER_TABLE1, mean_std, table1_markdown, table2_markdown
 
 TINY = {"map_resolution": 0.2, "n_theta": 16}
@@ -186,7 +188,7 @@ def test_a_stopped_sweep_resumes_from_its_journal(tmp_path, monkeypatch):
     ran.clear()
     assert cli.main(argv + ["--out", str(stopped), "--resume"]) == 0
     assert ran == [0.05] and "error" not in json.loads((stopped / "results.json").read_text())["records"][2]
-    assert parallel.Journal(stopped / "journal.jsonl", resume=True).record(runner.EpisodeSpec(method="none", env="SimpleNav")) is None
+    assert parallel.Journal(stopped / "journal.jsonl", resume=True).record(EpisodeSpec(method="none", env="SimpleNav")) is None
 
 
 def test_run_video_gif_frames(tmp_path):

@@ -9,7 +9,9 @@ import pytest
 from gpcbf_gym import cli
 from gpcbf_gym.bench import runner
 from gpcbf_gym.cli import bench as cli_bench
-from gpcbf_gym.bench.runner import BarnRecorder, EpisodeSpec, run_spec
+from gpcbf_gym.bench.recorders import BarnRecorder
+from gpcbf_gym.bench.spec import EpisodeSpec
+from gpcbf_gym.bench.runner import run_spec
 from gpcbf_gym.bench.tables import BARN_SPARE_BINS, barn_spare_bin, barn_summary, barn_table_markdown
 from gpcbf_gym.worlds import JACKAL_RADIUS, Box, World, barn_path_length, barn_world, widest_passage_radius
 from gpcbf_gym.worlds.barn import BARN_WORLD_COUNT, barn_score, barn_widest_radius

@@ -8,7 +8,9 @@ import pytest
 from gpcbf_gym import cli
 from gpcbf_gym.cli import bench as cli_bench
 from gpcbf_gym.bench.plots import coverage_band
-from gpcbf_gym.bench.runner import EpisodeSpec, GoalRecorder, jittered_start, make_spec_env, run_spec
+from gpcbf_gym.bench.recorders import GoalRecorder, jittered_start
+from gpcbf_gym.bench.spec import EpisodeSpec
+from gpcbf_gym.bench.runner import make_spec_env, run_spec
 from gpcbf_gym.bench.tables import aggregate, goal_table_markdown, oracle_ratios, stats, table1_markdown
 from gpcbf_gym.policies import POLICIES, make_policy, policy_label, register_policy, resolve_policy
 from gpcbf_gym.policies import PDController, PlannerPolicy

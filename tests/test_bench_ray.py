@@ -2,7 +2,8 @@
 import pytest
 
 from gpcbf_gym.bench.parallel import run_many
-from gpcbf_gym.bench.runner import DETERMINISTIC_KEYS, EpisodeSpec, compare_records
+from gpcbf_gym.bench.runner import DETERMINISTIC_KEYS, compare_records
+from gpcbf_gym.bench.spec import EpisodeSpec
 
 ray = pytest.importorskip("ray")
 

@@ -1,4 +1,4 @@
-"""Run many :class:`~gpcbf_gym.bench.runner.EpisodeSpec` episodes: in-process, on a local
+"""Run many :class:`~gpcbf_gym.bench.spec.EpisodeSpec` episodes: in-process, on a local
 process pool (the default), or on a Ray cluster — the same records for the same specs.
 
 Seed × noise × range sweeps outgrow one machine, so ``ray_address`` sends the same runs to Ray
@@ -8,7 +8,7 @@ function of its spec (Algorithm 1 runs in simulation time), so where it runs cha
 wall-clock fields.
 
 The local pool uses the ``spawn`` start method: JAX keeps threads that a ``fork`` would copy in
-an arbitrary state. A worker keeps its Oracle references (``runner.oracle_reference``) between
+an arbitrary state. A worker keeps its Oracle references (``reference.oracle_reference``) between
 episodes, and all workers share the on-disk reference cache.
 
 A failed episode becomes a record with ``"error"`` (the traceback) instead of aborting the sweep.
@@ -27,7 +27,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any, Callable, Optional, Sequence
 
-from .runner import EpisodeSpec
+from .spec import EpisodeSpec
 
 __all__ = ["Journal", "run_many", "run_one"]
 

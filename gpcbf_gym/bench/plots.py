@@ -22,7 +22,7 @@ import numpy as np
 
 from ..certified import certified_xy
 from ..methods import METHODS, method_label
-from .runner import decode_mask
+from .reference import decode_mask
 
 __all__ = ["fig2_trajectories", "fig3_safety", "coverage_band", "barn_solved", "BARN_OUTCOME_COLORS", "VideoRecorder", "world_of", "draw_mask", "save_trajectory_plot"]
 
@@ -34,7 +34,8 @@ def _color(method: str) -> Optional[str]:
 
 def world_of(record: dict[str, Any]):
     """The World a record was run in (rebuilt from its spec, goals cut to ``n_goals``)."""
-    from .runner import EpisodeSpec, make_spec_env
+    from .runner import make_spec_env
+    from .spec import EpisodeSpec
 
     env = make_spec_env(EpisodeSpec.from_dict(record["spec"]))
     world = env.unwrapped.world

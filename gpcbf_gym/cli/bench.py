@@ -1,6 +1,6 @@
 """``gpcbf-gym bench`` (the paper's Table I, Figs. 2–3) and ``gpcbf-gym ablation`` (Table II).
 
-``bench``: methods × envs × seeds episodes (``runner.EpisodeSpec``) on a local process pool or a
+``bench``: methods × envs × seeds episodes (``spec.EpisodeSpec``) on a local process pool or a
 Ray cluster (``--ray``), written to ``OUT/results.json`` (every record), ``OUT/table.md`` (Table I
 with the paper's numbers side by side), ``OUT/fig2_<world>.png`` and ``OUT/fig3_<world>.png``.
 
@@ -19,7 +19,7 @@ paper's PD controller and the default; ``planner``; a model file); ``--policy-co
 goes to its factory. Every record says which policy drove (``policy``).
 
 Seeds: a seed changes only the LiDAR noise, unless ``--start-jitter METRES[,RADIANS]`` also moves
-the start by a draw from the seed (``runner.jittered_start``: uniform in the disk of that radius,
+the start by a draw from the seed (``recorders.jittered_start``: uniform in the disk of that radius,
 heading turned uniformly within ±RADIANS, redrawn until the start keeps 0.3 m of clearance). The
 tables give mean ± sample standard deviation over seeds, success = episodes with every goal and no
 collision (count/total), and the paper's row beside ours; ``results.json`` keeps every record and
@@ -46,7 +46,7 @@ world's run), under the challenge's rules — start, goal within 1 m, a collisio
 and the env's own 100 s limit, which is ``--max-time``'s default there (a longer one is refused).
 ``--stall-time`` ends a BARN episode only when it is shorter than the time limit (its default,
 120 s, never does); an episode it ends is a timeout. The records carry the BARN fields
-(``runner.BarnRecorder``: ``barn_index``, ``barn_success``, ``barn_outcome``, ``barn_score`` (k = 2),
+(``recorders.BarnRecorder``: ``barn_index``, ``barn_success``, ``barn_outcome``, ``barn_score`` (k = 2),
 ``barn_score_k4``, ``path_length_m``, ``barn_widest_radius_m``, ``filter_steps``); ``OUT/barn.md``
 holds the table (``tables.barn_table_markdown``: success, collision, timeout, mean score on both
 scales, fallbacks per 1,000 filter steps, smallest clearance, and the same per bin of the
@@ -186,7 +186,7 @@ def bench_specs(args: argparse.Namespace) -> list:
     :param args: the parsed ``bench`` arguments.
     :raises SystemExit: an unknown method or policy, a bad ``--generated`` / ``--barn`` / flag mix.
     """
-    from ..bench.runner import EpisodeSpec
+    from ..bench.spec import EpisodeSpec
 
     rows, factories = _split_factories(args.methods or paper_methods() or ["gpcbf"])
     methods = list(dict.fromkeys(m for m, _ in rows))
@@ -255,7 +255,7 @@ def barn_specs(args: argparse.Namespace, pairs: Sequence[tuple[str, dict[str, An
         ``--goals``, or a ``--max-time`` beyond the challenge's 100 s.
     """
     from ..worlds.barn import BARN_TIME_LIMIT_S, parse_barn_indices
-    from ..bench.runner import EpisodeSpec
+    from ..bench.spec import EpisodeSpec
 
     for flag, given in (("--generated", getattr(args, "generated", None)), ("--world", args.world),
                         ("--envs", getattr(args, "envs", None)), ("--goals", args.goals)):
@@ -320,7 +320,7 @@ def _split_factories(items: Sequence[str]) -> tuple[list[tuple[str, Optional[str
 
 def ablation_specs(args: argparse.Namespace) -> list:
     """The EpisodeSpecs of an ``ablation`` invocation (range × noise cells × seeds)."""
-    from ..bench.runner import EpisodeSpec
+    from ..bench.spec import EpisodeSpec
 
     if args.method not in METHODS:
         raise SystemExit(f"unknown --method {args.method!r}; available: {', '.join(sorted(METHODS))}")
