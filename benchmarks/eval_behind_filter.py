@@ -16,8 +16,8 @@ from pathlib import Path
 
 import gpcbf_gym  # noqa: F401
 from gpcbf_gym.training import TrainConfig
-from gpcbf_gym.training.pretrained import evaluation_summary
-from gpcbf_gym.training.train import evaluate_policy_episodes
+from gpcbf_gym.policies.pretrained import evaluation_summary
+from gpcbf_gym.training import evaluate_policy_episodes
 
 
 def main() -> None:

@@ -13,7 +13,7 @@ import argparse
 import json
 from pathlib import Path
 
-from gpcbf_gym.training.pretrained import evaluation_summary
+from gpcbf_gym.policies.pretrained import evaluation_summary
 
 
 def run_rows(label: str, run_dir: Path) -> list[dict]:

@@ -24,7 +24,7 @@ import numpy as np
 
 import gpcbf_gym  # noqa: F401
 from gpcbf_gym.training import FAST_FILTER_CONFIG, TrainConfig, train
-from gpcbf_gym.training.train import make_training_env
+from gpcbf_gym.training import make_training_env
 from gpcbf_gym.wrappers import UncertifiedStartWarning, filter_timing
 
 ENV_KWARGS = {"kind": ["forest", "rooms"], "difficulty": 0.0}

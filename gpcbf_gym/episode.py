@@ -221,7 +221,7 @@ def run_loop(
     :param seed: the reset seed (drives the LiDAR noise).
     :param max_time: the time budget, simulated s.
     :param controller: ``action = controller(obs, info)`` proposing the nominal action; e.g. a
-        learned policy from ``gpcbf_gym.training.load_policy``. None: the registered nominal
+        learned policy from ``gpcbf_gym.policies.load_policy``. None: the registered nominal
         policy ``policy`` is made for ``wrapped``.
     :param policy: the nominal policy's name in ``gpcbf_gym.policies.POLICIES`` or a model path
         (None: ``pd``, the paper's PD controller); the record's ``policy``. With ``controller``

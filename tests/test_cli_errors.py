@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from gpcbf_gym.cli import main
-from gpcbf_gym.training.train import EPISODE_FIELDS
+from gpcbf_gym.training.callbacks import EPISODE_FIELDS
 
 ROOT = Path(__file__).resolve().parents[1]
 ROS_HINT = 'pip install -e ".[ros]"'  # from a clone, as the README installs

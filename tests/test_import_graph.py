@@ -20,9 +20,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("gpcbf_gym.barriers", "gpcbf_gym.certified"),
     ("gpcbf_gym.filters",),
     ("gpcbf_gym.planning",),
-    # a learned policy as a controller (loading, its observation): what the policy registry builds
-    ("gpcbf_gym.training.task", "gpcbf_gym.training.policies", "gpcbf_gym.training.pretrained"),
-    ("gpcbf_gym.policies",),
+    ("gpcbf_gym.policies",),  # every policy a run can drive with, learned ones included, and their registry
     ("gpcbf_gym.wrappers",),
     ("gpcbf_gym.baselines",),
     ("gpcbf_gym.methods",),
@@ -98,7 +96,7 @@ def test_the_module_graph_has_no_cycle():
     assert len(graph) > 50 and "gpcbf_gym.envs.nav_env" in graph
     # the reader sees relative, absolute and in-function imports
     assert "gpcbf_gym.filters.compose" in graph["gpcbf_gym.wrappers.filter_wrapper"]
-    assert "gpcbf_gym.training.policies" in graph["gpcbf_gym.policies.registry"]
+    assert "gpcbf_gym.policies.learned" in graph["gpcbf_gym.policies.registry"]
     cycle = _cycle(graph)
     assert cycle is None, " -> ".join(cycle)
 
@@ -147,5 +145,5 @@ def test_imports_only_go_down_the_layers():
 def test_an_upward_import_is_found():
     assert upward_imports({"gpcbf_gym.envs.make": {"gpcbf_gym", "gpcbf_gym.worlds"}, "gpcbf_gym": set(),
                            "gpcbf_gym.worlds": set()}) == ["gpcbf_gym.envs.make -> gpcbf_gym"]
-    assert layer_of("gpcbf_gym.training.policies") < layer_of("gpcbf_gym.policies.registry") < layer_of("gpcbf_gym.training.train")
+    assert layer_of("gpcbf_gym.policies.learned") == layer_of("gpcbf_gym.policies.registry") < layer_of("gpcbf_gym.training.train")
     assert layer_of("gpcbf_gym.nope") is None and layer_of("gpcbf_gym.cli.bench") == len(LAYERS) - 1

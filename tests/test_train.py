@@ -10,14 +10,12 @@ import pytest
 
 import gpcbf_gym
 from gpcbf_gym import cli
+from gpcbf_gym.policies import FilteredPolicy, detect_algorithm, load_policy
 from gpcbf_gym.training import (
     FAST_FILTER_CONFIG,
-    FilteredPolicy,
     InterventionPenalty,
     SafetyStatsCallback,
     TrainConfig,
-    detect_algorithm,
-    load_policy,
     train,
 )
 from gpcbf_gym.worlds import World
@@ -231,10 +229,9 @@ from gpcbf_gym.training.safe_rl import (  # noqa: E402
     LagrangeMultiplier,
     LagrangeUpdateCallback,
     LagrangianReward,
-    step_collisions,
 )
-from gpcbf_gym.training.task import NavTask, NavTaskConfig, NavTaskObserver  # noqa: E402
-from gpcbf_gym.training.train import DifficultyCurriculum  # noqa: E402
+from gpcbf_gym.policies.nav_task import NavTask, NavTaskConfig, NavTaskObserver, step_collisions  # noqa: E402
+from gpcbf_gym.training import DifficultyCurriculum  # noqa: E402
 
 
 def _open_room(goal=(3.0, 5.0)):
@@ -510,7 +507,7 @@ def test_task_run_saves_the_task_and_the_policy_rebuilds_it_for_any_beam_count(t
 
 
 def test_ship_run_packages_the_model_with_its_command_training_and_evaluation(task_run, tmp_path):
-    from gpcbf_gym.training.pretrained import evaluation_summary, ship_run
+    from gpcbf_gym.policies.pretrained import evaluation_summary, ship_run
 
     d, summary = task_run
     out = ship_run(d, "mine", command="python train.py ...", dest=tmp_path)
@@ -564,7 +561,7 @@ def test_policy_file_errors_are_one_clear_line(task_run, runs, tmp_path):
 
 
 def test_the_pretrained_policy_loads_and_drives_behind_the_filter():
-    from gpcbf_gym.training.pretrained import PRETRAINED_POLICIES, load_pretrained, pretrained_metadata, pretrained_policy
+    from gpcbf_gym.policies.pretrained import PRETRAINED_POLICIES, load_pretrained, pretrained_metadata, pretrained_policy
 
     meta = pretrained_metadata()
     assert meta["observation"] == "task" and "evaluation" in meta and "command" in meta

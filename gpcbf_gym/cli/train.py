@@ -12,8 +12,8 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence
 
-from ..training.policies import ALGORITHMS
-from ..training.train import FAST_FILTER_CONFIG, TrainConfig
+from ..policies.learned import ALGORITHMS
+from ..training.config import FAST_FILTER_CONFIG, TrainConfig
 from ._common import CommandParser, HelpFormatter, run_command
 
 __all__ = ["add_train_arguments", "add_subcommands", "config_from_args", "main"]
@@ -58,7 +58,7 @@ def add_train_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--no-tensorboard", action="store_true", help="do not write TensorBoard events")
     p.add_argument("--verbose", type=int, default=d.verbose, help="SB3 verbosity (0, 1 or 2)")
     p.add_argument("--task", type=_json_dict, default=None,
-                   help="train on the NavTask observation/reward (gpcbf_gym.training.task) with these NavTaskConfig "
+                   help="train on the NavTask observation/reward (gpcbf_gym.policies.nav_task) with these NavTaskConfig "
                         "fields as JSON ('{}': its defaults); omitted: the env's raw observation and reward")
     p.add_argument("--buffer-action", default=d.buffer_action, choices=["policy", "executed"],
                    help="what the buffer stores behind the filter: the policy's action or the executed (filtered) one (ppo, sac)")
@@ -110,7 +110,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_train_plot(args: argparse.Namespace) -> int:
-    from ..training.train import plot_training_curves
+    from ..training.plots import plot_training_curves
 
     if args.window < 1:
         raise ValueError(f"--window must be >= 1 episode, got {args.window}")

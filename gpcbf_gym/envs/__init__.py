@@ -1,6 +1,6 @@
 """Environments: ``NavEnv`` (pymunk + LiDAR), ``RandomNavEnv`` (a generated world per reset),
 ``BarnEnv`` (the BARN challenge) and the LiDAR model."""
-from ._task import GoalSequence
+from .navigation import GoalSequence
 from .barn import BarnEnv
 from .lidar import LidarConfig, RayCaster, beam_angles
 from .make import make_env, resolve_env_id

@@ -20,7 +20,7 @@ from ..dynamics import Jackal4D
 from ..worlds.builtin import get_world
 from ..worlds.loaders import load_world
 from ..worlds.world import JACKAL_RADIUS, World
-from ._task import GoalSequence, NormalisedActions, check_cost_margin, nav_observation, nav_observation_space, step_cost
+from .navigation import GoalSequence, NormalisedActions, check_cost_margin, nav_observation, nav_observation_space, step_cost
 from .lidar import LidarConfig, RayCaster, beam_angles
 from .trajectory import TrajectoryBuffer
 

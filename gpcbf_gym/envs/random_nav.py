@@ -8,7 +8,7 @@ import numpy as np
 from .._checks import check_number
 from ..worlds.generator import WORLD_KINDS, generate_world, world_config
 from ..worlds.world import World
-from ._task import nav_observation_space
+from .navigation import nav_observation_space
 from .nav_env import NavEnv
 
 __all__ = ["RandomNavEnv"]

@@ -6,8 +6,15 @@ that ``--policy`` reads.
 - :class:`PDController`: the paper's naive PD goal-sequence controller.
 - :class:`PlannerPolicy`: its own occupancy map, D* Lite, path tracking and stall recovery.
 - :class:`RandomPolicy`, :class:`AdversarialPolicy`: stress policies for safety claims.
+- Learned policies: :func:`load_policy` runs a stable-baselines3 model (or any callable) as a
+  controller, :class:`FilteredPolicy` puts it behind the GP-CBF filter, :func:`load_pretrained`
+  loads the ones shipped with the package; :class:`NavTask` is the observation, shaped reward and
+  action repeat they are trained on (:mod:`.nav_task`).
 """
+from .learned import ALGORITHMS, BoxScaledExtractor, FilteredPolicy, PolicyController, detect_algorithm, load_policy, policy_metadata
+from .nav_task import NavTask, NavTaskConfig, NavTaskObserver, step_collisions
 from .pd import PDController, pd_control
+from .pretrained import PRETRAINED_POLICIES, load_pretrained, pretrained_metadata, pretrained_policy
 from .planner import PlannerConfig, PlannerPolicy
 from .registry import (DEFAULT_POLICY, POLICIES, NominalPolicy, get_policy, make_policy, policy_label, register_policy,
                        resolve_policy)
@@ -15,4 +22,6 @@ from .stress import AdversarialPolicy, RandomPolicy
 
 __all__ = ["PDController", "pd_control", "PlannerConfig", "PlannerPolicy", "RandomPolicy", "AdversarialPolicy",
            "NominalPolicy", "POLICIES", "DEFAULT_POLICY", "register_policy", "get_policy", "resolve_policy", "make_policy",
-           "policy_label"]
+           "policy_label", "ALGORITHMS", "BoxScaledExtractor", "FilteredPolicy", "PolicyController", "detect_algorithm",
+           "load_policy", "policy_metadata", "NavTask", "NavTaskConfig", "NavTaskObserver", "step_collisions",
+           "PRETRAINED_POLICIES", "load_pretrained", "pretrained_metadata", "pretrained_policy"]

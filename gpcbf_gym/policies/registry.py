@@ -8,9 +8,9 @@ this registry; each entry is one :func:`register_policy` call:
 - ``planner``: :class:`~gpcbf_gym.policies.PlannerPolicy`, D* Lite on its own scan map;
 - ``random``, ``adversarial``: stress policies for safety claims (``gpcbf_gym.policies.stress``);
 - ``pretrained``: PPO trained behind GP-CBF, shipped with the package (``nav_ppo_gpcbf``; ``name=nav_ppo``:
-  the one trained without a filter; ``gpcbf_gym.training.load_pretrained``);
+  the one trained without a filter; ``gpcbf_gym.policies.load_pretrained``);
 - a model file path (``--policy runs/train/model.zip``): a saved SB3 policy
-  (``gpcbf_gym.training.load_policy``), the ``model`` entry.
+  (``gpcbf_gym.policies.load_policy``), the ``model`` entry.
 
 Adding a policy is one call::
 
@@ -152,7 +152,7 @@ def _planner(env: Any, **config: Any) -> Controller:
 
 
 def _model(env: Any, path: str, **config: Any) -> Controller:
-    from ..training.policies import load_policy
+    from .learned import load_policy
 
     return load_policy(path, **config)
 
@@ -170,7 +170,7 @@ def _adversarial(env: Any, **config: Any) -> Controller:
 
 
 def _pretrained(env: Any, **config: Any) -> Controller:
-    from ..training.pretrained import load_pretrained
+    from .pretrained import load_pretrained
 
     return load_pretrained(**config)  # name=..., default the first shipped policy
 

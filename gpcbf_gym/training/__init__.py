@@ -1,51 +1,32 @@
-"""Safe RL with stable-baselines3 behind the GP-CBF filter, and wrapping learned policies.
+"""Safe RL with stable-baselines3 behind the GP-CBF filter.
 
 ``train(TrainConfig(...))`` trains PPO/SAC on any registered env or world file with every
 sub-env behind its own GP-CBF filter (or without it), logging collisions, interventions and
-goals; ``NavTask`` is the learning task (observation, shaped reward, action repeat) for
-generated worlds; ``safe_rl`` holds the buffer-action variants and PPO-Lagrangian;
-``load_policy(path_or_callable)`` and ``FilteredPolicy`` run any policy behind the filter, and
-``load_pretrained()`` the policies shipped with the package (the default trained behind GP-CBF).
+goals. The modules hold one concern each: :mod:`.config` (the run's settings), :mod:`.envs` (the
+sub-envs and their vector env), :mod:`.callbacks` (safety statistics, the curriculum),
+:mod:`.evaluate` (episodes of the trained policy), :mod:`.plots` (training curves), :mod:`.train`
+(the run) and :mod:`.safe_rl` (the buffer-action variants and PPO-Lagrangian).
+
+What a trained policy is at run time — loading it (``load_policy``), putting it behind the filter
+(``FilteredPolicy``), the shipped ones (``load_pretrained``) and the task it observes
+(``NavTask``) — lives with the other policies in :mod:`gpcbf_gym.policies`.
 """
-from .policies import ALGORITHMS, BoxScaledExtractor, FilteredPolicy, PolicyController, detect_algorithm, load_policy, policy_metadata
-from .pretrained import PRETRAINED_POLICIES, load_pretrained, pretrained_metadata, pretrained_policy
-from .task import NavTask, NavTaskConfig, NavTaskObserver
-from .train import (
-    BUFFER_ACTIONS,
-    FAST_FILTER_CONFIG,
-    DifficultyCurriculum,
-    InterventionPenalty,
-    SafetyStatsCallback,
-    TrainConfig,
-    evaluate_policy_episodes,
-    make_training_env,
-    make_vec_env,
-    plot_training_curves,
-    train,
-)
+from .callbacks import EPISODE_FIELDS, DifficultyCurriculum, SafetyStatsCallback
+from .config import BUFFER_ACTIONS, FAST_FILTER_CONFIG, TrainConfig
+from .envs import InterventionPenalty, make_training_env, make_vec_env
+from .evaluate import evaluate_policy_episodes
+from .plots import plot_training_curves
+from .train import train, training_algorithm_class
 
 __all__ = [
-    "ALGORITHMS",
-    "BoxScaledExtractor",
-    "FilteredPolicy",
-    "PolicyController",
-    "detect_algorithm",
-    "load_policy",
-    "policy_metadata",
-    "PRETRAINED_POLICIES",
-    "load_pretrained",
-    "pretrained_metadata",
-    "pretrained_policy",
     "BUFFER_ACTIONS",
+    "EPISODE_FIELDS",
     "CollisionCounter",
     "ExecutedActionPPO",
     "ExecutedActionSAC",
     "LagrangeMultiplier",
     "LagrangeUpdateCallback",
     "LagrangianReward",
-    "NavTask",
-    "NavTaskConfig",
-    "NavTaskObserver",
     "DifficultyCurriculum",
     "FAST_FILTER_CONFIG",
     "InterventionPenalty",
@@ -56,6 +37,7 @@ __all__ = [
     "make_vec_env",
     "plot_training_curves",
     "train",
+    "training_algorithm_class",
 ]
 
 #: Names of ``safe_rl`` (which imports torch and stable-baselines3), loaded on first use.

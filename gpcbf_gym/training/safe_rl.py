@@ -36,7 +36,7 @@ from typing import Any, Optional
 
 import numpy as np
 
-from .task import step_collisions
+from ..policies.nav_task import step_collisions
 
 __all__ = [
     "executed_actions",

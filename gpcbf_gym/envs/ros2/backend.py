@@ -24,7 +24,7 @@ from gymnasium import spaces
 
 from ...dynamics import Jackal4D, wrap_angle
 from ...worlds.world import JACKAL_FOOTPRINT, World
-from .._task import GoalSequence, NormalisedActions, check_cost_margin, nav_observation, nav_observation_space, step_cost
+from ..navigation import GoalSequence, NormalisedActions, check_cost_margin, nav_observation, nav_observation_space, step_cost
 from ..trajectory import TrajectoryBuffer
 from .config import RosConfig, resolve_topic
 from .conversions import compose_pose, odom_to_world, odometry_msg, scan_from_laserscan, state_from_odometry, twist_msg  # noqa: F401

@@ -195,7 +195,7 @@ def load_policy(
     :param algo: ``"ppo"``, ``"sac"``, … (default: from the sidecar JSON or the zip).
     :param deterministic: use the policy's mean action (SB3 ``predict(deterministic=True)``).
     :param device: torch device for the model.
-    A model trained on the :class:`~gpcbf_gym.training.task.NavTask` observation (``"task"`` in
+    A model trained on the :class:`~gpcbf_gym.policies.nav_task.NavTask` observation (``"task"`` in
     its ``model.json``) is rebuilt from the sidecar: the controller computes the task observation
     (sector count, range and goal normalisation, filter features) from each call's ``info`` and
     holds the action for ``action_repeat`` steps, so it drives any world and any LiDAR beam count.
@@ -239,7 +239,7 @@ def load_policy(
 def _task_controller(model: Any, name: str, meta: dict, shape: tuple, path: Path, deterministic: bool) -> PolicyController:
     """A controller that rebuilds the NavTask observation from ``info`` and holds each action
     for the task's ``action_repeat`` env steps (a new episode is told by ``sim_time`` going back)."""
-    from .task import NavTaskConfig, NavTaskObserver
+    from .nav_task import NavTaskConfig, NavTaskObserver
 
     task = NavTaskConfig.from_dict(meta["task"])
     if shape != (task.obs_dim,):

@@ -1,7 +1,7 @@
 """The policies shipped with the package: ``load_pretrained()`` and the ``pretrained`` policy entry.
 
 ``pretrained/<name>.zip`` is a stable-baselines3 model and ``pretrained/<name>.json`` its
-``model.json`` (algorithm, the :class:`~gpcbf_gym.training.task.NavTask` observation it was
+``model.json`` (algorithm, the :class:`~gpcbf_gym.policies.nav_task.NavTask` observation it was
 trained on, the training command and its measured evaluation). The task observation is built
 from the env's ``info`` only, so the policy drives any world, any LiDAR beam count and the ROS 2
 backend; ``gpcbf-gym run --policy pretrained`` runs it behind the filter.
@@ -15,7 +15,7 @@ from typing import Any, Optional
 
 import gymnasium as gym
 
-from .policies import PolicyController, load_policy
+from .learned import PolicyController, load_policy
 
 __all__ = ["PRETRAINED_DIR", "PRETRAINED_POLICIES", "pretrained_path", "pretrained_metadata", "load_pretrained",
            "pretrained_policy", "evaluation_summary", "ship_run"]

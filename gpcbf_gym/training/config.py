@@ -1,0 +1,161 @@
+"""The settings of a training run (:class:`TrainConfig`) and the filter config training uses.
+
+They import neither torch nor stable-baselines3, so a config is built and checked without them.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+from ..mapping.gp_sdf_config import SOUND_OVERRIDES
+
+__all__ = ["BUFFER_ACTIONS", "FAST_FILTER_CONFIG", "TrainConfig"]
+
+#: What the learner's buffer stores behind the filter (``TrainConfig.buffer_action``). It lives
+#: here, not in :mod:`.safe_rl`, so a config is checked without importing torch.
+BUFFER_ACTIONS: tuple[str, ...] = ("policy", "executed")
+
+#: The filter settings used for training (documented in the README): a 0.2 m map/value grid
+#: with 16 headings instead of the paper's 0.1 m / 24 (~8x fewer value-function nodes), and
+#: mapping at 5 Hz / refining at 2 Hz instead of 10 / 3 Hz, with 90 LiDAR beams
+#: (``TrainConfig.lidar_beams``): benchmarks/train_throughput.py measures what a filtered step
+#: costs and where. Slower updates only make the filter more conservative: the GP-SDF bound
+#: treats unseen space as unsafe and the safe set only grows between updates. The map's bound is
+#: :data:`SOUND_OVERRIDES` (docs/soundness.md), not the paper's: a policy in training probes the
+#: filter for thousands of episodes, and behind the paper's bound a PPO run on RandomNav makes a
+#: collision 0.3 mm deep (docs/results.md, "How training is set up").
+FAST_FILTER_CONFIG: dict[str, Any] = {"map_resolution": 0.2, "n_theta": 16, "map_hz": 5.0, "refine_hz": 2.0,
+                                      **SOUND_OVERRIDES}
+
+
+@dataclass
+class TrainConfig:
+    """Everything a training run needs; the CLI's options map one-to-one onto the fields.
+
+    :param env: a registered env id or short name (``SimpleNav``, ``Warehouse`` …).
+    :param world: a built-in world name or a world file; selects ``gpcbf_gym/Nav-v0``.
+    :param algo: ``"ppo"`` or ``"sac"`` (any name in ``policies.ALGORITHMS`` works).
+    :param total_timesteps: training steps summed over the sub-envs: env steps, or with a
+        ``task`` policy steps of ``action_repeat`` env steps each.
+    :param n_envs: sub-envs of the vector env, each with its own filter.
+    :param vec_env: ``"dummy"`` (in-process, the default on a 2-core machine) or ``"subproc"``.
+    :param filtered: put the GP-CBF filter in front of the policy.
+    :param filter_config: ``GPCBF`` config keys (default :data:`FAST_FILTER_CONFIG`).
+    :param intervention_penalty: subtract this × ‖a_nom − a_safe‖₂ (normalised units) from
+        each step's reward; 0 disables it.
+    :param max_episode_steps: truncate training episodes after this many steps (40 per s).
+    :param lidar_beams: LiDAR beams (the observation is 7 + beams long); 90 (4° apart) for
+        speed: the filter's mapping cost grows with the beams.
+    :param env_kwargs: further ``gym.make`` kwargs.
+    :param seed: seeds SB3 (torch, action sampling) and sub-env ``i`` with ``seed + i``.
+    :param out: run directory (model, logs, checkpoints, eval.json).
+    :param checkpoint_freq: save a checkpoint every this many total env steps (0: never).
+    :param eval_episodes: evaluation episodes per condition (filtered, unfiltered); 0 skips.
+    :param eval_max_time: evaluation horizon, simulated s.
+    :param algo_kwargs: extra keyword arguments for the SB3 algorithm.
+    :param net_arch: hidden layer sizes of the policy and value networks.
+    :param torch_threads: torch intra-op threads (1 leaves the other core to the filter's JAX).
+    :param tensorboard: also write TensorBoard event files.
+    :param verbose: SB3 verbosity (0 silent, 1 prints the logger table).
+    :param task: :class:`~gpcbf_gym.training.task.NavTaskConfig` fields: train on the task
+        observation / shaped reward / action repeat of :class:`~gpcbf_gym.training.task.NavTask`
+        (``{}`` for its defaults); None trains on the env's raw observation and reward.
+    :param buffer_action: ``"policy"`` (the buffer stores the policy's action) or ``"executed"``
+        (the filtered action that was executed; see :mod:`gpcbf_gym.training.safe_rl`).
+    :param lagrangian: PPO-Lagrangian on ``info["cost"]``: ``{"cost_limit": …, "lr": …, "init": …,
+        "upper_bound": …}`` (:class:`~gpcbf_gym.training.safe_rl.LagrangeMultiplier`); None: off.
+    :param curriculum: raise RandomNav's difficulty with the goal fraction:
+        ``{"start": 0.0, "step": 0.1, "max": 1.0, "threshold": 0.7, "window": 40}``
+        (:class:`DifficultyCurriculum`); None: the env's own difficulty.
+    :param eval_conditions: which of ``"filtered"`` / ``"unfiltered"`` the final evaluation runs.
+    :param init_model: a saved model (``.zip`` of the same algorithm and observation) to continue
+        training from instead of a fresh network; ``algo_kwargs`` still apply.
+    :param eval_seed: first evaluation seed (evaluation worlds are drawn from ``eval_seed + k``,
+        disjoint from the training sub-envs' seeds ``seed + i``).
+    """
+
+    env: str = "gpcbf_gym/SimpleNav-v0"
+    world: Optional[str] = None
+    algo: str = "ppo"
+    total_timesteps: int = 50_000
+    n_envs: int = 2
+    vec_env: str = "dummy"
+    filtered: bool = True
+    filter_config: dict = field(default_factory=lambda: dict(FAST_FILTER_CONFIG))
+    intervention_penalty: float = 0.0
+    max_episode_steps: int = 1000
+    lidar_beams: int = 90
+    env_kwargs: dict = field(default_factory=dict)
+    seed: int = 0
+    out: str = "runs/train"
+    checkpoint_freq: int = 10_000
+    eval_episodes: int = 1
+    eval_max_time: float = 120.0
+    algo_kwargs: dict = field(default_factory=dict)
+    net_arch: tuple[int, ...] = (64, 64)
+    torch_threads: int = 1
+    tensorboard: bool = True
+    verbose: int = 0
+    task: Optional[dict] = None
+    buffer_action: str = "policy"
+    lagrangian: Optional[dict] = None
+    curriculum: Optional[dict] = None
+    eval_conditions: tuple[str, ...] = ("filtered", "unfiltered")
+    eval_seed: int = 10_000
+    init_model: Optional[str] = None
+
+    def __post_init__(self) -> None:
+        from ..policies.learned import ALGORITHMS
+
+        if self.algo.lower() not in ALGORITHMS:
+            raise ValueError(f"unknown algo {self.algo!r}; available: {', '.join(sorted(ALGORITHMS))}")
+        self.algo = self.algo.lower()
+        if self.total_timesteps < 1 or self.n_envs < 1 or self.max_episode_steps < 1:
+            raise ValueError("total_timesteps, n_envs and max_episode_steps must be >= 1")
+        if self.vec_env not in ("dummy", "subproc"):
+            raise ValueError(f"vec_env must be 'dummy' or 'subproc', got {self.vec_env!r}")
+        if self.intervention_penalty < 0 or not math.isfinite(self.intervention_penalty):
+            raise ValueError(f"intervention_penalty must be finite and >= 0, got {self.intervention_penalty}")
+        if self.checkpoint_freq < 0 or self.eval_episodes < 0 or self.eval_max_time <= 0:
+            raise ValueError("checkpoint_freq and eval_episodes must be >= 0, eval_max_time > 0")
+        self.net_arch = tuple(int(n) for n in self.net_arch)
+        from ..policies.nav_task import NavTaskConfig
+
+        if self.buffer_action not in BUFFER_ACTIONS:
+            raise ValueError(f"buffer_action must be one of {BUFFER_ACTIONS}, got {self.buffer_action!r}")
+        if self.buffer_action == "executed" and self.algo not in ("ppo", "sac"):
+            raise ValueError(f"buffer_action='executed' is implemented for ppo and sac, not {self.algo!r}")
+        if self.task is not None:
+            NavTaskConfig.from_dict(dict(self.task))  # a bad key or value fails here, not in a sub-env
+        if self.lagrangian is not None:
+            from .safe_rl import LagrangeMultiplier  # torch: only a Lagrangian run needs it
+
+            LagrangeMultiplier(**self.lagrangian)
+        if self.curriculum is not None:
+            from .callbacks import DifficultyCurriculum
+
+            DifficultyCurriculum(**self.curriculum)
+        self.eval_conditions = tuple(self.eval_conditions)
+        bad = set(self.eval_conditions) - {"filtered", "unfiltered"}
+        if bad:
+            raise ValueError(f"eval_conditions must be 'filtered' and/or 'unfiltered', got {sorted(bad)}")
+
+    def task_config(self):
+        """The :class:`~gpcbf_gym.training.task.NavTaskConfig` (None: the raw env task)."""
+        from ..policies.nav_task import NavTaskConfig
+
+        return None if self.task is None else NavTaskConfig.from_dict(dict(self.task))
+
+    def env_id(self) -> str:
+        """The registered id that will be made."""
+        from ..envs.make import resolve_env_id
+
+        return "gpcbf_gym/Nav-v0" if self.world is not None else resolve_env_id(self.env)
+
+    def make_kwargs(self) -> dict[str, Any]:
+        """``gym.make`` kwargs (world and LiDAR beams included)."""
+        kw = {"lidar_beams": int(self.lidar_beams), **self.env_kwargs}
+        if self.world is not None:
+            kw["world"] = self.world
+        return kw

@@ -1,0 +1,42 @@
+"""A trained policy's episodes through the episode loop, behind the filter or alone."""
+from __future__ import annotations
+
+from typing import Any, Optional
+
+from .config import TrainConfig
+
+__all__ = ["evaluate_policy_episodes"]
+
+
+def evaluate_policy_episodes(
+    policy: Any,
+    config: TrainConfig,
+    filtered: bool,
+    episodes: int = 1,
+    seed: int = 10_000,
+    max_time: Optional[float] = None,
+) -> list[dict[str, Any]]:
+    """Episode records (``gpcbf_gym.episode.run_episode``) of ``policy`` on the run's env.
+
+    :param policy: anything :func:`~gpcbf_gym.policies.load_policy` accepts.
+    :param config: the run's settings (env, LiDAR beams, filter config).
+    :param filtered: behind the GP-CBF filter (``method="gpcbf"``) or alone (``"none"``).
+    :param episodes: number of episodes (seeds ``seed``, ``seed + 1`` …).
+    :param max_time: simulated s per episode (default ``config.eval_max_time``).
+    """
+    from ..envs.make import make_env
+    from ..episode import run_episode
+    from ..policies.learned import load_policy
+
+    controller = load_policy(policy)
+    records = []
+    for k in range(episodes):
+        env = make_env(config.env, config.world, **{k2: v for k2, v in config.make_kwargs().items() if k2 != "world"})
+        rec, _ = run_episode(
+            env, method="gpcbf" if filtered else "none", seed=seed + k, max_time=max_time or config.eval_max_time,
+            progress=False, method_kwargs=dict(config.filter_config) if filtered else {}, controller=controller,
+        )
+        env.close()
+        rec["method"] = "policy+gpcbf" if filtered else "policy"
+        records.append(rec)
+    return records
