@@ -1,7 +1,8 @@
 """The paper's baselines as wrappers: each completes a SimpleNav episode with the GP-CBF info
 schema; the Oracle reaches every goal without a collision over 5 seeds; the GP-SDF baseline
 does what L_g h = 0 implies (u_nom or the mid-box fallback, nothing else); the raw-SDF barrier's
-gradient against finite differences; D* Lite tracks a collision-free path on its own blocked grid.
+gradient against finite differences; D* Lite is the planning navigator on the GP-SDF map, with no
+filter, and tracks a collision-free path on its blocked grid.
 
 Grids are coarser than the paper preset (0.2 m, 16 headings) to keep the suite short.
 """
@@ -15,6 +16,8 @@ import gpcbf_gym  # noqa: F401  (registers the envs)
 from gpcbf_gym.barriers import SDFBarrier
 from gpcbf_gym.baselines import GPSDF, ISDF, SDFCBF, DStarLite, Oracle, PDController
 from gpcbf_gym.grid2d import Grid2D
+from gpcbf_gym.mapping import GPSDFMapper
+from gpcbf_gym.policies import PlannerPolicy
 
 FAST = dict(map_resolution=0.2, n_theta=16)
 CONFIGS = {
@@ -46,7 +49,10 @@ def rollout(env, seconds, seed=0, policy=None):
     return infos
 
 
-@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n == "isdf" else n for n in sorted(CONFIGS)])
+FILTERS = sorted(n for n in CONFIGS if n != "dstar")  # D* Lite has no filter
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n == "isdf" else n for n in FILTERS])
 def test_short_episode_fills_info_schema(name):
     env = make(name)
     infos = rollout(env, 4.0)
@@ -138,16 +144,21 @@ def test_sdf_barrier_value_and_gradient():
         b.set_constraint(np.zeros((3, 3)))
 
 
-def test_dstar_plans_on_its_blocked_grid_and_tracks_it():
+def test_dstar_is_the_navigator_on_the_gp_sdf_map_with_no_filter():
     env = make("dstar")
     infos = rollout(env, 10.0)
-    c = env.safety_filter
-    blocked = c.mapper.query(c.plan_grid.points()) < c.margin
-    np.testing.assert_array_equal(c.blocked, blocked)
-    assert c.path and not any(blocked[cell] for cell in c.path[1:])
-    assert infos[-1]["safety_filter"]["replans"] > 10
-    assert infos[-1]["safety_filter"]["status"] == "planned"
-    # it moved toward the goal along the plan
+    nav = env.navigator
+    assert isinstance(nav, PlannerPolicy) and nav.mapper is env.mapper and isinstance(env.mapper, GPSDFMapper)
+    assert not any("safety_filter" in i for i in infos)
+    # blocked where the GP-SDF's ℓ at the planning grid's nodes is below the margin
+    blocked = env.mapper.query(nav.grid.points()) < nav.config.block_margin
+    np.testing.assert_array_equal(nav.blocked, blocked)
+    cells = nav.grid.index_of(np.asarray(nav.path_xy[1:-1]))
+    assert len(cells) and not blocked[cells[:, 0], cells[:, 1]].any()
+    last = infos[-1]["navigator"]
+    assert last["replans"] > 10 and last["status"] == "tracking" and last["map_updates"] == 100  # 10 Hz for 10 s
+    # the env ran the navigator's action, not the nominal one
+    assert not np.array_equal(last["action"], last["action_nom"])
     p0, p1 = infos[0]["state"][:2], infos[-1]["state"][:2]
     g = infos[0]["goal"]
     assert np.linalg.norm(p1 - g) < np.linalg.norm(p0 - g) - 0.5

@@ -74,8 +74,8 @@ def test_factories_take_a_typed_config(env):
     assert _sections(by_registry.safety_filter) == _sections(flat)
     oracle = Oracle(env, config=GPCBFConfig.from_flat(base, COARSE, mapper_keys=None)).safety_filter
     assert _sections(oracle) == _sections(Oracle(env, **COARSE).safety_filter)
-    d = DStarLite(env, config=DStarConfig.from_flat(base, {"plan_resolution": 0.4})).safety_filter
-    assert d.plan_grid.shape == DStarLite(env, plan_resolution=0.4).safety_filter.plan_grid.shape
+    d = DStarLite(env, config=DStarConfig.from_flat(base, {"plan_resolution": 0.4})).navigator
+    assert d.config == DStarLite(env, plan_resolution=0.4).navigator.config and d.grid.shape == (26, 26)
 
 
 def test_a_typed_config_is_checked(env):

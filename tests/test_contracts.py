@@ -5,9 +5,8 @@ import numpy as np
 import pytest
 
 from gpcbf_gym.barriers import Barrier, RefinedBarrier, SDFBarrier
-from gpcbf_gym.baselines.dstar_lite import DStarLiteController
 from gpcbf_gym.dynamics import Jackal4D
-from gpcbf_gym.filters import Algorithm1Clock, SafetyFilter, SchedulerConfig
+from gpcbf_gym.filters import SafetyFilter, SchedulerConfig
 from gpcbf_gym.grid2d import Grid2D
 from gpcbf_gym.mapping import GPSDFMapper, GroundTruthMapper, ISDFMapper, Mapper, MapUpdate, OccupancyMapper
 from gpcbf_gym.mapping.base import bilinear, changed_box, parse_scan
@@ -164,22 +163,34 @@ def test_third_party_parts_run_in_the_filter_and_are_mapped_eagerly():
     assert 0.0 < sf.safe_fraction < 1.0
 
 
-def test_the_dstar_lite_controller_composes_the_clock():
-    """The controller is no SafetyFilter subclass: it keeps Algorithm 1's clock and the parts."""
-    assert not issubclass(DStarLiteController, SafetyFilter)
-    mapper = NearestHitMapper(GRID)
-    c = DStarLiteController(Jackal4D(), mapper, Grid2D.from_bounds((0.0, 0.0, 6.0, 6.0), 0.4))
-    assert isinstance(c.clock, Algorithm1Clock) and isinstance(c.barrier, SDFBarrier)
-    c.set_goal(np.array([4.5, 3.0]))
-    state = np.array([3.0, 3.0, 0.0, 0.0])
-    c.reset(state, ring_scan(3.0, 3.0), t=0.0)
-    assert c.map_updates == 1 and c.replans == 1
-    for k in range(1, 9):
-        c.observe(k * 0.025, state, ring_scan(3.0, 3.0))
-    assert c.map_updates == 3 and c.replans == 3 and mapper.n_updates == 3  # map ticks 0.1, 0.2 s
-    u, info = c(state, np.zeros(2))
-    assert info.status == "planned" and np.all(np.isfinite(u))
+def test_the_planner_navigates_on_a_mapper_from_outside_the_package():
+    """PlannerPolicy plans on any Mapper: a third-party one on a finer grid than the planner's is
+    read at the planning grid's nodes, its blocked cells are ℓ < block_margin there, and the
+    robot drives around the box it maps without touching it."""
+    import gymnasium as gym
 
+    import gpcbf_gym  # noqa: F401  (registers the envs)
+    from gpcbf_gym.policies import PlannerPolicy
+    from gpcbf_gym.worlds import World
+    from gpcbf_gym.worlds.world import Box
+
+    world = World(name="box", bounds=(0.0, 0.0, 6.0, 6.0), start=(1.0, 3.0, 0.0), goals=((5.0, 3.0),),
+                  obstacles=(Box((3.0, 3.0), (0.6, 1.2)),))
+    env = gym.make("gpcbf_gym/Nav-v0", world=world)
+    mapper = NearestHitMapper(GRID)
+    nav = PlannerPolicy(env, mapper=mapper, resolution=0.4, unknown_cost=0.0)
+    assert nav.mapper is mapper and nav.grid.shape == (16, 16)
+    obs, info = env.reset(seed=0)
+    for _ in range(120):  # 3 s
+        obs, _, term, _, info = env.step(nav(obs, info))
+        assert not info["collision"]
+    assert mapper.n_updates == nav.map_updates >= 12  # 4 Hz
+    np.testing.assert_array_equal(nav.blocked, mapper.query(nav.grid.points()) < nav.config.block_margin)
+    cells = nav.grid.index_of(np.asarray(nav.path_xy[1:-1]))
+    assert len(cells) and not nav.blocked[cells[:, 0], cells[:, 1]].any()
+    assert info["state"][0] > 1.5  # on its way
+    with pytest.raises(TypeError, match="Mapper"):
+        PlannerPolicy(env, mapper=object())
 
 
 def test_the_envs_are_robot_envs_and_the_wrapper_names_what_is_missing():

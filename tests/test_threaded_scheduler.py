@@ -83,28 +83,6 @@ def test_lookup_is_consistent_during_concurrent_refine():
     assert np.all(np.diff(values) <= 1e-6)
 
 
-def test_dstar_lite_runs_threaded():
-    """The threaded scheduler drives the D* Lite controller's map loop (replanning) and its
-    refine hook like the filters' (a signature mismatch there once stopped its loop)."""
-    from gpcbf_gym.baselines import DStarLite
-
-    env = DStarLite(gym.make("gpcbf_gym/SimpleNav-v0"), threaded=True, map_resolution=0.2, map_hz=10.0, refine_hz=3.0)
-    pd = PDController(env)
-    obs, info = env.reset(seed=0)
-    try:
-        replans0 = env.safety_filter.replans
-        # 1.5 s of wall clock: a handful of 3 Hz refine ticks (the loop's first tick is at start)
-        t_end = time.monotonic() + 1.5
-        while time.monotonic() < t_end:
-            obs, _, _, _, info = env.step(pd(obs, info))  # raises if a background loop failed
-            time.sleep(env.unwrapped.dt)
-        assert not env._scheduler.errors
-        assert info["safety_filter"]["map_updates"] > 3
-        assert env.safety_filter.replans > replans0  # the background map updates replanned
-    finally:
-        env.close()
-
-
 def test_stop_waits_for_an_update_in_flight():
     """reset() stops the loops before it resets the map: an update still running then must not
     land in the next episode (stop() once gave up after 5 s and let it)."""

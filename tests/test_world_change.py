@@ -129,13 +129,13 @@ def test_oracle_h_follows_the_new_world():
 
 def test_dstar_lite_plans_in_the_new_world():
     env = DStarLite(random_nav(), map_resolution=0.5, plan_resolution=0.5)
-    shape = env.safety_filter.plan_grid.shape
+    shape = env.navigator.grid.shape
     episode(env, SEEDS[0])
     episode(env, SEEDS[1], steps=1)
-    c = env.safety_filter
+    c = env.navigator
     world = env.unwrapped.world
-    assert c.plan_grid.shape == shape and c.path
-    pts = c._plan_pts[tuple(np.asarray(c.path).T)]
+    assert c.grid.shape == shape and c.path_xy
+    pts = np.asarray(c.path_xy[:-1])  # the last point is the goal itself
     # the path runs through the new world's free space from the robot
     assert np.all(world.signed_distance(pts) > 0.0)
     assert np.linalg.norm(pts[0] - env.unwrapped.state[:2]) < 1.0

@@ -138,7 +138,7 @@ class Mapper(abc.ABC):
 
     Required (abstract): the attribute ``grid`` (the :class:`~gpcbf_gym.grid2d.Grid2D` that
     ``sdf`` lives on, set in ``__init__``), :meth:`reset`, :meth:`update`, :attr:`sdf` and
-    :meth:`query`.
+    :meth:`query`. Optional: the attribute ``observed`` (None here).
 
     Optional capabilities, each a class flag (``False`` here) with default methods:
 
@@ -160,6 +160,9 @@ class Mapper(abc.ABC):
     supports_pipelining: ClassVar[bool] = False
     supports_lazy: ClassVar[bool] = False
     grid: Grid2D
+    #: the ``grid`` nodes a beam has observed, where the map keeps track of them (None: it does
+    #: not); a planner charges for the nodes not observed yet
+    observed: Optional[np.ndarray] = None
 
     def __init_subclass__(cls, **kwargs) -> None:
         super().__init_subclass__(**kwargs)

@@ -16,6 +16,13 @@ Like the GP-SDF mapper, unobserved space is unsafe.
 
 ``trace_beams`` (scan → world-frame origin, unit directions, ranges, hit mask) and
 ``observe_beams`` (which hits count, and the nodes the beams pass through) are shared with the iSDF mapper.
+
+The same map serves the planning policy (:class:`~gpcbf_gym.policies.PlannerPolicy`), with
+:meth:`OccupancyConfig.navigation`: a node turns occupied after ``hit_threshold`` scans with a
+return in it (one noisy return is not a wall), the map's bounds are walls, unobserved space is
+traversable (a planner heads for goals it has not seen; a filter covers what it misses), and the
+beams mark what they observe more cheaply (``observe="ray"``: every ``observe_beam_stride``-th
+beam, sampled once per cell up to one cell short of its hit).
 """
 from __future__ import annotations
 
@@ -30,6 +37,9 @@ from ..worlds.world import JACKAL_RADIUS
 from .base import Mapper, MapUpdate, ScanError, bilinear, changed_box, parse_scan
 
 __all__ = ["OccupancyConfig", "OccupancyMapper", "trace_beams", "observed_nodes", "observe_beams", "bilinear"]
+
+#: how a scan's beams mark the nodes they observe (``OccupancyConfig.observe``)
+OBSERVE_MODES = ("free_end", "ray")
 
 
 def trace_beams(scan: dict, state: np.ndarray | None = None) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -96,30 +106,63 @@ class OccupancyConfig:
 
     :param distance_cap: saturation distance, m (the GP-SDF mapper's default, for a like-for-like
         comparison: the refine engine needs clearance up to about the braking distance).
-    :param max_range_used: beams are used up to this range, m (``None``: the full range). A
-        longer beam gives free evidence up to it and no hit (as in the GP-SDF mapper).
+    :param max_range_used: beams are used up to this range, m (``None``: the full range). With
+        ``observe="free_end"`` a longer beam gives free evidence up to it and no hit (as in the
+        GP-SDF mapper); with ``"ray"`` every hit counts and this caps only how far a beam observes.
+    :param hit_threshold: scans with a return in a node that make it occupied (once occupied it
+        stays so).
+    :param walls: the grid's border nodes are occupied from the start (the map's bounds are walls).
+    :param unobserved: ``"unsafe"``: ℓ = −cap − radius on nodes no beam observed (a safety
+        filter's map); ``"free"``: their EDT distance, as if observed (a planner's map).
+    :param observe: ``"free_end"``: every beam observes the nodes every half cell up to half a cell
+        short of its hit; ``"ray"``: every ``observe_beam_stride``-th beam observes the nodes once
+        per cell up to one cell short of its hit (that point included), or at the samples short of
+        ``max_range_used``.
+    :param observe_beam_stride: with ``observe="ray"``, the stride over the beams.
     """
 
     distance_cap: float = 1.5
     max_range_used: float | None = 8.0
+    hit_threshold: int = 1
+    walls: bool = False
+    unobserved: str = "unsafe"
+    observe: str = "free_end"
+    observe_beam_stride: int = 1
 
     def __post_init__(self) -> None:
-        if not self.distance_cap > 0:
-            raise ValueError(f"distance_cap must be positive, got {self.distance_cap}")
+        if not self.distance_cap > 0 or not np.isfinite(self.distance_cap):
+            raise ValueError(f"distance_cap must be positive and finite, got {self.distance_cap}")
         if self.max_range_used is not None and not self.max_range_used > 0:
             raise ValueError(f"max_range_used must be positive or None, got {self.max_range_used}")
+        for name in ("hit_threshold", "observe_beam_stride"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        if self.unobserved not in ("unsafe", "free"):
+            raise ValueError(f"unobserved must be 'unsafe' or 'free', got {self.unobserved!r}")
+        if self.observe not in OBSERVE_MODES:
+            raise ValueError(f"observe must be one of {OBSERVE_MODES}, got {self.observe!r}")
 
     @classmethod
     def paper(cls, **overrides) -> "OccupancyConfig":
         """Defaults matched to the GP-SDF mapper's (the paper gives no numbers for this baseline)."""
         return replace(cls(), **overrides)
 
+    @classmethod
+    def navigation(cls, **overrides) -> "OccupancyConfig":
+        """A planner's map: two scans make a node occupied, the bounds are walls, unobserved
+        space is traversable, every 8th beam marks what it observes up to 8 m."""
+        return replace(cls(hit_threshold=2, walls=True, unobserved="free", observe="ray", observe_beam_stride=8), **overrides)
+
 
 class OccupancyMapper(Mapper):
-    """Binary occupancy of raw hits + EDT → ℓ_sdf on ``grid`` (a :class:`~gpcbf_gym.mapping.Mapper`).
+    """Occupancy of raw hits + EDT → ℓ_sdf on ``grid`` (a :class:`~gpcbf_gym.mapping.Mapper`).
 
     :param grid: the output grid. :param config: see :class:`OccupancyConfig`.
     :param robot_radius: radius of the robot disk subtracted from the distance.
+
+    ``occupied``, ``observed``, ``hits`` (scans with a return, per node) and ``distance`` (the EDT
+    to the nearest occupied node, m) are on ``grid``.
     """
 
     #: each update rebuilds the EDT at once: nothing to pipeline or defer
@@ -133,17 +176,50 @@ class OccupancyMapper(Mapper):
         self.reset()
 
     def reset(self) -> None:
-        """Forget everything: nothing observed, ℓ = −cap − radius everywhere."""
+        """Forget everything: nothing observed, nothing occupied but the walls (``walls``)."""
         self.occupied = np.zeros(self.grid.shape, bool)
+        if self.config.walls:
+            self.occupied[0, :] = self.occupied[-1, :] = self.occupied[:, 0] = self.occupied[:, -1] = True
         self.observed = np.zeros(self.grid.shape, bool)
+        self.hits = np.zeros(self.grid.shape, np.int32)
         self.distance = np.full(self.grid.shape, np.inf)
-        self._sdf = np.full(self.grid.shape, -self.config.distance_cap - self.robot_radius)
+        if self.occupied.any():
+            self.distance = ndimage.distance_transform_edt(~self.occupied, sampling=self.grid.spacing)
+        self._sdf = self._ell()
         self.n_updates = 0
+
+    def _ell(self) -> np.ndarray:
+        c = self.config
+        known = ~self.occupied if c.unobserved == "free" else self.observed & ~self.occupied
+        return np.where(known, np.minimum(self.distance, c.distance_cap), -c.distance_cap) - self.robot_radius
 
     @property
     def sdf(self) -> np.ndarray:
         """ℓ_sdf on ``grid`` (float64)."""
         return self._sdf
+
+    def _flat_nearest(self, px: np.ndarray, py: np.ndarray) -> np.ndarray:
+        """Flat indices of the nodes nearest to (px, py), clamped: a point beyond the bounds
+        lands on the border node."""
+        nx, ny = self.grid.shape
+        lo, sp = self.grid.lo, self.grid.spacing
+        i = ((px - lo[0]) * (1.0 / sp[0]) + 0.5).astype(np.intp)
+        j = ((py - lo[1]) * (1.0 / sp[1]) + 0.5).astype(np.intp)
+        np.clip(i, 0, nx - 1, out=i)
+        np.clip(j, 0, ny - 1, out=j)
+        return i * ny + j
+
+    def _observe_rays(self, origin: np.ndarray, dirs: np.ndarray, r: np.ndarray, hit: np.ndarray) -> None:
+        c = self.config
+        step = float(min(self.grid.spacing))
+        reach_cap = np.inf if c.max_range_used is None else c.max_range_used
+        k = slice(None, None, c.observe_beam_stride)
+        reach = np.minimum(np.where(hit[k], r[k] - step, r[k]), reach_cap)
+        ts = np.arange(0.0, reach_cap if np.isfinite(reach_cap) else float(np.max(r, initial=0.0)) + step, step)
+        # samples past a beam's reach collapse onto its end point (observed anyway): no masking
+        t = np.minimum(ts[None, :], reach[:, None])
+        d = dirs[k]
+        self.observed.flat[self._flat_nearest(origin[0] + t * d[:, 0, None], origin[1] + t * d[:, 1, None])] = True
 
     def update(self, scan: dict, state: np.ndarray | None = None) -> MapUpdate:
         """Fold one scan into the occupancy grid and recompute the distance transform."""
@@ -153,20 +229,27 @@ class OccupancyMapper(Mapper):
         n_drop = n - len(r)
         if len(r) == 0:
             return MapUpdate(None, n, n_drop, int(self.occupied.sum()), time.perf_counter() - t0)
-        use_hit, obs = observe_beams(self.grid, origin, dirs, r, hit, c.max_range_used)
-        self.observed.flat[obs] = True
-        pts = origin + r[use_hit, None] * dirs[use_hit]
-        lo, hi = np.asarray(self.grid.lo), np.asarray(self.grid.hi)
-        inside = np.all((pts >= lo - 0.5 * np.asarray(self.grid.spacing)) & (pts <= hi + 0.5 * np.asarray(self.grid.spacing)), axis=1)
-        ij = self.grid.index_of(pts[inside])
-        self.occupied[ij[:, 0], ij[:, 1]] = True
+        if c.observe == "ray":
+            self._observe_rays(origin, dirs, r, hit)
+            pts = origin + r[hit, None] * dirs[hit]
+            cells = np.unique(self._flat_nearest(pts[:, 0], pts[:, 1]))
+        else:
+            use_hit, obs = observe_beams(self.grid, origin, dirs, r, hit, c.max_range_used)
+            self.observed.flat[obs] = True
+            pts = origin + r[use_hit, None] * dirs[use_hit]
+            lo, hi = np.asarray(self.grid.lo), np.asarray(self.grid.hi)
+            inside = np.all((pts >= lo - 0.5 * np.asarray(self.grid.spacing)) & (pts <= hi + 0.5 * np.asarray(self.grid.spacing)), axis=1)
+            ij = self.grid.index_of(pts[inside])
+            cells = np.unique(ij[:, 0] * self.grid.shape[1] + ij[:, 1])
+        self.hits.flat[cells] += 1  # once per scan however many beams return from the node
+        new = cells[(self.hits.flat[cells] >= c.hit_threshold) & ~self.occupied.flat[cells]]
+        self.occupied.flat[new] = True
         self.n_updates += 1
-        if self.occupied.any():
+        if new.size:  # the distances change only with the occupied nodes
             self.distance = ndimage.distance_transform_edt(~self.occupied, sampling=self.grid.spacing)
-        new = np.where(self.observed & ~self.occupied, np.minimum(self.distance, c.distance_cap), -c.distance_cap)
-        new = new - self.robot_radius
-        dirty = changed_box(self._sdf, new)
-        self._sdf = new
+        ell = self._ell()
+        dirty = changed_box(self._sdf, ell)
+        self._sdf = ell
         return MapUpdate(dirty, n, n_drop, int(self.occupied.sum()), time.perf_counter() - t0)
 
     def query(self, points: np.ndarray) -> np.ndarray:

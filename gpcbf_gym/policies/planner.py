@@ -1,18 +1,22 @@
-"""A planning nominal policy: its own occupancy map from the scans, D* Lite on a coarse grid,
-pure-pursuit-like tracking of the path, and stall recovery.
+"""A planning nominal policy: a map from the scans (any :class:`~gpcbf_gym.mapping.Mapper`; by
+default an occupancy map), D* Lite on a coarse grid, pure-pursuit-like tracking of the path, and
+stall recovery.
 
 It reads only the env's ``info`` (``state``, ``scan``, ``goal``, ``goal_index``,
 ``goals_reached``, ``sim_time``), the contract that both ``NavEnv`` and the ROS 2 env provide,
 so it runs alone, in front of any safety filter, and on the robot. Safety is the filter's job:
 the planner keeps clearance only so that the filter has less to correct.
 
-Map: a grid over the world bounds (the bounds are walls) counts, per cell, the map updates with
-a LiDAR return in it; a cell is occupied once it has ``hit_threshold`` of them (once occupied it
-stays so: the worlds are static, and a filter covers what the map misses). Rays mark the cells
-they cross as seen. A Euclidean distance transform of the occupied cells gives each cell's clearance d; cells with
-d < ``robot_radius + block_margin`` are blocked, and the planner's per-metre extra cost is
-``clearance_weight · (1 − (d − d_block)/clearance_band)²`` inside the band, plus
-``unknown_cost`` on cells never seen (unseen space is traversable, so the robot heads for goals
+Map: by default the mapping package's :class:`~gpcbf_gym.mapping.OccupancyMapper` on the planning
+grid over the world bounds (:meth:`~gpcbf_gym.mapping.OccupancyConfig.navigation`: the bounds are
+walls, a cell is occupied once ``hit_threshold`` map updates had a LiDAR return in it and stays so
+— the worlds are static, and a filter covers what the map misses —, unseen space is traversable,
+every ``seen_beam_stride``-th ray marks the cells it crosses as seen up to ``seen_range``). Any
+other mapper can be given (``mapper=``): its ℓ_sdf is read at the planning grid's nodes. With c
+the clearance ℓ_sdf of a cell (robot disk to obstacle), cells with c < ``block_margin`` are
+blocked, and the planner's per-metre extra cost is ``clearance_weight · (1 − (c −
+block_margin)/clearance_band)²`` inside the band, plus ``unknown_cost`` on cells never seen,
+where the mapper keeps track of them (unseen space is traversable, so the robot heads for goals
 it cannot see yet, e.g. behind shelving).
 
 Planning: :class:`~gpcbf_gym.planning.DStarLitePlanner` from the goal's cell, restarted when
@@ -49,6 +53,8 @@ from scipy import ndimage
 
 from .._checks import check_integer, check_number
 from ..grid2d import Grid2D
+from ..mapping.base import Mapper
+from ..mapping.occupancy import OccupancyConfig, OccupancyMapper
 from ..planning import DStarLitePlanner, nearest_reachable
 from ..worlds.world import JACKAL_RADIUS
 
@@ -153,14 +159,19 @@ class PlannerPolicy:
         mapping, ``dt`` and, unless ``bounds`` is given, ``world.bounds`` (the world's own box, not
         ``map_bounds``: the planner's grid is the current world's).
     :param config: a :class:`PlannerConfig`; ``None`` takes the defaults.
-    :param bounds: ``(xmin, ymin, xmax, ymax)`` of the map, m (default: the env's world bounds).
+    :param bounds: ``(xmin, ymin, xmax, ymax)`` of the map, m (default: the env's world bounds,
+        or the given mapper's grid).
+    :param mapper: the map to plan on (any :class:`~gpcbf_gym.mapping.Mapper`; None: an
+        :class:`~gpcbf_gym.mapping.OccupancyMapper` on the planning grid, rebuilt for each world).
+        The policy resets it with each episode and hands it a new world.
     :param overrides: fields of :class:`PlannerConfig` (e.g. ``resolution=0.2``).
-    :raises TypeError: the env is not a RobotEnv, or an unknown config key.
+    :raises TypeError: the env is not a RobotEnv, ``mapper`` is not a Mapper, or an unknown config key.
     :raises ValueError: no bounds available, or a bad config value.
     """
 
     def __init__(self, env: Any, config: Optional[PlannerConfig] = None,
-                 bounds: Optional[tuple[float, float, float, float]] = None, **overrides: Any) -> None:
+                 bounds: Optional[tuple[float, float, float, float]] = None, mapper: Optional[Mapper] = None,
+                 **overrides: Any) -> None:
         cfg = config if config is not None else PlannerConfig()
         if overrides:
             unknown = set(overrides) - {f.name for f in fields(PlannerConfig)}
@@ -176,8 +187,14 @@ class PlannerPolicy:
         self._u_hi = np.asarray(base.dynamics.u_hi, dtype=float)
         self._to_action = base.control_to_action
         self._dt = float(base.dt)
+        if mapper is not None and not isinstance(mapper, Mapper):
+            raise TypeError(f"PlannerPolicy: mapper must be a gpcbf_gym.mapping.Mapper, got {type(mapper).__name__}")
+        self._given_mapper = mapper
+        if bounds is None and mapper is not None:
+            bounds = (*mapper.grid.lo, *mapper.grid.hi)
         self._fixed_bounds = None if bounds is None else tuple(float(b) for b in bounds)
         self._world = None
+        self.mapper: Optional[Mapper] = mapper
         self.grid: Optional[Grid2D] = None
         self.call_times_s: list[float] = []
         self.reset()
@@ -191,23 +208,32 @@ class PlannerPolicy:
             raise ValueError("PlannerPolicy needs bounds=(xmin, ymin, xmax, ymax): the env has no world")
         return tuple(float(b) for b in world.bounds)
 
+    def _navigation_map(self) -> OccupancyMapper:
+        """The default map: occupancy on the planning grid, its distances capped beyond the
+        farthest the costs and the slow-down read."""
+        cfg = self.config
+        cap = cfg.robot_radius + max(cfg.block_margin + cfg.clearance_band, cfg.slow_clearance) + cfg.resolution
+        occ = OccupancyConfig.navigation(distance_cap=cap, hit_threshold=cfg.hit_threshold, max_range_used=cfg.seen_range,
+                                         observe_beam_stride=cfg.seen_beam_stride)
+        return OccupancyMapper(self.grid, occ, robot_radius=cfg.robot_radius)
+
     def reset(self) -> None:
         """Forget the map, the plan and the progress (call at episode start; a new episode is
         also detected from ``info``: fewer goals reached, sim time going back, a jump in position)."""
-        self._world = self.env.unwrapped.world
+        world = self.env.unwrapped.world
+        if self._given_mapper is not None and world is not None and world is not self._world and self._world is not None:
+            self._given_mapper.follow_world(world)
+        self._world = world
         bounds = self._bounds()
         cfg = self.config
         self.grid = Grid2D.from_bounds(bounds, cfg.resolution)
         nx, ny = self.grid.shape
-        self._lo = np.asarray(self.grid.lo)
         self._sp = np.asarray(self.grid.spacing)
-        self._hits = np.zeros(nx * ny, dtype=np.int32)
-        self._seen = np.zeros(nx * ny, dtype=bool)
-        self._ray_ts = np.arange(0.0, cfg.seen_range, float(min(self._sp)))
-        border = np.zeros((nx, ny), bool)
-        border[0, :] = border[-1, :] = border[:, 0] = border[:, -1] = True  # the bounds are walls
-        self._border = border
-        self._occupied = border.copy()
+        if self._given_mapper is None:
+            self.mapper = self._navigation_map()
+        else:
+            self.mapper.reset()
+        self._points = self.grid.points()
         self._n_occupied = -1
         self._stall_marks = np.zeros((nx, ny), bool)
         self.planner: Optional[DStarLitePlanner] = None
@@ -242,63 +268,46 @@ class PlannerPolicy:
             self.reset()  # a new world (e.g. drawn at reset): new bounds, new map
 
     # --- map -----------------------------------------------------------------------------------
-    def _flat(self, px: np.ndarray, py: np.ndarray) -> np.ndarray:
-        """Flat indices of the nearest cells to points (px, py), clamped to the grid (a point
-        beyond the bounds lands on the border, which is occupied anyway)."""
-        nx, ny = self.grid.shape
-        i = ((px - self._lo[0]) * (1.0 / self._sp[0]) + 0.5).astype(np.intp)
-        j = ((py - self._lo[1]) * (1.0 / self._sp[1]) + 0.5).astype(np.intp)
-        np.clip(i, 0, nx - 1, out=i)
-        np.clip(j, 0, ny - 1, out=j)
-        return i * ny + j
-
     def _update_map(self, state: np.ndarray, scan: dict) -> bool:
-        """Fold a scan in; True when the occupied cells changed."""
-        cfg = self.config
-        hit = np.asarray(scan["hit"], bool)
-        points = np.asarray(scan["points"], dtype=float)
-        hit_cells = np.zeros(0, np.int64)
-        if np.any(hit):
-            hit_cells = self._flat(points[hit, 0], points[hit, 1])
-            self._hits[hit_cells] += 1  # once per scan however many beams hit the cell
-        origin = np.asarray(scan.get("origin", state[:3]), dtype=float)
-        k = slice(None, None, cfg.seen_beam_stride)
-        ranges = np.asarray(scan["ranges"], dtype=float)[k]
-        ang = origin[2] + np.asarray(scan["angles"], dtype=float)[k]
-        reach = np.minimum(np.where(hit[k], ranges - float(min(self._sp)), ranges), cfg.seen_range)
-        # samples past a beam's reach collapse onto its end point (seen anyway): no masking
-        r = np.minimum(self._ray_ts[None, :], reach[:, None])
-        self._seen[self._flat(origin[0] + r * np.cos(ang)[:, None], origin[1] + r * np.sin(ang)[:, None])] = True
+        """Fold a scan into the mapper; True when its map changed (always on the first update)."""
+        upd = self.mapper.update(scan, state)
         self.map_updates += 1
-        # only the cells hit now can turn occupied (cells never turn free again: no clearing)
-        flat_occ = self._occupied.reshape(-1)
-        new = hit_cells[(self._hits[hit_cells] >= cfg.hit_threshold) & ~flat_occ[hit_cells]]
-        if self._n_occupied >= 0 and new.size == 0:
+        first = self._n_occupied < 0
+        if not first and upd.dirty is None:
             return False
-        flat_occ[new] = True
-        occupied = self._occupied
-        n = int(occupied.sum())
-        self._new_occupied += max(n - self._n_occupied, 0) if self._n_occupied >= 0 else 0
+        n = int(upd.n_surface_points)
+        self._new_occupied += 0 if first else max(n - self._n_occupied, 0)
         self._n_occupied = n
-        d = ndimage.distance_transform_edt(~occupied, sampling=self._sp)
-        d_block = cfg.robot_radius + cfg.block_margin
-        self._blocked_map = d < d_block
-        self._dist = d
-        self._clear_cost = cfg.clearance_weight * np.clip(1.0 - (d - d_block) / cfg.clearance_band, 0.0, 1.0) ** 2
+        self._read_map()
         return True
+
+    def _read_map(self) -> None:
+        """The clearance c at the planning grid's nodes, the blocked cells and the clearance costs."""
+        cfg = self.config
+        m = self.mapper
+        c = np.asarray(m.sdf if m.grid is self.grid else m.query(self._points), dtype=float)
+        self._clear = c
+        self._blocked_map = c < cfg.block_margin
+        self._clear_cost = cfg.clearance_weight * np.clip(1.0 - (c - cfg.block_margin) / cfg.clearance_band, 0.0, 1.0) ** 2
 
     @property
     def occupied(self) -> np.ndarray:
-        """The occupancy grid (nx, ny) on :attr:`grid`'s nodes (a copy)."""
-        return self._occupied.copy()
+        """The nodes of :attr:`grid` the map puts inside an obstacle (clearance ≤ −robot radius)."""
+        return self._clear <= -self.config.robot_radius
 
     @property
     def blocked(self) -> np.ndarray:
         """The cells the planner may not enter: inflated obstacles and stall marks (a copy)."""
         return self._blocked_map | self._stall_marks
 
+    @property
+    def remaining_path_m(self) -> float:
+        """The length of the path from the robot's nearest path point on, m (inf: no path)."""
+        return float(self._s[-1] - self._s[self._idx]) if self._s else math.inf
+
     def _costs(self) -> tuple[np.ndarray, np.ndarray]:
-        unseen = ~self._seen.reshape(self.grid.shape)
+        seen = self.mapper.observed if self.mapper.grid is self.grid else None
+        unseen = np.zeros(self.grid.shape, bool) if seen is None else ~seen
         # quantized, so that small shifts of the distance field do not touch many planner cells
         cost = np.round((self._clear_cost + self.config.unknown_cost * unseen) * 8.0) / 8.0
         return self._blocked_map | self._stall_marks, cost
@@ -407,13 +416,13 @@ class PlannerPolicy:
             v_des = min(v_des, max(cfg.v_turn, cfg.v_max * math.cos(min(abs(err_far), 0.5 * math.pi))))
             # near obstacles (here, at the tracked point, at the preview point) slower: a filter
             # lets a slow robot turn close to a wall, a fast one it steers away
-            dist, lo, sp = self._dist, self.grid.lo, self.grid.spacing
+            field, lo, sp = self._clear, self.grid.lo, self.grid.spacing
             clear = math.inf
             nx, ny = self.grid.shape
             for qx, qy in ((px, py), (tx, ty), (fx, fy)):
                 i = min(max(int(round((qx - lo[0]) / sp[0])), 0), nx - 1)
                 j = min(max(int(round((qy - lo[1]) / sp[1])), 0), ny - 1)
-                clear = min(clear, float(dist[i, j]) - cfg.robot_radius)
+                clear = min(clear, float(field[i, j]))
             v_des = min(v_des, cfg.v_turn + (cfg.v_max - cfg.v_turn) * min(max(clear / cfg.slow_clearance, 0.0), 1.0) ** 2)
             if careful:
                 v_des = min(v_des, cfg.v_turn)
@@ -441,7 +450,7 @@ class PlannerPolicy:
             s0 = self._s[self._idx] if self._s else 0.0
             ahead += [np.asarray(p) for p, s in zip(self.path_xy[self._idx:], self._s[self._idx:])
                       if gap <= s - s0 <= gap + cfg.stall_mark_length]
-            pts = self.grid.points()
+            pts = self._points
             mark = np.zeros(self.grid.shape, bool)
             for c in ahead:
                 mark |= np.sum((pts - c) ** 2, axis=-1) <= cfg.stall_mark_radius ** 2
