@@ -11,10 +11,14 @@ Importing the package registers the environments::
 """
 from typing import TYPE_CHECKING, Any, Optional
 
-from . import dynamics
-from .dynamics import ControlAffineDynamics, Jackal4D, Unicycle3D
-from .registration import ENV_IDS
-from .worlds import World, get_world, load_world
+from . import _compile_cache
+
+_compile_cache.configure()  # before any module imports JAX
+
+from . import dynamics  # noqa: E402
+from .dynamics import ControlAffineDynamics, Jackal4D, Unicycle3D  # noqa: E402
+from .registration import ENV_IDS  # noqa: E402
+from .worlds import World, get_world, load_world  # noqa: E402
 
 if TYPE_CHECKING:
     from gymnasium.envs.registration import EnvSpec

@@ -12,7 +12,7 @@ ROOT = Path(__file__).resolve().parents[1] / "gpcbf_gym"
 #: module; a module belongs to its longest entry, and ``gpcbf_gym`` is the package root's
 #: ``__init__`` alone. A module may import from its own layer and the layers below, never above.
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("gpcbf_gym._checks", "gpcbf_gym._extras", "gpcbf_gym.grid2d", "gpcbf_gym.dynamics"),  # leaf helpers, the robot
+    ("gpcbf_gym._checks", "gpcbf_gym._extras", "gpcbf_gym._compile_cache", "gpcbf_gym.grid2d", "gpcbf_gym.dynamics"),  # leaf helpers, the robot
     ("gpcbf_gym.worlds",),
     ("gpcbf_gym.envs", "gpcbf_gym.registration"),  # the Gymnasium envs (ROS 2 backend included), their ids
     ("gpcbf_gym.mapping",),
