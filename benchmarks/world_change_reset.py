@@ -29,10 +29,10 @@ import jax.monitoring
 import numpy as np
 
 import gpcbf_gym  # noqa: F401
-from gpcbf_gym.baselines import GPSDF, ISDF, SDFCBF, DStarLite, Oracle, PDController
+from gpcbf_gym.baselines import GPSDF, ISDF, SDFCBF, Oracle, PDController
 from gpcbf_gym.wrappers import GPCBF, UncertifiedStartWarning
 
-METHODS = {"gpcbf": GPCBF, "oracle": Oracle, "gpsdf": GPSDF, "sdfcbf": SDFCBF, "isdf": ISDF, "dstar": DStarLite}
+METHODS = {"gpcbf": GPCBF, "oracle": Oracle, "gpsdf": GPSDF, "sdfcbf": SDFCBF, "isdf": ISDF}  # the filters: a reset per world
 COARSE = {"map_resolution": 0.5, "n_theta": 8, "n_v": 3}
 _COMPILES = [0]
 
