@@ -38,15 +38,20 @@ def cache_dir(environ: Optional[dict] = None) -> Optional[Path]:
     return Path(base) / "gpcbf_gym" / "jax"
 
 
-def configure() -> Optional[Path]:
+def configure(environ: Optional[dict] = None, modules: Optional[dict] = None) -> Optional[Path]:
     """Point JAX's persistent cache at :func:`cache_dir` unless JAX is imported already or the user
-    set ``JAX_COMPILATION_CACHE_DIR``; returns the directory set (None: none)."""
-    if "jax" in sys.modules or "JAX_COMPILATION_CACHE_DIR" in os.environ:
+    set ``JAX_COMPILATION_CACHE_DIR``; returns the directory set (None: none).
+
+    :param environ: the environment to read and set (default ``os.environ``).
+    :param modules: the imported modules (default ``sys.modules``).
+    """
+    env = os.environ if environ is None else environ
+    if "jax" in (sys.modules if modules is None else modules) or "JAX_COMPILATION_CACHE_DIR" in env:
         return None
-    path = cache_dir()
+    path = cache_dir(env)
     if path is None:
         return None
-    os.environ["JAX_COMPILATION_CACHE_DIR"] = str(path)
+    env["JAX_COMPILATION_CACHE_DIR"] = str(path)
     # the kernels worth keeping compile in tenths of a second and more; smaller jits stay in memory
-    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.1")
+    env.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.1")
     return path

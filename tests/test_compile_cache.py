@@ -8,7 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from gpcbf_gym._compile_cache import CACHE_ENV, cache_dir
+from gpcbf_gym._compile_cache import CACHE_ENV, cache_dir, configure
 
 PROBE = """
 import json, sys
@@ -30,6 +30,18 @@ def test_cache_dir_follows_the_environment():
         assert cache_dir({CACHE_ENV: off}) is None
 
 
+def test_configure_sets_jax_variables_only_when_jax_is_not_imported_or_configured():
+    env = {"XDG_CACHE_HOME": "/x"}
+    assert configure(env, modules={}) == Path("/x/gpcbf_gym/jax")
+    assert env["JAX_COMPILATION_CACHE_DIR"] == "/x/gpcbf_gym/jax" and env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] == "0.1"
+    mine = {"JAX_COMPILATION_CACHE_DIR": "/mine"}
+    assert configure(mine, modules={}) is None and mine == {"JAX_COMPILATION_CACHE_DIR": "/mine"}
+    late = {}
+    assert configure(late, modules={"jax": object()}) is None and late == {}
+    off = {CACHE_ENV: "off"}
+    assert configure(off, modules={}) is None and off == {CACHE_ENV: "off"}
+
+
 def _probe(env: dict) -> dict:
     res = subprocess.run([sys.executable, "-c", PROBE], env=env, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
@@ -42,5 +54,3 @@ def test_a_second_process_runs_what_the_first_compiled(tmp_path):
     first = _probe(env)
     assert first == {"dir": str(tmp_path / "cache"), "hit": False} and any((tmp_path / "cache").iterdir())
     assert _probe(env)["hit"]
-    off = _probe({**env, CACHE_ENV: "off"})
-    assert off == {"dir": None, "hit": False}
