@@ -1,10 +1,13 @@
 """A recorded bag through a registered method offline: ``gpcbf-gym replay bag.mcap --method gpcbf``.
 
-:func:`replay_method` builds the method's safety filter (its registry entry's ``build_filter``)
-for the bag's world and feeds it the bag's scans in bag time (Algorithm 1's deterministic
-schedule) through :func:`gpcbf_gym.envs.ros2.bags.replay_bag`; the ``replay`` subcommand then
-writes the episode record of the driven path (the same :class:`~gpcbf_gym.episode.EpisodeRecorder`
-as ``run``, fed the bag's odometry) and a plot of the learned certified safe set.
+:func:`replay_method` builds the method's safety filter (its registry entry's ``build_filter``) in
+a :class:`~gpcbf_gym.wrappers.SafetyFilterWrapper` around the bag as an env
+(:class:`~gpcbf_gym.envs.ros2.bag_env.BagEnv`), and runs the one episode loop
+(:func:`gpcbf_gym.episode.run_loop`) with the recorded commands as the nominal policy. The filter
+maps the bag's scans on Algorithm 1's schedule in bag time, as behind the live backend; the record
+is the episode record of the driven path (goals, distance, the true clearance in the bag's world),
+with the filter's interventions on the recorded commands. The ``replay`` subcommand writes it and a
+plot of the learned certified safe set.
 """
 from __future__ import annotations
 
@@ -18,85 +21,43 @@ import numpy as np
 from .methods import METHODS, replay_methods
 from .worlds.world import World
 
-__all__ = ["replay_method", "replay_record", "add_subcommands"]
+__all__ = ["replay_method", "add_subcommands"]
 
 
-def replay_method(path: str | Path, method: str = "gpcbf", world: Optional[World] = None, **config: Any) -> tuple[Any, Any]:
-    """Build ``method``'s safety filter for the bag's world and replay the bag through it.
+def replay_method(path: str | Path, method: str = "gpcbf", world: Optional[World] = None, **config: Any) -> tuple[Any, dict]:
+    """Replay the bag at ``path`` through ``method``'s safety filter, in the episode loop.
 
     :param path: the bag (``run.mcap`` or its directory).
     :param method: a registered method with ``build_filter`` (:func:`gpcbf_gym.methods.replay_methods`).
     :param world: the world, where the bag stores none (its bounds size the map).
     :param config: the method's config keys (``map_resolution``, ...).
-    :returns: (the filter, with its final map and value function; the ``ReplayResult``).
+    :returns: (the filtered env, whose ``barrier`` holds the final value function, and
+        ``env.unwrapped`` the bag's log; the episode record).
     :raises ValueError: a method that cannot be replayed, or no world.
     """
-    from .dynamics import Jackal4D
-    from .envs.ros2.bags import replay_bag, world_from_bag
+    from .envs.ros2.bag_env import BagEnv
+    from .episode import run_loop
+    from .wrappers import SafetyFilterWrapper
 
     entry = METHODS.get(method)
     if entry is None or entry.build_filter is None:
         raise ValueError(f"unknown replay method {method!r}; available: {', '.join(sorted(replay_methods()))}")
-    if world is None:
-        world = world_from_bag(path)
-    if world is None:
-        raise ValueError(f"{path} stores no world; pass world=... (replay --world)")
-    base = _FilterHost(world, Jackal4D())
-    safety_filter = entry.build_filter(base, dict(config))
-    result = replay_bag(path, safety_filter=safety_filter, world=world)
-    return safety_filter, result
-
-
-class _FilterHost:
-    """What a method's ``build_filter`` reads from an env (the members of
-    :class:`~gpcbf_gym.envs.base.RobotEnv` but the action mapping, which a replay does not use):
-    its world (the bag's, fixed), robot model and control period (the robot's: ``JackalROS2Env``
-    and the simulator both command at 40 Hz)."""
-
-    world_varies = False
-
-    def __init__(self, world: World, dynamics: Any, dt: float = 0.025) -> None:
-        self.world = world
-        self.dynamics = dynamics
-        self.dt = float(dt)
-
-    @property
-    def map_bounds(self) -> tuple[float, float, float, float]:
-        """The world's bounds, m."""
-        return tuple(float(b) for b in self.world.bounds)
-
-
-def replay_record(result: Any, method: str) -> dict[str, Any]:
-    """The episode record of a replayed bag's odometry: goals (the envs' goal bookkeeping),
-    distance, the true clearance in the bag's world, how it ended.
-
-    :param result: a ``ReplayResult`` with a world.
-    :param method: the method's name, for the record.
-    :raises ValueError: a bag without odometry.
-    """
-    from .envs import GoalSequence
-    from .episode import EpisodeRecorder
-
-    world, states, times = result.world, result.states, result.times
-    if len(states) == 0:
-        raise ValueError("the bag holds no odometry")
-    goals = GoalSequence(world, progress_weight=0.0, goal_bonus=0.0)  # the envs' goal bookkeeping; no reward here
-    goals.reset(states[0])
-    recorder = EpisodeRecorder(method, None)
-
-    def info(k: int) -> dict[str, Any]:
-        clearance = float(world.clearance(states[k][:2]))
-        return {"state": states[k], "clearance": clearance, "collision": clearance < 0.0, "sim_time": float(times[k]),
-                **goals.info()}
-
-    recorder.start(info(0), env="bag", world=world.name)
-    last = info(0)
-    for k in range(1, len(states)):
-        goals.advance(states[k][:2])
-        last = info(k)
-        recorder.observe(last)
-    recorder.termination = "all_goals" if goals.reached == len(world.goals) else "end_of_bag"
-    return recorder.summary(last)
+    bag = BagEnv(path, world=world)
+    keys = dict(config)
+    wrapped = SafetyFilterWrapper(bag, make_filter=lambda base: entry.build_filter(base, dict(keys)))
+    record, _ = run_loop(wrapped, method=f"{method} (replay)", seed=None, max_time=max(bag.steps, 1) * bag.dt,
+                         controller=bag.recorded_action, policy="recorded commands")
+    log = bag.log
+    record.update({
+        "env": "bag",
+        "termination": "end_of_bag" if record["termination"] == "truncated" else record["termination"],
+        "scans": log.n_scans,
+        "odometry": len(log.states),
+        "commands": len(log.commands),
+        "duration_s": float(log.times[-1]) if len(log.times) else 0.0,
+        "safe_fraction": float(wrapped.barrier.safe_fraction()),
+    })
+    return wrapped, record
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
@@ -107,24 +68,13 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         raise FileNotFoundError(f"no bag at {args.bag} (give run.mcap or its rosbag2 directory)")
     world = resolve_world(args.world) if args.world else None
     config = {"map_resolution": args.map_resolution} if args.map_resolution else {}
-    safety_filter, result = replay_method(args.bag, method=args.method, world=world, **config)
-    if len(result.states) == 0:
-        raise ValueError(f"{args.bag}: no odometry in the bag")
-    record = replay_record(result, f"{args.method} (replay)")
-    record.update({
-        "scans": result.n_scans,
-        "odometry": len(result.states),
-        "commands": len(result.commands),
-        "duration_s": float(result.times[-1]) if len(result.times) else 0.0,
-        "map_updates": safety_filter.map_updates,
-        "refine_updates": safety_filter.refine_updates,
-        "safe_fraction": float(safety_filter.barrier.safe_fraction()),
-    })
+    wrapped, record = replay_method(args.bag, method=args.method, world=world, **config)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     stem = f"replay_{Path(args.bag).stem}_{args.method}"
-    png = save_trajectory_plot(result.world, np.asarray(result.states), {**record, "seed": "bag"}, out / f"{stem}.png",
-                               barrier=safety_filter.barrier)
+    log = wrapped.unwrapped.log
+    png = save_trajectory_plot(wrapped.unwrapped.world, np.asarray(log.states), {**record, "seed": "bag"}, out / f"{stem}.png",
+                               barrier=wrapped.barrier)
     (out / f"{stem}.json").write_text(json.dumps(record, indent=2))
     print(json.dumps({**record, "plot": str(png)}))
     return 0

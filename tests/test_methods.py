@@ -83,13 +83,14 @@ def test_an_outside_method_is_benchmarked_and_tabled(registered, tmp_path, capsy
     assert table.index("| PD only (no filter) |") < table.index("| Counting (test) |")  # registry order
 
 
-def _write_bag(directory, steps: int = 6):
-    """A short NavEnv episode as a bag: meta, then odometry and a scan per step."""
+def _write_bag(directory, steps: int = 6, commands: bool = False):
+    """A short NavEnv episode as a bag: meta, then odometry and a scan per step (and, with
+    ``commands``, a velocity command v = 0.01·k m/s, ω = 0.2 rad/s after each)."""
     pytest.importorskip("rosbags")
     pytest.importorskip("rclpy")
     from gpcbf_gym.envs.make import make_env
     from gpcbf_gym.envs.ros2 import BagRecorder, RosConfig
-    from gpcbf_gym.envs.ros2.conversions import laserscan_msg, odometry_msg
+    from gpcbf_gym.envs.ros2.conversions import laserscan_msg, odometry_msg, twist_msg
 
     config = RosConfig()
     env = make_env("SimpleNav", lidar_beams=90)
@@ -97,14 +98,18 @@ def _write_bag(directory, steps: int = 6):
     bag = BagRecorder(directory / "run.mcap", config)
     bag.write_meta(env.unwrapped.world, config, (0.0, 0.0, 0.0), t_ns=1)
     t = 10
+    states = []
     for k in range(steps):
+        states.append(info["state"])
         bag.write("odom", odometry_msg(info["state"], t, config.odom_frame, config.base_frame), t)
         bag.write("scan", laserscan_msg(info["scan"], t + 1, config.laser_frame), t + 1)
+        if commands:
+            bag.write("cmd", twist_msg(0.01 * k, 0.2, config.twist_stamped, t + 2), t + 2)
         t += 25_000_000
         _, _, _, _, info = env.step(np.array([1.0, 0.0], dtype=np.float32))
     bag.close()
     env.close()
-    return bag.directory
+    return bag.directory if not commands else (bag.directory, np.asarray(states))
 
 
 @pytest.mark.slow
@@ -123,6 +128,37 @@ def test_an_outside_method_replays_a_bag(registered, tmp_path, capsys):
     assert summary["method"] == "counting (replay)" and summary["scans"] == 6 and summary["odometry"] == 6
     assert summary["map_updates"] >= 1 and 0.0 < summary["safe_fraction"] < 1.0
     assert summary["distance_m"] > 0.0 and summary["min_clearance_m"] > 0.0 and summary["collisions"] == 0
+
+
+@pytest.mark.slow
+def test_a_replay_is_an_episode_of_the_loop_over_the_bags_odometry(tmp_path):
+    """The replay runs the episode loop over the bag: one step per odometry message, the record's
+    distance and clearance those of the recorded states (computed here from them), the filter fed
+    the recorded commands (the acceleration between commanded speeds, the yaw rate) as u_nom."""
+    from gpcbf_gym.envs.ros2 import BagEnv
+    from gpcbf_gym.replay import replay_method
+    from gpcbf_gym.worlds.builtin import simple_nav
+
+    bag, states = _write_bag(tmp_path, steps=8, commands=True)
+    env = BagEnv(bag)
+    lo, hi = env.dynamics.u_lo, env.dynamics.u_hi
+    _, info = env.reset()
+    # the first odometry message precedes the first scan: the episode starts at the second
+    assert env.steps == 6 and np.array_equal(info["state"], states[1])
+    # in effect: the first command, v = 0 against the measured speed, over one nominal period
+    np.testing.assert_allclose(env.action_to_control(env.recorded_action()),
+                               np.clip([(0.0 - states[1][3]) / 0.025, 0.2], lo, hi), atol=1e-6)
+    _, _, _, truncated, info = env.step(np.zeros(2, np.float32))
+    # then the acceleration from one commanded speed to the next: 0.01 m/s in 25 ms
+    np.testing.assert_allclose(env.action_to_control(env.recorded_action()), [0.4, 0.2], atol=1e-6)
+    assert not truncated and np.array_equal(info["state"], states[2]) and info["sim_time"] == pytest.approx(0.05)
+    wrapped, record = replay_method(bag, method="gpcbf", map_resolution=0.2, n_theta=16)
+    world, driven = simple_nav(), states[1:]
+    assert record["termination"] == "end_of_bag" and record["policy"] == "recorded commands"
+    assert record["distance_m"] == pytest.approx(float(np.sum(np.linalg.norm(np.diff(driven[:, :2], axis=0), axis=1))))
+    assert record["min_clearance_m"] == pytest.approx(min(float(world.clearance(s[:2])) for s in driven))
+    assert record["sim_time_s"] == pytest.approx(7 * 0.025, abs=1e-6) and record["odometry"] == 8 and record["commands"] == 8
+    assert record["map_updates"] == wrapped.safety_filter.map_updates >= 1
 
 
 @pytest.mark.parametrize("name, preset", [("gpcbf", "sound"), ("gpcbf_paper", "paper")])

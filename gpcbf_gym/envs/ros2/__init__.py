@@ -4,13 +4,15 @@
   with a link watchdog; registered as ``gpcbf_gym/JackalROS2-v0``.
 - ``conversions``: LaserScan ↔ scan dict, Odometry ↔ state, Twist(Stamped) ↔ (v, ω).
 - ``SimBridge`` (``sim_bridge``): the pymunk simulation as a Jackal-like ROS 2 node.
-- ``BagRecorder`` / ``replay_bag`` (``bags``): MCAP record and offline replay (a method through a
-  bag: ``gpcbf_gym.replay.replay_method``).
+- ``BagRecorder`` / ``replay_bag`` (``bags``): MCAP record and offline replay; ``BagEnv``
+  (``bag_env``): a bag as an env, which a method replays through the episode loop
+  (``gpcbf_gym.replay.replay_method``).
 
 Importing this package does not import rclpy (the optional ``ros`` extra); constructing a node
 does, and raises ``gymnasium.error.DependencyNotInstalled`` naming the extra when it is missing.
 """
 from .backend import CommandIntegrator, JackalROS2Env, RosConfig, resolve_topic
+from .bag_env import BagEnv
 from .bags import BagRecorder, ReplayResult, replay_bag, world_from_bag
 
 __all__ = [
@@ -19,6 +21,7 @@ __all__ = [
     "CommandIntegrator",
     "resolve_topic",
     "BagRecorder",
+    "BagEnv",
     "ReplayResult",
     "replay_bag",
     "world_from_bag",

@@ -143,7 +143,6 @@ class ReplayResult:
 def replay_bag(
     path: str | Path,
     mapper: Any = None,
-    safety_filter: Any = None,
     world: Optional[World] = None,
     config: Any = None,
     on_scan: Optional[Callable[[dict, np.ndarray, float], None]] = None,
@@ -151,9 +150,8 @@ def replay_bag(
     """Replay a bag: rebuild every scan with the newest odometry before it, as the live backend did.
 
     :param path: the bag (``run.mcap`` or its directory).
-    :param mapper: a ``Mapper``; ``mapper.update(scan, state)`` for every scan, in order.
-    :param safety_filter: a ``SafetyFilter``; ``reset`` at the first scan, then ``observe`` at every
-        scan in bag time (Algorithm 1's deterministic schedule).
+    :param mapper: a ``Mapper``; ``mapper.update(scan, state)`` for every scan, in order. (A method's
+        safety filter replays a bag through the episode loop: :class:`~gpcbf_gym.envs.ros2.bag_env.BagEnv`.)
     :param world: overrides the world stored in the bag. :param config: overrides the stored ``RosConfig``.
     :param on_scan: ``on_scan(scan, state, t)`` for every scan.
     """
@@ -173,7 +171,6 @@ def replay_bag(
     odom_in_world = tuple(config.odom_in_world) if config is not None else (0.0, 0.0, 0.0)
     raw = state = None
     t_first = None
-    filter_started = False
     with AnyReader([directory], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
         conns = list(reader.connections)
         for conn, t_ns, data in reader.messages(connections=conns):
@@ -205,12 +202,6 @@ def replay_bag(
                 scan_times.append(t)
                 if mapper is not None:
                     mapper.update(scan, state)
-                if safety_filter is not None:
-                    if not filter_started:
-                        safety_filter.reset(state, scan, t=t)
-                        filter_started = True
-                    else:
-                        safety_filter.observe(t, state, scan)
                 if on_scan is not None:
                     on_scan(scan, state, t)
             elif kind in (_TYPES["cmd"], _TYPES["cmd_stamped"]):
