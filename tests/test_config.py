@@ -3,6 +3,7 @@ derived default, spelled back as flat keys, and accepted by the method factories
 import dataclasses
 
 import gymnasium as gym
+import numpy as np
 import pytest
 
 import gpcbf_gym  # noqa: F401  (registers the envs)
@@ -85,3 +86,15 @@ def test_a_typed_config_is_checked(env):
     other = dataclasses.replace(cfg, grid=dataclasses.replace(cfg.grid, bounds=(0.0, 0.0, 1.0, 1.0)))
     with pytest.raises(ValueError, match="map bounds"):
         GPCBF(env, config=other)
+
+
+def test_a_filtered_policy_builds_the_filter_gpcbf_builds(env):
+    """FilteredPolicy's default filter is the composition ``GPCBF(env, **keys)`` builds, the
+    sound map bound included (a key of the caller's still sets another)."""
+    from gpcbf_gym.policies import FilteredPolicy
+
+    fp = FilteredPolicy(lambda obs, info: np.zeros(2, np.float32), env, **COARSE)
+    assert _sections(fp.safety_filter) == _sections(GPCBF(env, **COARSE).safety_filter)
+    assert fp.safety_filter.mapper.config == GPSDFConfig.sound()
+    paper = FilteredPolicy(lambda obs, info: np.zeros(2, np.float32), env, **COARSE, **{"beta": 1.0})
+    assert paper.safety_filter.mapper.config.beta == 1.0
