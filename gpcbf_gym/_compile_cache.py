@@ -4,13 +4,14 @@ shape once per machine rather than once per process.
 The refine kernel, the GP-SDF fit and the QP's batched lookups are jitted per grid shape. Without
 a persistent cache every new process (a ``gpcbf-gym run``, each ``bench`` worker, each sub-env of
 ``make_vec``, each test process) pays those compiles again: seconds before its first step. The
-cache lives in ``$XDG_CACHE_HOME/gpcbf_gym/jax`` (``~/.cache/gpcbf_gym/jax``); an executable is
-looked up by its program, the compile options, the JAX version and the device, so a hit runs the
-same code a compile would build.
+cache lives in ``jax/`` under the package's cache directory, ``$GPCBF_GYM_CACHE`` (default
+``~/.cache/gpcbf_gym``, where the Oracle references of ``bench`` live too; ``GPCBF_GYM_CACHE=off``
+turns both off). An executable is looked up by its program, the compile options, the JAX version
+and the device, so a hit runs the same code a compile would build.
 
-``GPCBF_GYM_JAX_CACHE`` overrides it: a directory, or ``0`` / ``off`` for no cache. A cache the
-user configured for JAX itself (``JAX_COMPILATION_CACHE_DIR``) is left as it is. Only environment
-variables are set, and only before JAX is imported, so importing the package does not import JAX.
+A cache the user configured for JAX itself (``JAX_COMPILATION_CACHE_DIR``) is left as it is. Only
+environment variables are set (child processes inherit them), and only before JAX is imported, so
+importing the package does not import JAX; a program that imports JAX first runs without it.
 """
 from __future__ import annotations
 
@@ -19,23 +20,31 @@ import sys
 from pathlib import Path
 from typing import Optional
 
-__all__ = ["CACHE_ENV", "cache_dir", "configure"]
+__all__ = ["CACHE_ENV", "cache_root", "cache_dir", "configure"]
 
-#: the variable that moves the cache, or turns it off with ``0`` / ``off``
-CACHE_ENV = "GPCBF_GYM_JAX_CACHE"
+#: the variable that moves the package's disk caches, or turns them off (``off``, ``0``, ``none``, empty)
+CACHE_ENV = "GPCBF_GYM_CACHE"
 
 
-def cache_dir(environ: Optional[dict] = None) -> Optional[Path]:
-    """The cache directory this process would use (None: no cache).
+def cache_root(environ: Optional[dict] = None) -> Optional[Path]:
+    """The package's cache directory (None: disk caches off).
 
     :param environ: the environment to read (default ``os.environ``).
     """
     env = os.environ if environ is None else environ
-    given = env.get(CACHE_ENV)
-    if given is not None:
-        return None if given.strip().lower() in ("", "0", "off", "false", "no") else Path(given).expanduser()
-    base = env.get("XDG_CACHE_HOME") or str(Path("~/.cache").expanduser())
-    return Path(base) / "gpcbf_gym" / "jax"
+    root = env.get(CACHE_ENV, str(Path.home() / ".cache" / "gpcbf_gym"))
+    if root.strip().lower() in ("", "off", "0", "none"):
+        return None
+    return Path(root).expanduser()
+
+
+def cache_dir(environ: Optional[dict] = None) -> Optional[Path]:
+    """JAX's compilation cache directory for this process (None: no cache).
+
+    :param environ: the environment to read (default ``os.environ``).
+    """
+    root = cache_root(environ)
+    return None if root is None else root / "jax"
 
 
 def configure(environ: Optional[dict] = None, modules: Optional[dict] = None) -> Optional[Path]:

@@ -23,15 +23,15 @@ print(json.dumps({"dir": jax.config.jax_compilation_cache_dir, "hit": "/jax/comp
 
 
 def test_cache_dir_follows_the_environment():
-    assert cache_dir({"XDG_CACHE_HOME": "/x"}) == Path("/x/gpcbf_gym/jax")
-    assert cache_dir({}) == Path("~/.cache").expanduser() / "gpcbf_gym" / "jax"
-    assert cache_dir({CACHE_ENV: "/y/c", "XDG_CACHE_HOME": "/x"}) == Path("/y/c")
-    for off in ("0", "off", "OFF", ""):
+    assert CACHE_ENV == "GPCBF_GYM_CACHE"  # the one variable of the package's disk caches (the Oracle's too)
+    assert cache_dir({}) == Path.home() / ".cache" / "gpcbf_gym" / "jax"
+    assert cache_dir({CACHE_ENV: "/y/c"}) == Path("/y/c/jax")
+    for off in ("0", "off", "OFF", "none", ""):
         assert cache_dir({CACHE_ENV: off}) is None
 
 
 def test_configure_sets_jax_variables_only_when_jax_is_not_imported_or_configured():
-    env = {"XDG_CACHE_HOME": "/x"}
+    env = {CACHE_ENV: "/x/gpcbf_gym"}
     assert configure(env, modules={}) == Path("/x/gpcbf_gym/jax")
     assert env["JAX_COMPILATION_CACHE_DIR"] == "/x/gpcbf_gym/jax" and env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] == "0.1"
     mine = {"JAX_COMPILATION_CACHE_DIR": "/mine"}
@@ -52,5 +52,5 @@ def test_a_second_process_runs_what_the_first_compiled(tmp_path):
     env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_COMPILATION_CACHE")}
     env.update({CACHE_ENV: str(tmp_path / "cache"), "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0"})
     first = _probe(env)
-    assert first == {"dir": str(tmp_path / "cache"), "hit": False} and any((tmp_path / "cache").iterdir())
+    assert first == {"dir": str(tmp_path / "cache" / "jax"), "hit": False} and any((tmp_path / "cache" / "jax").iterdir())
     assert _probe(env)["hit"]

@@ -147,3 +147,18 @@ def test_an_upward_import_is_found():
                            "gpcbf_gym.worlds": set()}) == ["gpcbf_gym.envs.make -> gpcbf_gym"]
     assert layer_of("gpcbf_gym.policies.learned") == layer_of("gpcbf_gym.policies.registry") < layer_of("gpcbf_gym.training.train")
     assert layer_of("gpcbf_gym.nope") is None and layer_of("gpcbf_gym.cli.bench") == len(LAYERS) - 1
+
+
+def test_importing_the_front_end_loads_no_heavy_extra():
+    """The command line, the registries, the baselines and the policies import without torch,
+    stable-baselines3, rclpy or Ray (those load in the code path that needs them), so a command's
+    start, each bench worker and each sub-env stay light."""
+    import json
+    import subprocess
+    import sys
+
+    code = ("import json, sys; import gpcbf_gym.cli, gpcbf_gym.methods, gpcbf_gym.baselines, gpcbf_gym.policies; "
+            "print(json.dumps(sorted(m for m in ('torch', 'stable_baselines3', 'rclpy', 'ray') if m in sys.modules)))")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert json.loads(res.stdout.strip().splitlines()[-1]) == []

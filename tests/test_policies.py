@@ -191,3 +191,25 @@ def test_bad_input():
         PlannerPolicy(env, resolutoin=0.2)
     p = PlannerPolicy(env, config=PlannerConfig(resolution=0.2), lookahead=1.0)
     assert p.config.resolution == 0.2 and p.config.lookahead == 1.0
+
+
+def test_the_planners_map_is_the_occupancy_mapper_and_reads_before_a_step():
+    """The default map is the mapping package's OccupancyMapper with the navigation preset on the
+    planning grid: before any scan only the bounds are occupied, and a reset brings that back."""
+    from gpcbf_gym.mapping import OccupancyConfig, OccupancyMapper
+
+    env = gym.make("gpcbf_gym/Nav-v0", world=doorway_world())
+    policy = PlannerPolicy(env)
+    assert isinstance(policy.mapper, OccupancyMapper) and policy.mapper.grid is policy.grid
+    cfg = policy.mapper.config
+    assert (cfg.walls, cfg.unobserved, cfg.observe, cfg.hit_threshold) == (True, "free", "ray", 2)
+    assert cfg == OccupancyConfig.navigation(distance_cap=cfg.distance_cap)
+    border = np.zeros(policy.grid.shape, bool)
+    border[0, :] = border[-1, :] = border[:, 0] = border[:, -1] = True
+    np.testing.assert_array_equal(policy.occupied, border)
+    obs, info = env.reset(seed=0)
+    for _ in range(40):
+        obs, _, _, _, info = env.step(policy(obs, info))
+    assert policy.occupied.sum() > border.sum()  # the wall ahead is on the map
+    policy.reset()
+    np.testing.assert_array_equal(policy.occupied, border)

@@ -636,3 +636,46 @@ def test_filtered_task_training_with_executed_actions_and_the_lagrangian(tmp_pat
     obs, info = env.reset(seed=0)
     with pytest.raises(ValueError, match="behind the GP-CBF filter"):
         load_policy(tmp_path / "model.zip")(obs, info)
+
+
+def test_a_model_saved_before_the_policies_moved_still_loads(tmp_path):
+    """A zip whose pickled policy_kwargs name gpcbf_gym.training.policies.BoxScaledExtractor (every
+    model saved before the learned policies moved to gpcbf_gym.policies) loads, with the same weights."""
+    import base64
+    import pickle
+    import shutil
+    import sys
+    import types
+    import zipfile
+
+    from gpcbf_gym.policies.learned import BoxScaledExtractor
+    from gpcbf_gym.policies.pretrained import pretrained_path
+
+    src = pretrained_path("nav_ppo")
+    old = types.ModuleType("gpcbf_gym.training.policies")
+
+    class Stale:  # pickled by reference under the old module's name
+        pass
+
+    Stale.__module__, Stale.__qualname__, Stale.__name__ = old.__name__, "BoxScaledExtractor", "BoxScaledExtractor"
+    old.BoxScaledExtractor = Stale
+    sys.modules[old.__name__] = old
+    try:
+        blob = base64.b64encode(pickle.dumps({"features_extractor_class": Stale, "net_arch": [64, 64]})).decode()
+    finally:
+        del sys.modules[old.__name__]
+    dst = tmp_path / "old.zip"
+    with zipfile.ZipFile(src) as z, zipfile.ZipFile(dst, "w") as out:
+        for info in z.infolist():
+            data = z.read(info.filename)
+            if info.filename == "data":
+                d = json.loads(data)
+                d["policy_kwargs"][":serialized:"] = blob
+                d["policy_kwargs"]["features_extractor_class"] = "<class 'gpcbf_gym.training.policies.BoxScaledExtractor'>"
+                data = json.dumps(d).encode()
+            out.writestr(info, data)
+    shutil.copyfile(src.with_suffix(".json"), dst.with_suffix(".json"))
+    loaded, shipped = load_policy(dst), load_policy(src)
+    assert type(loaded.model.policy.features_extractor) is BoxScaledExtractor
+    for a, b in zip(loaded.model.policy.parameters(), shipped.model.policy.parameters()):
+        assert a.detach().numpy().tobytes() == b.detach().numpy().tobytes()

@@ -6,11 +6,14 @@ The navigator folds a scan into the GP-SDF mapper every 1/``map_hz`` of simulate
 ℓ_sdf at the planning grid's nodes (``plan_resolution``): a cell is blocked where ℓ_sdf is below
 ``margin`` (unobserved space is negative, so blocked). The planner repairs its path incrementally
 (only the cells whose state changed, with the key modifier k_m for the robot's motion); when the
-goal cell is blocked (typically: unobserved) it plans to the nearest reachable free cell. It
-tracks the path with the PD law of the paper's controller toward the point ``lookahead`` m along
-it, its speed target 0.3 × the remaining path length in [0.1, 1] m/s (it slows at the path's end,
-not at every waypoint). The baseline has no clearance costs and no stall recovery: those are the
-planning policy's own additions (``--policy planner``).
+goal cell is blocked (typically: unobserved) it plans to the nearest free cell, or, when that
+cannot be reached, to the nearest reachable one. It tracks the path with the gains of the paper's
+PD controller (a = k_v (v_des − v), ω = k_ω × heading error) toward the point ``lookahead`` m along
+it, its speed target 0.3 × the remaining path length in [0.1, 1] m/s scaled by the cosine of the
+heading error (it slows at the path's end, not at every waypoint). It replans after every map
+update that changes the map. The baseline has no clearance costs and no stall recovery: those are
+the planning policy's own additions (``--policy planner``). The navigator owns its mapper: it
+resets it with every episode.
 
 The wrapper takes the nominal action the episode loop gives it and drives with the navigator's;
 ``info["navigator"]`` reports the navigator's ``status`` (``tracking`` / ``no_path``), its
@@ -37,8 +40,8 @@ __all__ = ["DStarLite", "DStarConfig", "PAPER_PLAN"]
 #: update that changes the map, no stall recovery. ``map_hz`` is the filters' map rate.
 PAPER_PLAN = PlannerConfig(
     resolution=0.2, block_margin=0.05, clearance_weight=0.0, unknown_cost=0.0, lookahead=0.5, map_hz=10.0,
-    replan_period_s=0.1, replan_new_cells=1, min_replan_interval_s=0.1, v_max=1.0, v_floor=0.1, v_gain=0.3,
-    turn_in_place=math.pi, v_turn=1.0, stall_time_s=math.inf,
+    replan_period_s=0.1, replan_new_cells=1, replan_on_map_change=True, min_replan_interval_s=0.1, v_max=1.0,
+    v_floor=0.1, v_gain=0.3, turn_in_place=math.pi, v_turn=1.0, stall_time_s=math.inf,
 )
 
 #: The baseline's own names for navigator settings (flat key → ``PlannerConfig`` field).
@@ -75,6 +78,9 @@ class DStarConfig:
         cfg.pop(GRID_KEY, None)
         names = {f.name for f in fields(PlannerConfig)}
         plan = {_RENAMED.get(k, k): cfg.pop(k) for k in list(cfg) if _RENAMED.get(k, k) in names}
+        # flat keys may come as strings (KEY=VALUE); each takes its field's type
+        plan = {k: type(getattr(PAPER_PLAN, k))(v) if isinstance(v, str) and not isinstance(getattr(PAPER_PLAN, k), bool)
+                else v for k, v in plan.items()}
         if cfg:
             raise TypeError(f"{name} got unknown config keys: {sorted(cfg)}")
         return cls(grid=grid, mapper=mapper, plan=replace(PAPER_PLAN, **plan))

@@ -16,6 +16,8 @@ from typing import Any, Optional
 
 import numpy as np
 
+from .._compile_cache import cache_root
+
 __all__ = ["OracleReference", "oracle_reference", "reference_grid", "encode_mask", "decode_mask"]
 
 
@@ -47,10 +49,8 @@ _REFERENCES: dict[str, OracleReference] = {}
 
 
 def _cache_dir() -> Optional[Path]:
-    root = os.environ.get("GPCBF_GYM_CACHE", str(Path.home() / ".cache" / "gpcbf_gym"))
-    if root.lower() in ("", "off", "0", "none"):
-        return None
-    return Path(root) / "oracle"
+    root = cache_root()
+    return None if root is None else root / "oracle"
 
 
 def _reference_key(world, grid2d, dynamics, config) -> str:

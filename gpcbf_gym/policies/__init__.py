@@ -11,10 +11,8 @@ that ``--policy`` reads.
   loads the ones shipped with the package; :class:`NavTask` is the observation, shaped reward and
   action repeat they are trained on (:mod:`.nav_task`).
 """
-from .learned import ALGORITHMS, BoxScaledExtractor, FilteredPolicy, PolicyController, detect_algorithm, load_policy, policy_metadata
 from .nav_task import NavTask, NavTaskConfig, NavTaskObserver, step_collisions
 from .pd import PDController, pd_control
-from .pretrained import PRETRAINED_POLICIES, load_pretrained, pretrained_metadata, pretrained_policy
 from .planner import PlannerConfig, PlannerPolicy
 from .registry import (DEFAULT_POLICY, POLICIES, NominalPolicy, get_policy, make_policy, policy_label, register_policy,
                        resolve_policy)
@@ -25,3 +23,18 @@ __all__ = ["PDController", "pd_control", "PlannerConfig", "PlannerPolicy", "Rand
            "policy_label", "ALGORITHMS", "BoxScaledExtractor", "FilteredPolicy", "PolicyController", "detect_algorithm",
            "load_policy", "policy_metadata", "NavTask", "NavTaskConfig", "NavTaskObserver", "step_collisions",
            "PRETRAINED_POLICIES", "load_pretrained", "pretrained_metadata", "pretrained_policy"]
+
+#: names of ``learned`` and ``pretrained`` (which import torch and stable-baselines3 where they are
+#: installed), loaded on first use so that importing the policies stays light
+_LAZY = {"ALGORITHMS": "learned", "BoxScaledExtractor": "learned", "FilteredPolicy": "learned",
+         "PolicyController": "learned", "detect_algorithm": "learned", "load_policy": "learned",
+         "policy_metadata": "learned", "PRETRAINED_POLICIES": "pretrained", "load_pretrained": "pretrained",
+         "pretrained_metadata": "pretrained", "pretrained_policy": "pretrained"}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

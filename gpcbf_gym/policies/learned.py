@@ -29,6 +29,7 @@ __all__ = [
     "PolicyController",
     "FilteredPolicy",
     "load_policy",
+    "load_model",
     "detect_algorithm",
     "policy_metadata",
 ]
@@ -182,6 +183,28 @@ class PolicyController:
         return a
 
 
+def load_model(cls: type, path: Union[str, Path], **kwargs: Any) -> Any:
+    """``cls.load(path, **kwargs)`` for a stable-baselines3 class, also for a zip whose pickled
+    ``policy_kwargs`` name a module of this package that has moved (models saved with
+    ``gpcbf_gym.training.policies.BoxScaledExtractor``): their readable copy in the zip rebuilds
+    them with :class:`BoxScaledExtractor`; the weights load unchanged.
+
+    :param cls: the SB3 algorithm class. :param path: the zip. :param kwargs: ``cls.load``'s.
+    """
+    try:
+        return cls.load(str(path), **kwargs)
+    except ModuleNotFoundError as e:
+        if not (e.name or "").startswith("gpcbf_gym."):
+            raise
+        with zipfile.ZipFile(path) as z:
+            saved = json.loads(z.read("data")).get("policy_kwargs", {})
+        rebuilt = {k: v for k, v in saved.items() if not k.startswith(":")}
+        if "features_extractor_class" in rebuilt:
+            rebuilt["features_extractor_class"] = BoxScaledExtractor
+        custom = {**kwargs.pop("custom_objects", {}), "policy_kwargs": rebuilt}
+        return cls.load(str(path), custom_objects=custom, **kwargs)
+
+
 def load_policy(
     path_or_callable: Union[str, Path, Callable[[np.ndarray], Any]],
     algo: Optional[str] = None,
@@ -218,7 +241,7 @@ def load_policy(
     name = (algo or detect_algorithm(path)).lower()
     cls = algorithm_class(name)  # an unknown algorithm: one-line ValueError
     try:
-        model = cls.load(str(path), device=device)
+        model = load_model(cls, path, device=device)
     except (zipfile.BadZipFile, KeyError, ValueError, EOFError, json.JSONDecodeError, RuntimeError, OSError) as e:
         raise ValueError(f"cannot load {path} as a {name.upper()} model: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else e!r}") from None
     shape = tuple(model.observation_space.shape or ())

@@ -82,7 +82,10 @@ class PlannerConfig:
     :param replan_period_s: the longest time between replans while the map changes.
     :param min_replan_interval_s: the shortest time between replans for new obstacles on the path.
     :param replan_new_cells: newly occupied cells (off the path) that call for a periodic replan
-        (fewer are LiDAR noise on known surfaces).
+        (fewer are LiDAR noise on known surfaces); with a given mapper, new surface points
+        (``MapUpdate.n_surface_points``).
+    :param replan_on_map_change: also replan periodically after any map update that changed the
+        map (cells freed by newly observed space included), not only after new obstacles.
     :param lookahead: distance along the path to the tracked point.
     :param v_max: cruise speed, m/s. :param v_floor: smallest speed target while driving, m/s.
     :param v_gain: speed target per metre of remaining path (slows down at the goal), 1/s.
@@ -118,6 +121,7 @@ class PlannerConfig:
     map_hz: float = 4.0
     replan_period_s: float = 3.0
     replan_new_cells: int = 10
+    replan_on_map_change: bool = False
     min_replan_interval_s: float = 0.25
     lookahead: float = 0.7
     v_max: float = 1.0
@@ -142,6 +146,9 @@ class PlannerConfig:
             name, value = f"PlannerConfig.{f.name}", getattr(self, f.name)
             if f.name in ("hit_threshold", "seen_beam_stride", "replan_new_cells"):
                 check_integer(name, value, 1)
+            elif f.name == "replan_on_map_change":
+                if not isinstance(value, (bool, np.bool_)):
+                    raise TypeError(f"{name} must be a bool, got {value!r}")
             elif f.name == "stall_time_s":
                 if not (isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0):
                     raise ValueError(f"{name} must be a positive number (inf: never), got {value!r}")
@@ -234,6 +241,7 @@ class PlannerPolicy:
         else:
             self.mapper.reset()
         self._points = self.grid.points()
+        self._read_map()  # the map as reset: the walls (the default map), or nothing certified
         self._n_occupied = -1
         self._stall_marks = np.zeros((nx, ny), bool)
         self.planner: Optional[DStarLitePlanner] = None
@@ -248,6 +256,7 @@ class PlannerPolicy:
         self._t_plan = -math.inf
         self._path_hit = False
         self._new_occupied = 0
+        self._map_changed = False
         self._last: Optional[tuple[float, int, float, float]] = None  # (sim time, goals reached, x, y)
         self._steps = 0
         self._stall_ref: Optional[tuple[float, float]] = None  # (since when, remaining path there)
@@ -277,6 +286,7 @@ class PlannerPolicy:
             return False
         n = int(upd.n_surface_points)
         self._new_occupied += 0 if first else max(n - self._n_occupied, 0)
+        self._map_changed = True
         self._n_occupied = n
         self._read_map()
         return True
@@ -285,7 +295,7 @@ class PlannerPolicy:
         """The clearance c at the planning grid's nodes, the blocked cells and the clearance costs."""
         cfg = self.config
         m = self.mapper
-        c = np.asarray(m.sdf if m.grid is self.grid else m.query(self._points), dtype=float)
+        c = np.asarray(m.sdf if m.grid == self.grid else m.query(self._points), dtype=float)
         self._clear = c
         self._blocked_map = c < cfg.block_margin
         self._clear_cost = cfg.clearance_weight * np.clip(1.0 - (c - cfg.block_margin) / cfg.clearance_band, 0.0, 1.0) ** 2
@@ -306,7 +316,7 @@ class PlannerPolicy:
         return float(self._s[-1] - self._s[self._idx]) if self._s else math.inf
 
     def _costs(self) -> tuple[np.ndarray, np.ndarray]:
-        seen = self.mapper.observed if self.mapper.grid is self.grid else None
+        seen = self.mapper.observed if self.mapper.grid == self.grid else None
         unseen = np.zeros(self.grid.shape, bool) if seen is None else ~seen
         # quantized, so that small shifts of the distance field do not touch many planner cells
         cost = np.round((self._clear_cost + self.config.unknown_cost * unseen) * 8.0) / 8.0
@@ -355,6 +365,7 @@ class PlannerPolicy:
         self._t_plan = t
         self._path_hit = False
         self._new_occupied = 0
+        self._map_changed = False
         self.replans += 1
 
     def _set_path(self, cells: list[tuple[int, int]], xy: np.ndarray) -> None:
@@ -494,7 +505,8 @@ class PlannerPolicy:
             self._replan(xy, t)
         elif self._path_hit and since >= cfg.min_replan_interval_s:
             self._replan(xy, t)
-        elif since >= cfg.replan_period_s and (self._new_occupied >= cfg.replan_new_cells or not self._path_cells):
+        elif since >= cfg.replan_period_s and (self._new_occupied >= cfg.replan_new_cells or not self._path_cells
+                                               or (cfg.replan_on_map_change and self._map_changed)):
             self._replan(xy, t)  # obstacles off the path change the clearance costs near it
         u, remaining = self._track(state, t < self._careful_until)
         self.status = "tracking" if self.path_xy else "no_path"

@@ -63,7 +63,7 @@ def train(config: TrainConfig) -> dict[str, Any]:
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
     from stable_baselines3.common.logger import configure
 
-    from ..policies.learned import BoxScaledExtractor
+    from ..policies.learned import BoxScaledExtractor, load_model
 
     torch.set_num_threads(max(int(config.torch_threads), 1))
     out = Path(config.out)
@@ -80,7 +80,7 @@ def train(config: TrainConfig) -> dict[str, Any]:
     policy_kwargs = {"features_extractor_class": BoxScaledExtractor, "net_arch": list(config.net_arch)}
     cls = training_algorithm_class(config)
     if config.init_model is not None:
-        model = cls.load(config.init_model, env=venv, device="cpu", seed=config.seed, verbose=config.verbose, **algo_kwargs)
+        model = load_model(cls, config.init_model, env=venv, device="cpu", seed=config.seed, verbose=config.verbose, **algo_kwargs)
         if model.observation_space.shape != venv.observation_space.shape:
             raise ValueError(f"init_model {config.init_model} takes observations of shape {model.observation_space.shape}, "
                              f"the training env gives {venv.observation_space.shape}")
