@@ -8,7 +8,10 @@ seconds its map as last built is compared with the world's exact clearance at ev
 * ``over``: share of certified nodes (ℓ ≥ 0) where ℓ > the exact clearance (over-estimate);
 * ``coll``: share of certified nodes whose exact clearance is < 0 (truly in collision);
 * ``max_over``: the largest ℓ − clearance over certified nodes, m;
-* ``free_share``: certified nodes / truly free nodes (clearance > 0): what a fix costs.
+* ``free_share``: certified nodes / truly free nodes (clearance > 0): what a fix costs;
+* the bound's *tightness*: the exact clearance − ℓ over certified nodes within ``NEAR_M`` of an
+  obstacle (clearance ≤ 1 m), where a loose bound closes passages; kept as a histogram of
+  ``GAP_BIN_M`` bins per snapshot, and reported as its median and 90th percentile.
 
 The trajectory: the map depends on the poses the scans are taken from, not on how they were
 chosen, so instead of the full filter (an HJ refine per world, minutes of compile per grid
@@ -46,6 +49,21 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 KINDS = ("forest", "rooms", "maze", "warehouse")
+#: certified nodes whose exact clearance is at most this count toward the tightness, m
+NEAR_M = 1.0
+#: the tightness histogram's bin width and its last edge, m (gaps beyond it go in the last bin)
+GAP_BIN_M, GAP_MAX_M = 0.005, 3.0
+_GAP_EDGES = np.arange(0.0, GAP_MAX_M + GAP_BIN_M / 2, GAP_BIN_M)
+
+
+def gap_quantiles(hist: np.ndarray, qs=(0.5, 0.9)) -> list[float]:
+    """Quantiles of the gaps a tightness histogram counts (each bin at its upper edge, m; nan: empty)."""
+    hist = np.asarray(hist, dtype=float)
+    n = hist.sum()
+    if n == 0:
+        return [float("nan")] * len(qs)
+    cum = np.cumsum(hist) / n
+    return [float(_GAP_EDGES[1:][min(int(np.searchsorted(cum, q)), len(hist) - 1)]) for q in qs]
 
 
 def _policy(name: str, env, seed: int):
@@ -182,11 +200,13 @@ def run_episode(job: dict) -> dict:
             nc = int(cert.sum())
             err = sdf - true
             over = cert & (err > 0)
+            gaps = np.clip(-err[cert & (true <= NEAR_M)], 0.0, GAP_MAX_M)  # over-estimates count in the first bin
             snaps.append({"t": round(k * dt, 3), "certified": nc,
                           "over": float(over.sum() / max(nc, 1)),
                           "coll": float(np.sum(cert & (true < 0)) / max(nc, 1)),
                           "max_over": float(err[cert].max()) if nc else 0.0,
-                          "free_share": float(nc / max(truly_free, 1))})
+                          "free_share": float(nc / max(truly_free, 1)),
+                          "gap_hist": np.histogram(gaps, bins=_GAP_EDGES)[0].tolist()})
             samples.extend(_classify(world, grid, nodes[over], err[over], near[over], hit_nodes, poses))
         if k == n_steps:
             break
@@ -217,6 +237,8 @@ def _seeds(spec: list[str]) -> list[int]:
 def summarize(records: list[dict]) -> dict:
     """Worst snapshot per (kind, σ) and overall, and whether the target holds."""
     table, worst = {}, {"over": 0.0, "coll": 0.0, "max_over": 0.0}
+    all_gaps = np.zeros(len(_GAP_EDGES) - 1)
+    hists: dict[str, np.ndarray] = {}
     for r in records:
         key = f"{r['kind']}/{r['sigma']}"
         t = table.setdefault(key, {"episodes": 0, "snapshots": 0, "over": 0.0, "coll": 0.0, "max_over": 0.0,
@@ -226,31 +248,45 @@ def summarize(records: list[dict]) -> dict:
         for s in r["snapshots"]:
             t["snapshots"] += 1
             t["free_share_sum"] += s["free_share"]
+            if "gap_hist" in s:
+                h = np.asarray(s["gap_hist"], dtype=float)
+                hists[key] = hists.get(key, 0.0) + h
+                all_gaps += h
             for m in ("over", "coll", "max_over"):
                 t[m] = max(t[m], s[m])
                 worst[m] = max(worst[m], s[m])
             bad |= s["over"] > 0.01 or s["coll"] > 0.001
         t["episodes_over_1pct"] += bad
-    for t in table.values():
+    for key, t in table.items():
         t["free_share"] = round(t.pop("free_share_sum") / max(t["snapshots"], 1), 4)
         for m in ("over", "coll", "max_over"):
             t[m] = round(t[m], 5)
+        t["gap_median_m"], t["gap_p90_m"] = gap_quantiles(hists.get(key, np.zeros(1)))
     ok = worst["over"] <= 0.01 and worst["coll"] <= 0.001
-    return {"table": table, "worst": {m: round(v, 5) for m, v in worst.items()}, "target_met": ok}
+    median, p90 = gap_quantiles(all_gaps)
+    return {"table": table, "worst": {m: round(v, 5) for m, v in worst.items()}, "target_met": ok,
+            "tightness": {"near_m": NEAR_M, "nodes": int(all_gaps.sum()), "gap_median_m": median, "gap_p90_m": p90}}
 
 
 def markdown(summary: dict) -> str:
     """The per (kind, σ) table of :func:`summarize` as Markdown: worst snapshot and mean
     certified-free share."""
     rows = ["| kind | σ (m) | episodes | snapshots | worst over | worst in collision | largest over-estimate (m) | "
-            "episodes over target | certified-free share |", "|---|---|---|---|---|---|---|---|---|"]
+            "episodes over target | certified-free share | gap median (m) | gap p90 (m) |",
+            "|---|---|---|---|---|---|---|---|---|---|---|"]
     for key, t in summary["table"].items():
         kind, sigma = key.split("/")
         rows.append(f"| {kind} | {sigma} | {t['episodes']} | {t['snapshots']} | {100 * t['over']:.2f} % | "
-                    f"{100 * t['coll']:.3f} % | {t['max_over']:.2f} | {t['episodes_over_1pct']} | {t['free_share']:.3f} |")
+                    f"{100 * t['coll']:.3f} % | {t['max_over']:.2f} | {t['episodes_over_1pct']} | {t['free_share']:.3f} | "
+                    f"{t['gap_median_m']:.3f} | {t['gap_p90_m']:.3f} |")
     w = summary["worst"]
     rows.append(f"\nWorst snapshot overall: {100 * w['over']:.2f} % over-estimating, {100 * w['coll']:.3f} % in collision "
                 f"(target ≤ 1 % / ≤ 0.1 %: {'met' if summary['target_met'] else 'not met'}).")
+    g = summary.get("tightness")
+    if g:
+        rows.append(f"Tightness: exact clearance − ℓ over the {g['nodes']:,} certified node-snapshots within {g['near_m']:g} m "
+                    f"of an obstacle: median {g['gap_median_m']:.3f} m, 90th percentile {g['gap_p90_m']:.3f} m "
+                    f"({GAP_BIN_M * 1000:g} mm bins; an over-estimate counts as 0).")
     return "\n".join(rows) + "\n"
 
 

@@ -97,7 +97,7 @@ class EpisodeRecorder(Recorder):
                    timing=filter_timing(wrapped))
 
     def start(self, info: dict, env: str, world: str, timing: Optional[dict] = None) -> None:
-        """Start from a reset info (what :meth:`reset` does, without an env: bag replay).
+        """Start from a reset info (what :meth:`reset` does, given the env's names instead of the env).
 
         :param info: the first info. :param env: the env's id, for the record.
         :param world: the world's name, for the record.

@@ -62,8 +62,8 @@ class Method:
         the methods with rows are ``bench``'s default set, in registration order).
     :param paper_table2: (LiDAR range m, noise σ m) → its row of the paper's Table II.
     :param build_filter: ``build_filter(base, config)`` returns the method's ``SafetyFilter``
-        for an object with ``world`` and ``dynamics`` (bag replay feeds it scans); None: the
-        method cannot be replayed from a bag.
+        for an env (a :class:`~gpcbf_gym.envs.base.RobotEnv`; bag replay wraps it around a
+        ``BagEnv``); None: the method cannot be replayed from a bag.
     :param color: its line colour in the figures (None: matplotlib's next colour).
     :param maps: it builds a map from LiDAR scans (takes ``map_hz``, gets ``bench``'s per-env presets).
     """

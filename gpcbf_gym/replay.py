@@ -24,7 +24,8 @@ from .worlds.world import World
 __all__ = ["replay_method", "add_subcommands"]
 
 
-def replay_method(path: str | Path, method: str = "gpcbf", world: Optional[World] = None, **config: Any) -> tuple[Any, dict]:
+def replay_method(path: str | Path, method: str = "gpcbf", world: Optional[World] = None,
+                  **config: Any) -> tuple[Any, dict, np.ndarray]:
     """Replay the bag at ``path`` through ``method``'s safety filter, in the episode loop.
 
     :param path: the bag (``run.mcap`` or its directory).
@@ -32,7 +33,8 @@ def replay_method(path: str | Path, method: str = "gpcbf", world: Optional[World
     :param world: the world, where the bag stores none (its bounds size the map).
     :param config: the method's config keys (``map_resolution``, ...).
     :returns: (the filtered env, whose ``barrier`` holds the final value function, and
-        ``env.unwrapped`` the bag's log; the episode record).
+        ``env.unwrapped`` the bag's log; the episode record; the replayed states (T + 1, 4)). The
+        episode ends as a live one does: at the last goal, or at the end of the bag.
     :raises ValueError: a method that cannot be replayed, or no world.
     """
     from .envs.ros2.bag_env import BagEnv
@@ -45,8 +47,8 @@ def replay_method(path: str | Path, method: str = "gpcbf", world: Optional[World
     bag = BagEnv(path, world=world)
     keys = dict(config)
     wrapped = SafetyFilterWrapper(bag, make_filter=lambda base: entry.build_filter(base, dict(keys)))
-    record, _ = run_loop(wrapped, method=f"{method} (replay)", seed=None, max_time=max(bag.steps, 1) * bag.dt,
-                         controller=bag.recorded_action, policy="recorded commands")
+    record, states = run_loop(wrapped, method=f"{method} (replay)", seed=None, max_time=bag.steps * bag.dt,
+                              controller=bag.recorded_action, policy="recorded commands")
     log = bag.log
     record.update({
         "env": "bag",
@@ -57,7 +59,7 @@ def replay_method(path: str | Path, method: str = "gpcbf", world: Optional[World
         "duration_s": float(log.times[-1]) if len(log.times) else 0.0,
         "safe_fraction": float(wrapped.barrier.safe_fraction()),
     })
-    return wrapped, record
+    return wrapped, record, states
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
@@ -68,12 +70,11 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         raise FileNotFoundError(f"no bag at {args.bag} (give run.mcap or its rosbag2 directory)")
     world = resolve_world(args.world) if args.world else None
     config = {"map_resolution": args.map_resolution} if args.map_resolution else {}
-    wrapped, record = replay_method(args.bag, method=args.method, world=world, **config)
+    wrapped, record, states = replay_method(args.bag, method=args.method, world=world, **config)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     stem = f"replay_{Path(args.bag).stem}_{args.method}"
-    log = wrapped.unwrapped.log
-    png = save_trajectory_plot(wrapped.unwrapped.world, np.asarray(log.states), {**record, "seed": "bag"}, out / f"{stem}.png",
+    png = save_trajectory_plot(wrapped.unwrapped.world, states, {**record, "seed": "bag"}, out / f"{stem}.png",
                                barrier=wrapped.barrier)
     (out / f"{stem}.json").write_text(json.dumps(record, indent=2))
     print(json.dumps({**record, "plot": str(png)}))

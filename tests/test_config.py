@@ -96,5 +96,5 @@ def test_a_filtered_policy_builds_the_filter_gpcbf_builds(env):
     fp = FilteredPolicy(lambda obs, info: np.zeros(2, np.float32), env, **COARSE)
     assert _sections(fp.safety_filter) == _sections(GPCBF(env, **COARSE).safety_filter)
     assert fp.safety_filter.mapper.config == GPSDFConfig.sound()
-    paper = FilteredPolicy(lambda obs, info: np.zeros(2, np.float32), env, **COARSE, **{"beta": 1.0})
-    assert paper.safety_filter.mapper.config.beta == 1.0
+    far = FilteredPolicy(lambda obs, info: np.zeros(2, np.float32), env, **COARSE, hit_cap="far")
+    assert far.safety_filter.mapper.config.hit_cap == "far" != GPSDFConfig.sound().hit_cap

@@ -152,13 +152,17 @@ def test_a_replay_is_an_episode_of_the_loop_over_the_bags_odometry(tmp_path):
     # then the acceleration from one commanded speed to the next: 0.01 m/s in 25 ms
     np.testing.assert_allclose(env.action_to_control(env.recorded_action()), [0.4, 0.2], atol=1e-6)
     assert not truncated and np.array_equal(info["state"], states[2]) and info["sim_time"] == pytest.approx(0.05)
-    wrapped, record = replay_method(bag, method="gpcbf", map_resolution=0.2, n_theta=16)
+    wrapped, record, replayed = replay_method(bag, method="gpcbf", map_resolution=0.2, n_theta=16)
     world, driven = simple_nav(), states[1:]
     assert record["termination"] == "end_of_bag" and record["policy"] == "recorded commands"
     assert record["distance_m"] == pytest.approx(float(np.sum(np.linalg.norm(np.diff(driven[:, :2], axis=0), axis=1))))
     assert record["min_clearance_m"] == pytest.approx(min(float(world.clearance(s[:2])) for s in driven))
     assert record["sim_time_s"] == pytest.approx(7 * 0.025, abs=1e-6) and record["odometry"] == 8 and record["commands"] == 8
     assert record["map_updates"] == wrapped.safety_filter.map_updates >= 1
+    np.testing.assert_array_equal(replayed, driven)
+    with pytest.raises(gym.error.ResetNeeded):
+        for _ in range(env.steps):
+            env.step(np.zeros(2, np.float32))
 
 
 @pytest.mark.parametrize("name, preset", [("gpcbf", "sound"), ("gpcbf_paper", "paper")])

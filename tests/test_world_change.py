@@ -135,7 +135,7 @@ def test_dstar_lite_plans_in_the_new_world():
     c = env.navigator
     world = env.unwrapped.world
     assert c.grid.shape == shape and c.path_xy
-    pts = np.asarray(c.path_xy[:-1])  # the last point is the goal itself
+    pts = np.asarray(c.path_xy[1:-1])  # the planning nodes: the first point is the robot, the last the goal
     # the path runs through the new world's free space from the robot
     assert np.all(world.signed_distance(pts) > 0.0)
     assert np.linalg.norm(pts[0] - env.unwrapped.state[:2]) < 1.0

@@ -5,8 +5,7 @@ simulation time: which ticks a call at time t reaches, whether the calls come at
 and, for ``lazy_map``, whether a refine reads the map of the scan taken now before the next one
 replaces it; :class:`ThreadedScheduler` runs the same updates on the wall clock instead, in
 background threads (the real robot). It decides nothing about what an update does: the
-:class:`~gpcbf_gym.filters.SafetyFilter` (and a controller-style method such as the D* Lite
-baseline) asks it when, and does the work.
+:class:`~gpcbf_gym.filters.SafetyFilter` asks it when, and does the work.
 """
 from __future__ import annotations
 
@@ -213,8 +212,8 @@ class Algorithm1Clock:
 
 
 class Schedulable(Protocol):
-    """What :class:`~gpcbf_gym.filters.ThreadedScheduler`'s loops drive: a filter (or a
-    controller) that maps and refines on request."""
+    """What :class:`~gpcbf_gym.filters.ThreadedScheduler`'s loops drive: a filter that maps and
+    refines on request."""
 
     schedule: SchedulerConfig
     barrier: "Barrier"
@@ -226,7 +225,7 @@ class Schedulable(Protocol):
 
 
 class UpdateCounters:
-    """The counters a scheduled filter or controller reports in every ``FilterInfo``: map and
+    """The counters a scheduled filter reports in every ``FilterInfo``: map and
     refine updates, their wall-clock time, the last map update and the certified fraction."""
 
     map_updates: int

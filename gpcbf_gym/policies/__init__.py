@@ -4,7 +4,8 @@ registry of them by name (:mod:`.registry`: ``register_policy``, ``make_policy``
 that ``--policy`` reads.
 
 - :class:`PDController`: the paper's naive PD goal-sequence controller.
-- :class:`PlannerPolicy`: its own occupancy map, D* Lite, path tracking and stall recovery.
+- :class:`PlannerPolicy`: D* Lite over a map of the scans (by default an occupancy map), path
+  tracking and stall recovery.
 - :class:`RandomPolicy`, :class:`AdversarialPolicy`: stress policies for safety claims.
 - Learned policies: :func:`load_policy` runs a stable-baselines3 model (or any callable) as a
   controller, :class:`FilteredPolicy` puts it behind the GP-CBF filter, :func:`load_pretrained`

@@ -75,9 +75,10 @@ class PlannerConfig:
         falls to zero.
     :param clearance_weight: extra cost per metre right at the blocked distance.
     :param unknown_cost: extra cost per metre through cells never seen by a ray.
-    :param hit_threshold: map updates with a LiDAR return in a cell that make it occupied.
-    :param seen_range: rays mark cells as seen up to this range.
-    :param seen_beam_stride: every n-th beam marks seen cells (hits always count).
+    :param hit_threshold: map updates with a LiDAR return in a cell that make it occupied (the
+        default map; a given mapper has its own settings).
+    :param seen_range: rays mark cells as seen up to this range (the default map).
+    :param seen_beam_stride: every n-th beam marks seen cells, hits always count (the default map).
     :param map_hz: map updates per second.
     :param replan_period_s: the longest time between replans while the map changes.
     :param min_replan_interval_s: the shortest time between replans for new obstacles on the path.
@@ -170,7 +171,8 @@ class PlannerPolicy:
         or the given mapper's grid).
     :param mapper: the map to plan on (any :class:`~gpcbf_gym.mapping.Mapper`; None: an
         :class:`~gpcbf_gym.mapping.OccupancyMapper` on the planning grid, rebuilt for each world).
-        The policy resets it with each episode and hands it a new world.
+        The policy owns it: it folds in the scans, resets it with each episode and hands it a new
+        world, so it must not be a filter's mapper.
     :param overrides: fields of :class:`PlannerConfig` (e.g. ``resolution=0.2``).
     :raises TypeError: the env is not a RobotEnv, ``mapper`` is not a Mapper, or an unknown config key.
     :raises ValueError: no bounds available, or a bad config value.

@@ -5,7 +5,7 @@ none) corrects it. ``gpcbf-gym run --policy``, ``bench --policy`` and ``ablation
 this registry; each entry is one :func:`register_policy` call:
 
 - ``pd`` (the default): the paper's naive PD goal-sequence controller (``PDController``);
-- ``planner``: :class:`~gpcbf_gym.policies.PlannerPolicy`, D* Lite on its own scan map;
+- ``planner``: :class:`~gpcbf_gym.policies.PlannerPolicy`, D* Lite on an occupancy map of the scans;
 - ``random``, ``adversarial``: stress policies for safety claims (``gpcbf_gym.policies.stress``);
 - ``pretrained``: PPO trained behind GP-CBF, shipped with the package (``nav_ppo_gpcbf``; ``name=nav_ppo``:
   the one trained without a filter; ``gpcbf_gym.policies.load_pretrained``);
@@ -177,7 +177,7 @@ def _pretrained(env: Any, **config: Any) -> Controller:
 
 register_policy("pd", _pd, label="PD", description="the paper's PD goal-sequence controller (default)")
 register_policy("planner", _planner, label="planner",
-                description="PlannerPolicy: D* Lite on its own scan map, path tracking, stall recovery")
+                description="PlannerPolicy: D* Lite on an occupancy map of the scans, path tracking, stall recovery")
 register_policy("model", _model, label="model", needs_env=False,
                 description="a saved SB3 policy; given as --policy PATH.zip")
 register_policy("pretrained", _pretrained, label="pretrained", needs_env=False,

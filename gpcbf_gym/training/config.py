@@ -58,8 +58,8 @@ class TrainConfig:
     :param torch_threads: torch intra-op threads (1 leaves the other core to the filter's JAX).
     :param tensorboard: also write TensorBoard event files.
     :param verbose: SB3 verbosity (0 silent, 1 prints the logger table).
-    :param task: :class:`~gpcbf_gym.training.task.NavTaskConfig` fields: train on the task
-        observation / shaped reward / action repeat of :class:`~gpcbf_gym.training.task.NavTask`
+    :param task: :class:`~gpcbf_gym.policies.nav_task.NavTaskConfig` fields: train on the task
+        observation / shaped reward / action repeat of :class:`~gpcbf_gym.policies.nav_task.NavTask`
         (``{}`` for its defaults); None trains on the env's raw observation and reward.
     :param buffer_action: ``"policy"`` (the buffer stores the policy's action) or ``"executed"``
         (the filtered action that was executed; see :mod:`gpcbf_gym.training.safe_rl`).
@@ -142,7 +142,7 @@ class TrainConfig:
             raise ValueError(f"eval_conditions must be 'filtered' and/or 'unfiltered', got {sorted(bad)}")
 
     def task_config(self):
-        """The :class:`~gpcbf_gym.training.task.NavTaskConfig` (None: the raw env task)."""
+        """The :class:`~gpcbf_gym.policies.nav_task.NavTaskConfig` (None: the raw env task)."""
         from ..policies.nav_task import NavTaskConfig
 
         return None if self.task is None else NavTaskConfig.from_dict(dict(self.task))

@@ -4,7 +4,7 @@
 executes ``a_safe``, not the policy's ``a_nom``. With ``"policy"`` (SB3's default) the buffer
 holds ``a_nom`` and the filter is part of the environment from the learner's view. With
 ``"executed"`` it holds the action that was executed, read from
-``info["task"]["action_executed"]`` (the :class:`~gpcbf_gym.training.task.NavTask` mean over its
+``info["task"]["action_executed"]`` (the :class:`~gpcbf_gym.policies.nav_task.NavTask` mean over its
 substeps) or else ``info["safety_filter"]["action_safe"]``:
 
 - PPO (:class:`ExecutedActionPPO`): the rollout buffer's action is replaced by the executed one
@@ -243,7 +243,7 @@ class LagrangeUpdateCallback(BaseCallback):
 
 class CollisionCounter(BaseCallback):
     """Collisions on every env step of every sub-env: ``info["task"]["collisions"]`` (the
-    substeps of a :class:`~gpcbf_gym.training.task.NavTask` step in collision), else
+    substeps of a :class:`~gpcbf_gym.policies.nav_task.NavTask` step in collision), else
     ``info["collision"]``. ``per_env`` holds the counts per sub-env."""
 
     def __init__(self, verbose: int = 0) -> None:

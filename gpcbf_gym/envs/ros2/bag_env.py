@@ -37,7 +37,7 @@ class BagEnv(NormalisedActions, gym.Env):
     :param dynamics: the robot model (default :class:`~gpcbf_gym.dynamics.Jackal4D`).
     :param dt: the nominal control period, s (the live env's 40 Hz); a step lasts until the next
         odometry message whatever it is.
-    :raises ValueError: no world, no scan, or no odometry after the first scan.
+    :raises ValueError: no world, no scan, or fewer than two odometry messages from the first scan on.
     """
 
     metadata = {"render_modes": []}
@@ -63,8 +63,8 @@ class BagEnv(NormalisedActions, gym.Env):
         self._scans = [s for _, s in scans]
         #: the odometry messages the episode steps through: from the first scan on
         self._steps = np.flatnonzero(log.times >= self._scan_times[0])
-        if len(self._steps) == 0:
-            raise ValueError(f"{path}: no odometry at or after the first scan")
+        if len(self._steps) < 2:
+            raise ValueError(f"{path}: fewer than two odometry messages at or after the first scan: nothing to step")
         scan0 = self._scans[0]
         self.observation_space = nav_observation_space(self.world.bounds, len(scan0["ranges"]), float(scan0["range_max"]))
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
@@ -111,7 +111,7 @@ class BagEnv(NormalisedActions, gym.Env):
         """The next odometry message; ``action`` is checked, then not used (the motion is recorded)."""
         self._checked_action(action)
         if self._k >= self.steps:
-            raise RuntimeError("BagEnv: the bag has ended; call reset()")
+            raise gym.error.ResetNeeded("BagEnv: the bag has ended; call reset()")
         self._k += 1
         self._goals.advance(self.state[:2])
         info = self._info()
