@@ -79,8 +79,8 @@ def main() -> None:
             rows.append(one_world(kind, seed, a.seconds, config))
             r = rows[-1]
             if "gap_median_m" in r:
-                print(f"{r['world']:>22}: gap {r['gap_median_m']:.3f} = surface {r['surface_part_median_m']:.3f} + bound "
-                      f"{r['bound_part_median_m']:.3f} m; surface points {r['surface_offset_median_m']:.3f} m into free "
+                print(f"{r['world']:>22}: gap {r['gap_median_m']:.3f}, surface part {r['surface_part_median_m']:.3f}, bound part "
+                      f"{r['bound_part_median_m']:.3f} m (medians); surface points {r['surface_offset_median_m']:.3f} m into free "
                       f"space (p90 {r['surface_offset_p90_m']:.3f})", flush=True)
     keys = ("gap_median_m", "surface_part_median_m", "bound_part_median_m", "surface_offset_median_m", "surface_offset_p90_m")
     done = [r for r in rows if "gap_median_m" in r]

@@ -22,7 +22,8 @@ from typing import Optional
 
 __all__ = ["CACHE_ENV", "cache_root", "cache_dir", "configure"]
 
-#: the variable that moves the package's disk caches, or turns them off (``off``, ``0``, ``none``, empty)
+#: the variable that moves the package's disk caches, or turns them off (``off``, ``0``, ``none``, ``false``,
+#: ``no``, empty)
 CACHE_ENV = "GPCBF_GYM_CACHE"
 
 
@@ -32,8 +33,10 @@ def cache_root(environ: Optional[dict] = None) -> Optional[Path]:
     :param environ: the environment to read (default ``os.environ``).
     """
     env = os.environ if environ is None else environ
-    root = env.get(CACHE_ENV, str(Path.home() / ".cache" / "gpcbf_gym"))
-    if root.strip().lower() in ("", "off", "0", "none"):
+    root = env.get(CACHE_ENV)
+    if root is None:
+        return Path.home() / ".cache" / "gpcbf_gym"
+    if root.strip().lower() in ("", "off", "0", "none", "false", "no"):
         return None
     return Path(root).expanduser()
 

@@ -26,7 +26,7 @@ def test_cache_dir_follows_the_environment():
     assert CACHE_ENV == "GPCBF_GYM_CACHE"  # the one variable of the package's disk caches (the Oracle's too)
     assert cache_dir({}) == Path.home() / ".cache" / "gpcbf_gym" / "jax"
     assert cache_dir({CACHE_ENV: "/y/c"}) == Path("/y/c/jax")
-    for off in ("0", "off", "OFF", "none", ""):
+    for off in ("0", "off", "OFF", "none", "false", "no", ""):
         assert cache_dir({CACHE_ENV: off}) is None
 
 

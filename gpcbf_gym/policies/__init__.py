@@ -22,13 +22,13 @@ from .stress import AdversarialPolicy, RandomPolicy
 __all__ = ["PDController", "pd_control", "PlannerConfig", "PlannerPolicy", "RandomPolicy", "AdversarialPolicy",
            "NominalPolicy", "POLICIES", "DEFAULT_POLICY", "register_policy", "get_policy", "resolve_policy", "make_policy",
            "policy_label", "ALGORITHMS", "BoxScaledExtractor", "FilteredPolicy", "PolicyController", "detect_algorithm",
-           "load_policy", "policy_metadata", "NavTask", "NavTaskConfig", "NavTaskObserver", "step_collisions",
+           "load_policy", "load_model", "policy_metadata", "NavTask", "NavTaskConfig", "NavTaskObserver", "step_collisions",
            "PRETRAINED_POLICIES", "load_pretrained", "pretrained_metadata", "pretrained_policy"]
 
 #: names of ``learned`` and ``pretrained`` (which import torch and stable-baselines3 where they are
 #: installed), loaded on first use so that importing the policies stays light
 _LAZY = {"ALGORITHMS": "learned", "BoxScaledExtractor": "learned", "FilteredPolicy": "learned",
-         "PolicyController": "learned", "detect_algorithm": "learned", "load_policy": "learned",
+         "PolicyController": "learned", "detect_algorithm": "learned", "load_policy": "learned", "load_model": "learned",
          "policy_metadata": "learned", "PRETRAINED_POLICIES": "pretrained", "load_pretrained": "pretrained",
          "pretrained_metadata": "pretrained", "pretrained_policy": "pretrained"}
 
@@ -37,5 +37,11 @@ def __getattr__(name: str):
     if name in _LAZY:
         import importlib
 
-        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value  # looked up once
+        return value
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
