@@ -199,15 +199,10 @@ class OccupancyMapper(Mapper):
         return self._sdf
 
     def _flat_nearest(self, px: np.ndarray, py: np.ndarray) -> np.ndarray:
-        """Flat indices of the nodes nearest to (px, py), clamped: a point beyond the bounds
-        lands on the border node."""
-        nx, ny = self.grid.shape
-        lo, sp = self.grid.lo, self.grid.spacing
-        i = ((px - lo[0]) * (1.0 / sp[0]) + 0.5).astype(np.intp)
-        j = ((py - lo[1]) * (1.0 / sp[1]) + 0.5).astype(np.intp)
-        np.clip(i, 0, nx - 1, out=i)
-        np.clip(j, 0, ny - 1, out=j)
-        return i * ny + j
+        """Flat indices of the nodes nearest to (px, py), clamped (:meth:`Grid2D.index_of`): a point
+        beyond the bounds lands on the border node."""
+        ij = self.grid.index_of(np.stack([px, py], axis=-1))
+        return ij[..., 0] * self.grid.shape[1] + ij[..., 1]
 
     def _observe_rays(self, origin: np.ndarray, dirs: np.ndarray, r: np.ndarray, hit: np.ndarray) -> None:
         c = self.config
