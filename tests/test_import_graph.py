@@ -150,14 +150,16 @@ def test_an_upward_import_is_found():
 
 
 def test_importing_the_front_end_loads_no_heavy_extra():
-    """The command line, the registries, the baselines and the policies import without torch,
-    stable-baselines3, rclpy or Ray (those load in the code path that needs them), so a command's
-    start, each bench worker and each sub-env stay light."""
+    """The command line (its parser built, as every command builds it), the registries, the
+    baselines, the policies and the training package import without torch, stable-baselines3,
+    rclpy or Ray (those load in the code path that needs them), so a command's start, each bench
+    worker and each sub-env stay light."""
     import json
     import subprocess
     import sys
 
     code = ("import json, sys; import gpcbf_gym.cli, gpcbf_gym.methods, gpcbf_gym.baselines, gpcbf_gym.policies; "
+            "import gpcbf_gym.training; from gpcbf_gym.policies import learned; gpcbf_gym.cli.build_parser(); "
             "print(json.dumps(sorted(m for m in ('torch', 'stable_baselines3', 'rclpy', 'ray') if m in sys.modules)))")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr

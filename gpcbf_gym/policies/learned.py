@@ -55,38 +55,53 @@ def algorithm_class(name: str) -> type:
     return getattr(_sb3(), ALGORITHMS[key])
 
 
-try:  # the extractor subclasses SB3's; define it only when SB3 (and torch) are importable
-    import torch as _torch
-    from stable_baselines3.common.torch_layers import BaseFeaturesExtractor as _BaseFeaturesExtractor
+def _box_scaled_extractor():
+    """Define :class:`BoxScaledExtractor` (it subclasses SB3's extractor, so it needs torch and
+    SB3); None where they are not installed. Called on the name's first use (the module's
+    ``__getattr__``): importing this module, as the command line does, stays free of torch."""
+    try:
+        import torch as _torch
+        from stable_baselines3.common.torch_layers import BaseFeaturesExtractor as _BaseFeaturesExtractor
 
-    class BoxScaledExtractor(_BaseFeaturesExtractor):
-        """Affinely map a bounded ``Box`` observation to [−1, 1] per dimension, then flatten.
+        class BoxScaledExtractor(_BaseFeaturesExtractor):
+            """Affinely map a bounded ``Box`` observation to [−1, 1] per dimension, then flatten.
 
-        NavEnv observations mix metres (positions up to the world size, LiDAR ranges up to
-        30 m) with unit quantities; scaling by the space's own bounds inside the network keeps
-        the saved model self-contained (no running statistics to ship with it). Unbounded
-        dimensions pass through unscaled.
+            NavEnv observations mix metres (positions up to the world size, LiDAR ranges up to
+            30 m) with unit quantities; scaling by the space's own bounds inside the network keeps
+            the saved model self-contained (no running statistics to ship with it). Unbounded
+            dimensions pass through unscaled.
 
-        :param observation_space: the env's observation space (a ``Box``).
-        """
+            :param observation_space: the env's observation space (a ``Box``).
+            """
 
-        def __init__(self, observation_space: gym.spaces.Box) -> None:
-            if not isinstance(observation_space, gym.spaces.Box):
-                raise TypeError(f"BoxScaledExtractor expects a Box observation space, got {observation_space}")
-            super().__init__(observation_space, features_dim=int(np.prod(observation_space.shape)))
-            low = np.asarray(observation_space.low, dtype=np.float64)
-            high = np.asarray(observation_space.high, dtype=np.float64)
-            bounded = np.isfinite(low) & np.isfinite(high) & (high > low)
-            center = np.where(bounded, 0.5 * (low + high), 0.0)
-            half = np.where(bounded, 0.5 * (high - low), 1.0)
-            self.register_buffer("center", _torch.as_tensor(center, dtype=_torch.float32))
-            self.register_buffer("half_range", _torch.as_tensor(half, dtype=_torch.float32))
+            def __init__(self, observation_space: gym.spaces.Box) -> None:
+                if not isinstance(observation_space, gym.spaces.Box):
+                    raise TypeError(f"BoxScaledExtractor expects a Box observation space, got {observation_space}")
+                super().__init__(observation_space, features_dim=int(np.prod(observation_space.shape)))
+                low = np.asarray(observation_space.low, dtype=np.float64)
+                high = np.asarray(observation_space.high, dtype=np.float64)
+                bounded = np.isfinite(low) & np.isfinite(high) & (high > low)
+                center = np.where(bounded, 0.5 * (low + high), 0.0)
+                half = np.where(bounded, 0.5 * (high - low), 1.0)
+                self.register_buffer("center", _torch.as_tensor(center, dtype=_torch.float32))
+                self.register_buffer("half_range", _torch.as_tensor(half, dtype=_torch.float32))
 
-        def forward(self, observations: "_torch.Tensor") -> "_torch.Tensor":
-            return ((observations - self.center) / self.half_range).flatten(1)
+            def forward(self, observations: "_torch.Tensor") -> "_torch.Tensor":
+                return ((observations - self.center) / self.half_range).flatten(1)
 
-except ImportError:  # pragma: no cover
-    BoxScaledExtractor = None  # type: ignore[assignment,misc]
+    except ImportError:  # pragma: no cover
+        return None
+    # pickled by reference, as a module-level class: gpcbf_gym.policies.learned.BoxScaledExtractor
+    BoxScaledExtractor.__module__, BoxScaledExtractor.__qualname__ = __name__, "BoxScaledExtractor"
+    return BoxScaledExtractor
+
+
+def __getattr__(name: str):
+    # a saved model's pickled policy_kwargs name the class as gpcbf_gym.policies.learned.BoxScaledExtractor
+    if name == "BoxScaledExtractor":
+        value = globals()[name] = _box_scaled_extractor()
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def policy_metadata(path: Union[str, Path]) -> dict[str, Any]:

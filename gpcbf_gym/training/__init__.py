@@ -11,11 +11,10 @@ What a trained policy is at run time — loading it (``load_policy``), putting i
 (``FilteredPolicy``), the shipped ones (``load_pretrained``) and the task it observes
 (``NavTask``) — lives with the other policies in :mod:`gpcbf_gym.policies`.
 """
-from .callbacks import EPISODE_FIELDS, DifficultyCurriculum, SafetyStatsCallback
 from .config import BUFFER_ACTIONS, FAST_FILTER_CONFIG, TrainConfig
 from .envs import InterventionPenalty, make_training_env, make_vec_env
 from .evaluate import evaluate_policy_episodes
-from .plots import plot_training_curves
+from .plots import EPISODE_FIELDS, plot_training_curves
 from .train import train, training_algorithm_class
 
 __all__ = [
@@ -40,14 +39,24 @@ __all__ = [
     "training_algorithm_class",
 ]
 
-#: Names of ``safe_rl`` (which imports torch and stable-baselines3), loaded on first use.
-_SAFE_RL = ("CollisionCounter", "ExecutedActionPPO", "ExecutedActionSAC", "LagrangeMultiplier",
-            "LagrangeUpdateCallback", "LagrangianReward")
+#: The names of the modules that import stable-baselines3 (and torch) where they are installed
+#: (the callbacks and safe_rl subclass its classes), loaded on first use: the command line reads
+#: ``config``, and a command's start stays free of torch.
+_LAZY = {"DifficultyCurriculum": "callbacks", "SafetyStatsCallback": "callbacks",
+         **dict.fromkeys(("CollisionCounter", "ExecutedActionPPO",
+                                                               "ExecutedActionSAC", "LagrangeMultiplier",
+                                                               "LagrangeUpdateCallback", "LagrangianReward"), "safe_rl")}
 
 
 def __getattr__(name: str):
-    if name in _SAFE_RL:
-        from . import safe_rl
+    if name in _LAZY:
+        import importlib
 
-        return getattr(safe_rl, name)
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

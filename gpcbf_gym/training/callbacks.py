@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from ..policies.nav_task import step_collisions
+from .plots import EPISODE_FIELDS
 
 __all__ = ["EPISODE_FIELDS", "SafetyStatsCallback", "DifficultyCurriculum"]
 
@@ -20,10 +21,6 @@ try:
 except ImportError:  # pragma: no cover
     _BaseCallback = object  # type: ignore[assignment,misc]
 
-EPISODE_FIELDS = (
-    "timesteps", "episode", "env_index", "return", "length", "goals_reached", "goals_total",
-    "collisions", "interventions", "fallbacks", "correction_sum", "min_clearance_m", "sim_time_s", "wall_time_s",
-)
 
 
 class SafetyStatsCallback(_BaseCallback):

@@ -7,9 +7,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .callbacks import EPISODE_FIELDS
+__all__ = ["EPISODE_FIELDS", "plot_training_curves"]
 
-__all__ = ["plot_training_curves"]
+#: The columns of a run's ``episodes.csv``: ``callbacks.SafetyStatsCallback`` writes them, the
+#: plots read them (defined here, where no stable-baselines3 import is needed).
+EPISODE_FIELDS: tuple[str, ...] = (
+    "timesteps", "episode", "env_index", "return", "length", "goals_reached", "goals_total",
+    "collisions", "interventions", "fallbacks", "correction_sum", "min_clearance_m", "sim_time_s", "wall_time_s",
+)
 
 
 def _read_episodes(run_dir: Path) -> dict[str, np.ndarray]:

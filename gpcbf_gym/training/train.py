@@ -24,7 +24,6 @@ from typing import Any
 
 import numpy as np
 
-from .callbacks import DifficultyCurriculum, SafetyStatsCallback
 from .config import TrainConfig
 from .envs import make_vec_env
 from .evaluate import evaluate_policy_episodes
@@ -64,6 +63,7 @@ def train(config: TrainConfig) -> dict[str, Any]:
     from stable_baselines3.common.logger import configure
 
     from ..policies.learned import BoxScaledExtractor, load_model
+    from .callbacks import DifficultyCurriculum, SafetyStatsCallback
 
     torch.set_num_threads(max(int(config.torch_threads), 1))
     out = Path(config.out)
