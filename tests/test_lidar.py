@@ -163,3 +163,41 @@ def test_config_validation_and_preset():
     for bad in ({"range_max": 0.0}, {"noise_std": -1.0}, {"beams": 0}, {"fov": 7.0}):
         with pytest.raises(ValueError):
             LidarConfig(**bad)
+
+
+def _dense_circles(caster, origin, angles):
+    """The all-beams × all-circles expression of RayCaster.cast (the reference of the culled path)."""
+    q = np.asarray(origin, float) - caster._c
+    k = (q * q).sum(1) - caster._r2
+    b = np.multiply.outer(np.cos(angles), q[:, 0])
+    b += np.multiply.outer(np.sin(angles), q[:, 1])
+    disc = b * b - k
+    with np.errstate(invalid="ignore"):
+        tc = -(np.sqrt(disc) + b)
+    tc[:, k <= 0.0] = 0.0
+    tc[~(disc >= 0.0) | (tc < 0.0)] = np.inf
+    return tc.min(axis=1)
+
+
+@pytest.mark.parametrize("index", [0, 150, 299])
+def test_culled_circles_are_the_dense_cast_to_the_bit(index):
+    from gpcbf_gym.envs.lidar import _CULL_CIRCLES
+    from gpcbf_gym.worlds.barn import barn_world
+
+    world = barn_world(index)
+    caster = RayCaster(world)
+    assert caster._r2.size >= _CULL_CIRCLES  # BARN's cylinders take the culled path
+    rng = np.random.default_rng(index)
+    xmin, ymin, xmax, ymax = world.bounds
+    centres = caster._c
+    origins = [rng.uniform([xmin, ymin], [xmax, ymax]) for _ in range(20)]
+    # inside a cylinder, on its surface, and just outside it (tangent beams)
+    r = np.sqrt(caster._r2[0])
+    origins += [centres[0], centres[1] + [0.5 * r, 0.0], centres[2] + [r, 0.0], centres[3] + [0.0, r + 1e-7]]
+    for o in origins:
+        heading = rng.uniform(-np.pi, np.pi)
+        for angles in (heading + np.linspace(-np.pi, np.pi, 360, endpoint=False),
+                       heading + np.linspace(-1.2, 1.2, 271), np.array([heading]),
+                       rng.uniform(-10.0, 10.0, 50)):
+            got = caster._circles_culled(float(o[0]), float(o[1]), np.cos(angles), np.sin(angles), angles)
+            np.testing.assert_array_equal(got, _dense_circles(caster, o, angles))

@@ -21,6 +21,10 @@ from ..worlds.world import World
 
 __all__ = ["LidarConfig", "RayCaster", "beam_angles"]
 
+#: From this many circles on, :meth:`RayCaster.cast` pairs each circle only with the beams in
+#: the angle it subtends (BARN's 0.15 m cylinders: a few beams each, not all 360).
+_CULL_CIRCLES = 16
+
 
 @dataclass(frozen=True)
 class LidarConfig:
@@ -154,7 +158,9 @@ class RayCaster:
         best = t.min(axis=1) if t.shape[1] else np.full(angles.shape, np.inf)
 
         # Ray–circle: |o + t d − c|² = r²  ⇒  t = −b − √(b² − k), b = d·(o − c), k = |o − c|² − r².
-        if self._r2.size:
+        if self._r2.size >= _CULL_CIRCLES:
+            np.minimum(best, self._circles_culled(ox, oy, dx, dy, angles), out=best)
+        elif self._r2.size:
             qx = ox - self._c[:, 0]
             qy = oy - self._c[:, 1]
             k = qx * qx + qy * qy - self._r2  # (C,)
@@ -177,3 +183,50 @@ class RayCaster:
 
         hit = best <= range_max
         return np.where(hit, best, range_max), hit
+
+    def _circles_culled(self, ox: float, oy: float, dx: np.ndarray, dy: np.ndarray, angles: np.ndarray) -> np.ndarray:
+        """The ray–circle distances of :meth:`cast`, computed only for the (beam, circle) pairs
+        whose beam lies in the angle the circle subtends from the origin (widened by 1e-9 rad),
+        so a clutter of small circles costs a few beams each, not every beam. Every other pair
+        misses, and the pairs kept are computed with the dense expression's operations in its
+        order: the distances are the same to the bit. A circle the origin is in or on is paired
+        with every beam."""
+        n = len(angles)
+        qx = ox - self._c[:, 0]
+        qy = oy - self._c[:, 1]
+        k = qx * qx + qy * qy - self._r2  # (C,)
+        d = np.sqrt(qx * qx + qy * qy)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            half = np.arcsin(np.minimum(1.0, np.sqrt(self._r2) / d)) + 1e-9
+        two_pi = 2.0 * np.pi
+        # beams sorted by angle in [0, 2π), the list repeated once shifted by 2π for the wrap
+        s = np.mod(angles, two_pi)
+        order = np.argsort(s, kind="stable")
+        ext = np.concatenate([s[order], s[order] + two_pi])
+        lo = np.mod(np.arctan2(-qy, -qx) - half, two_pi)
+        i0 = np.searchsorted(ext, lo, side="left")
+        i1 = np.searchsorted(ext, lo + 2.0 * half, side="right")
+        every = (k <= 0.0) | ~(d > np.sqrt(self._r2)) | (i1 - i0 >= n)
+        i0 = np.where(every, 0, i0)
+        count = np.where(every, n, np.minimum(i1 - i0, n))
+        ci = np.repeat(np.arange(len(k)), count)
+        start = np.repeat(np.cumsum(count) - count, count)
+        bi = order[(np.arange(len(ci)) - start + np.repeat(i0, count)) % n]
+        b = dx[bi] * qx[ci]
+        b += dy[bi] * qy[ci]
+        disc = b * b
+        disc -= k[ci]
+        with np.errstate(invalid="ignore"):
+            tc = np.sqrt(disc)
+        tc += b
+        np.negative(tc, out=tc)
+        # An origin inside a circle sees its surface at distance 0 (it is in collision).
+        inside = k[ci] <= 0.0
+        tc[inside] = 0.0
+        missc = ~(disc >= 0.0)
+        missc |= tc < 0.0
+        missc &= ~inside
+        tc[missc] = np.inf
+        out = np.full(n, np.inf)
+        np.minimum.at(out, bi, tc)
+        return out
