@@ -379,12 +379,16 @@ class RefinedBarrier(Barrier):
         steps, converged = 0, False
         while steps < cap and not converged:
             n = min(chunk, cap - steps)
-            delta = 0.0
+            # the sweep's windows are all dispatched before any max |Δh| is read: reading each
+            # one right after its dispatch would leave the queue empty while the host waits
+            deltas = []
             for oi, oj in origins:
                 self._h, _, d = kernel(self._h, self._l_dev, oi, oj, self.dt, n, self._l_state)
-                delta = max(delta, float(d)) if math.isfinite(float(d)) else float(d)
-                if not math.isfinite(delta):
-                    raise FloatingPointError(f"refinement produced a non-finite h (max |Δh| = {delta})")
+                deltas.append(d)
+            values = [float(d) for d in deltas]
+            delta = max(values) if all(map(math.isfinite, values)) else math.nan
+            if not math.isfinite(delta):
+                raise FloatingPointError(f"refinement produced a non-finite h (max |Δh| = {delta})")
             steps += n
             converged = delta < eps
         h = np.asarray(self._h)
