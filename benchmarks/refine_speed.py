@@ -101,14 +101,25 @@ def main() -> None:
 
     ours_long()  # same executable (n_steps is traced); warms the buffers
     t_long = best_of(ours_long, 3)
-    # Marginal substep cost inside the loop, and the fixed cost per call (entry/exit re-layout).
+    # Marginal substep cost inside the loop (a difference of two calls: noise can move it).
     t_loop = (t_long - t_call) / (n_long - n_sub)
+    n_short = 2  # one iteration of the ping-pong loop
+
+    def ours_short():
+        nonlocal h
+        h, _, dd = kernel(h, l, 0, 0, barrier.dt, n_short)
+        dd.block_until_ready()
+
+    # The fixed cost per call (entry/exit re-layout) is timed directly, as a call of two substeps:
+    # an upper bound that cannot come out negative, as a difference of two timings could.
+    t_short = best_of(ours_short, 10)
     points = grid.size
     bw = copy_bandwidth(3 * points)
     floor = 12.0 * points / bw
     out["simplenav_grid"] = {"shape": list(grid.shape), "points": points}
     out["ours_full"] = {"s_per_substep": t_ours, "Mpts_per_s": points / t_ours / 1e6, "substeps_per_call": n_sub,
-                        "in_loop_s_per_substep": t_loop, "per_call_overhead_s": t_call - n_sub * t_loop}
+                        "in_loop_s_per_substep": t_loop, "per_call_overhead_s": t_short,
+                        "per_call_overhead_substeps": n_short}
     out["bandwidth"] = {"copy_GBps": bw / 1e9, "floor_s_per_substep": floor, "floor_Mpts_per_s": points / floor / 1e6,
                         "ours_over_floor": t_ours / floor}
 

@@ -84,6 +84,14 @@ ENTRIES: tuple[Entry, ...] = (
           ("--seconds", "4", *_SIMPLENAV, *_CHEAPER), " ".join(_CHEAPER), in_quick=False),
     Entry("cpu_budget_cheapest", "cpu_budget", ("--seconds", "30", *_SIMPLENAV, *_CHEAPEST),
           ("--seconds", "4", *_SIMPLENAV, *_CHEAPEST), " ".join(_CHEAPEST), in_quick=False),
+    Entry("train_throughput", "train_throughput", (), ("--decisions", "512", "--breakdown-decisions", "100")),
+    Entry("reset_training", "world_change_reset", ("--training", "--methods", "gpcbf"),
+          ("--training", "--methods", "gpcbf", "--worlds", "3", "--steps", "5"), "--training"),
+    Entry("reset_paper", "world_change_reset", ("--methods", "gpcbf", "--worlds", "4"),
+          ("--methods", "gpcbf", "--worlds", "2", "--steps", "5", "--kinds", "forest"), "paper preset", in_quick=False),
+    # the longest entry by far (one method over the 300 worlds): `--only barn_sweep` reruns it alone
+    Entry("barn_sweep", "barn_sweep", ("--barn", "all", "--methods", "gpcbf", "--out", "runs/barn_sweep"),
+          ("--barn", "0", "--methods", "gpcbf", "--max-time", "5", "--out", "runs/barn_sweep_quick")),
 )
 
 
@@ -217,7 +225,8 @@ def _refine_speed(recs: list[dict]) -> list[str]:
     out += ["", *_table(["quantity", "value"], [
         ["speed-up over hj_reachability \"low\"", f"{_f(r.get('speedup_vs_hj_low'), 0)}×"],
         ["ours / bandwidth floor", f"{_f(bw.get('ours_over_floor'), 2)}×"],
-        ["fixed cost per kernel call (`per_call_overhead_s`)", f"{_f(ours.get('per_call_overhead_s'), 1, 1e3)} ms"],
+        [f"fixed cost per kernel call (`per_call_overhead_s`: a call of {ours.get('per_call_overhead_substeps', 2)} "
+         "substeps, an upper bound)", f"{_f(ours.get('per_call_overhead_s'), 1, 1e3)} ms"],
         [f"scheduled refine update ({cfg.get('substeps_per_update', '–')} substeps, "
          f"{cfg.get('window_m', '–')} m window), SimpleNav", f"{_f(us.get('s_per_update'), 1, 1e3)} ms"],
         ["the same in the 30 × 50 m Warehouse", f"{_f(uw.get('s_per_update'), 1, 1e3)} ms"],
@@ -306,6 +315,62 @@ def _cpu_budget(recs: list[dict]) -> list[str]:
                    "filter", "env + rest", "total", "host thread", "maps built / scans", "at most"], rows)
 
 
+def _train_throughput(recs: list[dict]) -> list[str]:
+    r = recs[0]["result"]
+    unf, fil = r.get("unfiltered", {}), r.get("filtered", {})
+    rows = [[name, str(run.get("vec_env", "–")), _f(run.get("decisions_per_s"), 1), _f(run.get("wall_s"), 1),
+             str(run.get("episodes", "–")), str(run.get("collisions", "–")), str(run.get("interventions", "–"))]
+            for name, run in (("unfiltered", unf), ("behind GP-CBF", fil))]
+    out = [f"PPO on RandomNav (forest and rooms), {r.get('n_envs', '–')} sub-envs, {r.get('beams', '–')} beams, "
+           f"the training preset `{json.dumps(r.get('filter_config', {}))}`.", ""]
+    out += _table(["run", "vector env", "decisions/s", "wall s", "episodes", "collisions", "interventions"], rows)
+    out += ["", f"Filtered / unfiltered: **{_f(r.get('ratio_filtered_to_unfiltered'), 3)}**."]
+    b = r.get("filtered_breakdown")
+    if isinstance(b, dict):
+        sec, share = b.get("seconds", {}), b.get("share", {})
+        out += ["", f"Where one filtered sub-env's wall time goes ({b.get('decisions', '–')} random-action decisions, "
+                    f"{b.get('env_steps', '–')} env steps, {b.get('resets', '–')} resets on new worlds, "
+                    f"{_f(b.get('ms_per_env_step'), 2)} ms per env step):", ""]
+        out += _table(["part", "s", "share"], [[k.replace("_", " "), _f(sec.get(k), 2), _pct(share.get(k), 0)]
+                                                 for k in sec])
+    ratio = r.get("ratio_filtered_to_unfiltered")
+    return out + _targets({"filtered >= 0.5× unfiltered": None if ratio is None else ratio >= 0.5})
+
+
+def _world_change_reset(recs: list[dict]) -> list[str]:
+    rows, targets = [], {}
+    for rec in recs:
+        r = rec["result"]
+        for name, m in r.get("methods", {}).items():
+            rows.append([f"`{rec['label']}`", name, str(r.get("beams", "–")), ", ".join(r.get("kinds", [])),
+                         str(len(m.get("worlds", []))), _f(m.get("first_reset_s"), 2), _f(m.get("later_reset_s_median"), 2),
+                         _f(m.get("later_reset_s_max"), 2), str(m.get("compiles_first_world", "–")),
+                         str(m.get("compiles_later_worlds", "–")), str(len(m.get("uncertified_starts", [])))])
+            if r.get("preset") == "training" and name == "gpcbf":
+                med = m.get("later_reset_s_median")
+                targets["training preset: median reset <= 0.3 s"] = None if med is None else med <= 0.3
+                targets["no compiles after the first world"] = m.get("compiles_later_worlds") == 0
+    out = _table(["run", "method", "beams", "kinds", "worlds", "first reset s", "later resets: median s", "max s",
+                  "compiles, first world", "compiles, later worlds", "uncertified starts"], rows)
+    return out + _targets(targets)
+
+
+def _barn_sweep(recs: list[dict]) -> list[str]:
+    rows, r0 = [], recs[0]["result"]
+    for rec in recs:
+        for run in rec["result"].get("runs", []):
+            rows.append([run["method"], str(run.get("episodes", "–")), _f(run.get("sweep_wall_min"), 1),
+                         _f(run.get("episode_wall_s_mean"), 1), _f(run.get("episodes_wall_over_workers_min"), 1),
+                         f"**{_f(run.get('projected_all_300_min'), 1)}**", str(run.get("successes", "–")),
+                         str(run.get("contacts", "–")), str(run.get("fallbacks", "–"))])
+    out = [f"`--barn {r0.get('barn', '–')}` behind `--policy {r0.get('policy', '–')}`, {r0.get('workers', '–')} workers"
+           + (" (resumed: the sweep's wall time counts only what this run did)" if r0.get("resumed") else "") + ".", ""]
+    out += _table(["method", "episodes", "sweep min", "mean episode s", "episodes' wall / workers, min",
+                   "all 300 worlds, min", "goals", "episodes with a contact", "QP fallbacks"], rows)
+    return out + _targets({f"all 300 worlds <= {_f(r0.get('target_min_all_300'), 0)} min per method":
+                           r0.get("meets_target")})
+
+
 def _targets(targets: Optional[dict]) -> list[str]:
     if not targets:
         return []
@@ -357,6 +422,23 @@ _SECTIONS: tuple[_Section, ...] = (
              "maps a refine reads. A smaller window, fewer substeps or fewer samples per beam (the `--config` "
              "rows) cut it, but they change the method, not its implementation: compare the goals column of the "
              "closed-loop rows with the same flags.", _cpu_budget),
+    _Section("train_throughput", "Training behind the filter",
+             "Training steps (policy decisions of 4 env steps) per second with and without the filter, on the same "
+             "task, policy and seed, in one run; then one filtered sub-env under random actions with its wall time "
+             "split into the filter's resets on new worlds (the first map and the convergence of h), the scheduled "
+             "map updates and refines, the per-step filter call and the rest (physics, LiDAR, the task).",
+             _train_throughput),
+    _Section("world_change_reset", "Reset on a new world",
+             "The filter reset on consecutive new `RandomNav-v0` worlds: the first scan's map and the convergence "
+             "of h on the certified region (Algorithm 1, line 2), with the XLA compiles counted. The first world "
+             "pays the compiles; the grids are sized by the env's fixed `map_bounds`, so the later ones compile "
+             "nothing. The convergence is most of a reset: its substeps are set by how slowly h settles "
+             "(max |Δh| < 1e-4 per substep), and each sweeps the refine windows that tile the certified box.",
+             _world_change_reset),
+    _Section("barn_sweep", "BARN sweep",
+             "One method over the BARN worlds behind the planner, as `gpcbf-gym bench --barn` runs it (one episode "
+             "per world, 100 simulated s at most). *All 300 worlds* is the sweep's own wall time when it ran all "
+             "300, else its episodes' mean scaled to 300 worlds over the workers.", _barn_sweep),
 )
 
 

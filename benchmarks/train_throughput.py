@@ -9,7 +9,10 @@ refine), scheduled map updates, scheduled refines, the per-step filter call (val
 QP) and the rest (physics, LiDAR, the task wrapper). Prints one JSON object as its last line.
 
     python benchmarks/train_throughput.py [--decisions 4096] [--n-envs 4] [--breakdown-decisions 2000]
-        [--filter-config '{"map_hz": 2.0}'] [--beams 90]
+        [--filter-config '{"map_hz": 2.0}'] [--beams 90] [--vec-env dummy|subproc]
+
+``--vec-env`` picks the vector env of both runs; ``--filtered-vec-env`` that of the filtered run
+alone (each run at its best: an unfiltered step is too cheap to gain from subprocesses).
 """
 from __future__ import annotations
 
@@ -31,20 +34,23 @@ ENV_KWARGS = {"kind": ["forest", "rooms"], "difficulty": 0.0}
 ALGO_KWARGS = {"n_steps": 512, "batch_size": 256, "n_epochs": 5}
 
 
-def config_for(filtered: bool, decisions: int, n_envs: int, beams: int, filter_config: dict, out: str) -> TrainConfig:
+def config_for(filtered: bool, decisions: int, n_envs: int, beams: int, filter_config: dict, out: str,
+               vec_env: str = "dummy") -> TrainConfig:
     return TrainConfig(env="RandomNav", env_kwargs=dict(ENV_KWARGS), task={}, n_envs=n_envs, total_timesteps=decisions,
+                       vec_env=vec_env,
                        seed=0, filtered=filtered, filter_config={**FAST_FILTER_CONFIG, **filter_config},
                        lidar_beams=beams, algo_kwargs=dict(ALGO_KWARGS), eval_episodes=0, checkpoint_freq=0,
                        tensorboard=False, out=out)
 
 
-def training_rate(filtered: bool, decisions: int, n_envs: int, beams: int, filter_config: dict) -> dict:
+def training_rate(filtered: bool, decisions: int, n_envs: int, beams: int, filter_config: dict,
+                  vec_env: str = "dummy") -> dict:
     with tempfile.TemporaryDirectory() as out:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UncertifiedStartWarning)
-            s = train(config_for(filtered, decisions, n_envs, beams, filter_config, out))
+            s = train(config_for(filtered, decisions, n_envs, beams, filter_config, out, vec_env))
     t = s["training"]
-    return {"decisions": decisions, "wall_s": round(t["wall_time_s"], 2),
+    return {"decisions": decisions, "vec_env": vec_env, "wall_s": round(t["wall_time_s"], 2),
             "decisions_per_s": round(t["steps_per_s"], 2), "episodes": t["episodes"], "collisions": t["collisions"],
             "interventions": t["interventions"]}
 
@@ -102,11 +108,14 @@ def main() -> None:
     p.add_argument("--beams", type=int, default=90)
     p.add_argument("--breakdown-decisions", type=int, default=2000, help="random-action decisions of the time split (0: skip)")
     p.add_argument("--filter-config", type=json.loads, default={}, help="GPCBF keys over the training preset, JSON")
+    p.add_argument("--vec-env", choices=("dummy", "subproc"), default="dummy", help="the vector env of both runs")
+    p.add_argument("--filtered-vec-env", choices=("dummy", "subproc"), default=None,
+                   help="the vector env of the filtered run (default: --vec-env)")
     a = p.parse_args()
     res = {"benchmark": "train_throughput", "machine": platform.node(), "filter_config": {**FAST_FILTER_CONFIG, **a.filter_config},
            "n_envs": a.n_envs, "beams": a.beams}
-    res["unfiltered"] = training_rate(False, a.decisions, a.n_envs, a.beams, a.filter_config)
-    res["filtered"] = training_rate(True, a.decisions, a.n_envs, a.beams, a.filter_config)
+    res["unfiltered"] = training_rate(False, a.decisions, a.n_envs, a.beams, a.filter_config, a.vec_env)
+    res["filtered"] = training_rate(True, a.decisions, a.n_envs, a.beams, a.filter_config, a.filtered_vec_env or a.vec_env)
     res["ratio_filtered_to_unfiltered"] = round(res["filtered"]["decisions_per_s"] / res["unfiltered"]["decisions_per_s"], 3)
     print(f"unfiltered {res['unfiltered']['decisions_per_s']} decisions/s, filtered {res['filtered']['decisions_per_s']}: "
           f"ratio {res['ratio_filtered_to_unfiltered']}", flush=True)

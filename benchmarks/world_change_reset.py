@@ -10,10 +10,11 @@ size their grids by the env's fixed ``map_bounds``, so later worlds should compi
 reset in a flat time. Prints one JSON object as its last line.
 
     python benchmarks/world_change_reset.py [--methods gpcbf oracle] [--worlds 20] [--steps 20]
-        [--kinds forest rooms maze warehouse] [--coarse]
+        [--kinds forest rooms maze warehouse] [--beams 360] [--coarse | --training]
 
 ``--coarse`` uses the test config (``map_resolution=0.5, n_theta=8, n_v=3``) instead of the
-paper preset.
+paper preset; ``--training`` the training preset (``FAST_FILTER_CONFIG``) on the training
+task's worlds (forest and rooms, difficulty 0) with its 90 beams.
 """
 from __future__ import annotations
 
@@ -42,8 +43,9 @@ def _count(event: str, duration: float, **_: object) -> None:
         _COMPILES[0] += 1
 
 
-def run_method(name: str, kinds: list[str], worlds: int, steps: int, config: dict, beams: int) -> dict:
-    env = METHODS[name](gym.make("gpcbf_gym/RandomNav-v0", kind=kinds, lidar_beams=beams), **config)
+def run_method(name: str, kinds: list[str], worlds: int, steps: int, config: dict, beams: int,
+               env_kwargs: dict | None = None) -> dict:
+    env = METHODS[name](gym.make("gpcbf_gym/RandomNav-v0", kind=kinds, lidar_beams=beams, **(env_kwargs or {})), **config)
     policy = PDController(env)
     rows = []
     for seed in range(worlds):
@@ -89,15 +91,24 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=20, help="PD steps after each reset")
     ap.add_argument("--kinds", nargs="+", default=["forest", "rooms", "maze", "warehouse"])
     ap.add_argument("--beams", type=int, default=360, help="LiDAR beams")
-    ap.add_argument("--coarse", action="store_true", help=f"the test config {COARSE} instead of the paper preset")
+    preset = ap.add_mutually_exclusive_group()
+    preset.add_argument("--coarse", action="store_true", help=f"the test config {COARSE} instead of the paper preset")
+    preset.add_argument("--training", action="store_true",
+                        help="the training preset (FAST_FILTER_CONFIG, forest and rooms at difficulty 0, 90 beams)")
     args = ap.parse_args()
     jax.monitoring.register_event_duration_secs_listener(_count)
-    config = dict(COARSE) if args.coarse else {}
-    out = {"benchmark": "world_change_reset", "kinds": args.kinds, "worlds": args.worlds, "steps": args.steps,
-           "config": config or "paper", "machine": platform.machine(), "jax_backend": jax.default_backend(),
-           "methods": {}}
+    config, env_kwargs, kinds, beams, name = {}, {}, args.kinds, args.beams, "paper"
+    if args.coarse:
+        config, name = dict(COARSE), "coarse"
+    elif args.training:
+        from gpcbf_gym.training import FAST_FILTER_CONFIG
+
+        config, env_kwargs, kinds, beams, name = dict(FAST_FILTER_CONFIG), {"difficulty": 0.0}, ["forest", "rooms"], 90, "training"
+    out = {"benchmark": "world_change_reset", "kinds": kinds, "worlds": args.worlds, "steps": args.steps,
+           "preset": name, "config": config or "paper", "beams": beams, "machine": platform.machine(),
+           "jax_backend": jax.default_backend(), "methods": {}}
     for m in args.methods:
-        out["methods"][m] = run_method(m, args.kinds, args.worlds, args.steps, config, args.beams)
+        out["methods"][m] = run_method(m, kinds, args.worlds, args.steps, config, beams, env_kwargs)
     print(json.dumps(out))
 
 

@@ -71,6 +71,27 @@ CANNED = {
                     "targets_realtime_factor": {"gpcbf_gym/SimpleNav-v0": 20.0, "gpcbf_gym/Warehouse-v0": 10.0},
                     "meets_targets": False},
     "cpu_budget": {"benchmark": "cpu_budget", "resolution_m": 0.1, "runs": [_BUDGET_RUN]},
+    "train_throughput": {"benchmark": "train_throughput", "filter_config": {"map_resolution": 0.2}, "n_envs": 4,
+                         "beams": 90,
+                         "unfiltered": {"decisions": 4096, "vec_env": "dummy", "wall_s": 3.8, "decisions_per_s": 1083.3,
+                                        "episodes": 19, "collisions": 12, "interventions": 0},
+                         "filtered": {"decisions": 4096, "vec_env": "dummy", "wall_s": 34.4, "decisions_per_s": 119.0,
+                                      "episodes": 16, "collisions": 0, "interventions": 6400},
+                         "ratio_filtered_to_unfiltered": 0.11,
+                         "filtered_breakdown": {"decisions": 2000, "env_steps": 8000, "resets": 9, "wall_s": 11.7,
+                                                "seconds": {"reset": 4.56, "map_updates": 4.12},
+                                                "share": {"reset": 0.389, "map_updates": 0.353},
+                                                "ms_per_env_step": 1.463}},
+    "reset_training": {"benchmark": "world_change_reset", "kinds": ["forest", "rooms"], "preset": "training",
+                       "beams": 90, "methods": {"gpcbf": {"worlds": [{}] * 20, "first_reset_s": 3.7,
+                                                          "later_reset_s_median": 0.44, "later_reset_s_max": 1.06,
+                                                          "compiles_first_world": 18, "compiles_later_worlds": 0,
+                                                          "uncertified_starts": []}}},
+    "barn_sweep": {"benchmark": "barn_sweep", "barn": "all", "policy": "planner", "workers": 2, "resumed": False,
+                   "target_min_all_300": 45.0, "meets_target": False,
+                   "runs": [{"method": "gpcbf", "episodes": 300, "sweep_wall_min": 46.2, "episode_wall_s_mean": 18.3,
+                             "episodes_wall_over_workers_min": 45.75, "projected_all_300_min": 46.2, "successes": 9,
+                             "contacts": 0, "fallbacks": 41}]},
 }
 
 
@@ -97,11 +118,16 @@ def test_the_page_puts_every_number_beside_its_command_and_names_the_machine():
     # the machine, and one number from each benchmark, as the tables render them
     assert "Test CPU 9000" in page and "| 2 |" in page and "0.10.0" in page
     for number in ("5,182", "0.14 / 0.28", "95×", "1.16", "52.0", "0.08 %", "118.0", "32.5", "154",
-                   "**9.9×**", "180 / 600", "4/5", "**150**", "13.3× on 2"):
+                   "**9.9×**", "180 / 600", "4/5", "**150**", "13.3× on 2", "1,083", "**0.110**", "39 %",
+                   "| 0.44 |", "**46.2**"):
         assert number in page, number
+    for target in ("filtered >= 0.5× unfiltered: not met", "training preset: median reset <= 0.3 s: not met",
+                   "no compiles after the first world: met", "all 300 worlds <= 45 min per method: not met"):
+        assert target in page, target
     # the section order is the page's, and the generator is named so nobody edits the page by hand
     titles = re.findall(r"^## (.+)$", page, flags=re.M)
-    assert titles == ["Machine", "Env", "Refine engine", "GP-SDF mapper", "Filter step", "Closed loop", "CPU budget"]
+    assert titles == ["Machine", "Env", "Refine engine", "GP-SDF mapper", "Filter step", "Closed loop", "CPU budget",
+                      "Training behind the filter", "Reset on a new world", "BARN sweep"]
     assert "python benchmarks/report.py" in page
     assert "Smoke run" not in page
     # no dates on the page
