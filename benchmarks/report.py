@@ -345,13 +345,16 @@ def _world_change_reset(recs: list[dict]) -> list[str]:
             rows.append([f"`{rec['label']}`", name, str(r.get("beams", "–")), ", ".join(r.get("kinds", [])),
                          str(len(m.get("worlds", []))), _f(m.get("first_reset_s"), 2), _f(m.get("later_reset_s_median"), 2),
                          _f(m.get("later_reset_s_max"), 2), str(m.get("compiles_first_world", "–")),
-                         str(m.get("compiles_later_worlds", "–")), str(len(m.get("uncertified_starts", [])))])
+                         str(m.get("compiles_later_worlds", "–")), str(len(m.get("uncertified_starts", []))),
+                         f"{_f(m.get('substeps_median'), 0)} / {m.get('substeps_max', '–')}",
+                         str(len(m.get("unconverged_starts", [])))])
             if r.get("preset") == "training" and name == "gpcbf":
                 med = m.get("later_reset_s_median")
                 targets["training preset: median reset <= 0.3 s"] = None if med is None else med <= 0.3
                 targets["no compiles after the first world"] = m.get("compiles_later_worlds") == 0
     out = _table(["run", "method", "beams", "kinds", "worlds", "first reset s", "later resets: median s", "max s",
-                  "compiles, first world", "compiles, later worlds", "uncertified starts"], rows)
+                  "compiles, first world", "compiles, later worlds", "uncertified starts",
+                  "convergence substeps (median / max)", "stopped at the cap"], rows)
     return out + _targets(targets)
 
 

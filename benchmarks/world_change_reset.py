@@ -4,8 +4,9 @@ Each method wraps one ``RandomNav-v0`` env (world kinds mixed) and is reset on `
 consecutive seeds, each a new generated world; after each reset it runs ``--steps`` PD steps
 (the scheduled map and refine updates run in them). Per world it records the reset's wall
 time, the XLA compiles during the reset and during its steps (counted with
-``jax.monitoring``'s backend-compile event), the world, and whether the start is certified
-(``info["safety_filter"]["start_certified"]``). The first world pays the compiles; the filters
+``jax.monitoring``'s backend-compile event), the world, whether the start is certified
+(``info["safety_filter"]["start_certified"]``) and the substeps of the reset's convergence
+(``start_substeps``, ``start_converged``: most of a reset's time). The first world pays the compiles; the filters
 size their grids by the env's fixed ``map_bounds``, so later worlds should compile nothing and
 reset in a flat time. Prints one JSON object as its last line.
 
@@ -65,6 +66,7 @@ def run_method(name: str, kinds: list[str], worlds: int, steps: int, config: dic
         rows.append({"seed": seed, "world": w.name, "size_m": list(w.bounds[2:]), "reset_s": round(reset_s, 4),
                      "compiles_reset": c1 - c0, "compiles_steps": _COMPILES[0] - c1,
                      "start_certified": bool(rec["start_certified"]), "start_h_max": round(rec["start_h_max"], 4),
+                     "substeps": rec["start_substeps"], "converged": bool(rec["start_converged"]),
                      "world_changes": env.world_changes})
         print(json.dumps({"method": name, **rows[-1]}), flush=True)
     env.close()
@@ -81,6 +83,10 @@ def run_method(name: str, kinds: list[str], worlds: int, steps: int, config: dic
         "compiles_first_world": rows[0]["compiles_reset"] + rows[0]["compiles_steps"],
         "compiles_later_worlds": int(sum(r["compiles_reset"] + r["compiles_steps"] for r in rows[1:])),
         "uncertified_starts": [r["seed"] for r in rows if not r["start_certified"]],
+        # the convergence's substeps (what a reset's time is made of) and the worlds where it stopped at the cap
+        "substeps_median": float(np.median([r["substeps"] for r in rows if r["substeps"] is not None] or [np.nan])),
+        "substeps_max": max((r["substeps"] for r in rows if r["substeps"] is not None), default=None),
+        "unconverged_starts": [r["seed"] for r in rows if not r["converged"]],
     }
 
 

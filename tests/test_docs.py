@@ -86,7 +86,8 @@ CANNED = {
                        "beams": 90, "methods": {"gpcbf": {"worlds": [{}] * 20, "first_reset_s": 3.7,
                                                           "later_reset_s_median": 0.44, "later_reset_s_max": 1.06,
                                                           "compiles_first_world": 18, "compiles_later_worlds": 0,
-                                                          "uncertified_starts": []}}},
+                                                          "uncertified_starts": [], "substeps_median": 940.0,
+                                                          "substeps_max": 3000, "unconverged_starts": [3]}}},
     "barn_sweep": {"benchmark": "barn_sweep", "barn": "all", "policy": "planner", "workers": 2, "resumed": False,
                    "target_min_all_300": 45.0, "meets_target": False,
                    "runs": [{"method": "gpcbf", "episodes": 300, "sweep_wall_min": 46.2, "episode_wall_s_mean": 18.3,
@@ -119,7 +120,7 @@ def test_the_page_puts_every_number_beside_its_command_and_names_the_machine():
     assert "Test CPU 9000" in page and "| 2 |" in page and "0.10.0" in page
     for number in ("5,182", "0.14 / 0.28", "95×", "1.16", "52.0", "0.08 %", "118.0", "32.5", "154",
                    "**9.9×**", "180 / 600", "4/5", "**150**", "13.3× on 2", "1,083", "**0.110**", "39 %",
-                   "| 0.44 |", "**46.2**"):
+                   "| 0.44 |", "**46.2**", "| 940 / 3000 | 1 |"):
         assert number in page, number
     for target in ("filtered >= 0.5× unfiltered: not met", "training preset: median reset <= 0.3 s: not met",
                    "no compiles after the first world: met", "all 300 worlds <= 45 min per method: not met"):

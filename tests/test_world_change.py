@@ -172,6 +172,24 @@ def test_certified_start_does_not_warn():
     env.close()
 
 
+def test_the_reset_reports_its_convergence():
+    """info["safety_filter"] says how many substeps the reset's convergence took and whether it
+    met convergence_eps: against the barrier's own converge on the same ℓ, and at a cap too low."""
+    world = World("open", (0.0, 0.0, 10.0, 10.0), (2.0, 5.0, 0.0), ((8.0, 5.0),), (Box((6.0, 5.0), (1.0, 2.0)),))
+    env = Oracle(gym.make("gpcbf_gym/Nav-v0", world=world, lidar_beams=60), **COARSE)
+    _, info = env.reset(seed=0)
+    rec = info["safety_filter"]
+    n = rec["start_substeps"]
+    assert rec["start_converged"] is True and n >= 20
+    env.close()
+    # the same convergence capped where it stopped, and one check (10 substeps) before it
+    for cap, converged in ((n, True), (n - 10, False)):
+        capped = Oracle(gym.make("gpcbf_gym/Nav-v0", world=world, lidar_beams=60), **COARSE, max_iterations=cap)
+        _, info = capped.reset(seed=0)
+        assert (info["safety_filter"]["start_substeps"], info["safety_filter"]["start_converged"]) == (cap, converged)
+        capped.close()
+
+
 def test_map_bounds():
     nav = gym.make("gpcbf_gym/SimpleNav-v0").unwrapped
     assert nav.map_bounds == tuple(float(b) for b in nav.world.bounds) and not nav.world_varies

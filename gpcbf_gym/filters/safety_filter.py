@@ -21,7 +21,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Optional
+from typing import TYPE_CHECKING, Any, Optional
 
 import numpy as np
 
@@ -107,6 +107,14 @@ def check_parts(mapper: Optional[Mapper], barrier: Barrier) -> None:
                         f"got {type(barrier).__name__}")
 
 
+def _convergence(result: Any) -> tuple[Optional[int], bool]:
+    """A barrier's ``converge`` result as (substeps, converged); the contract lets it return
+    anything, so a result of another form is (None, False)."""
+    if isinstance(result, tuple) and len(result) == 2:
+        return int(result[0]), bool(result[1])
+    return None, False
+
+
 class SafetyFilter(UpdateCounters):
     """``filter(state, u_nom) -> (u_safe, FilterInfo)`` with Algorithm 1's map/refine schedule.
 
@@ -143,6 +151,10 @@ class SafetyFilter(UpdateCounters):
         # Serializes map and refine updates when they run in background threads (the barrier's
         # own publish lock keeps lookups consistent with a concurrent refine).
         self._model_lock = threading.RLock()
+        #: (substeps, converged) of the last reset's convergence (Algorithm 1, line 2); (None,
+        #: False) before a reset, without one (``converge_at_reset=False``) or from a barrier
+        #: whose ``converge`` does not report it
+        self.start_convergence: tuple[Optional[int], bool] = (None, False)
         self._reset_counters()
 
     # --- Algorithm 1 -----------------------------------------------------------------------
@@ -160,8 +172,9 @@ class SafetyFilter(UpdateCounters):
         self.barrier.reset()
         self.update_map(state, scan, pipelined=False)
         t0 = time.perf_counter()
+        self.start_convergence = (None, False)
         if self.schedule.converge_at_reset:
-            self._converge_initial(state)
+            self.start_convergence = self._converge_initial(state)
         else:
             self.barrier.refine(center=np.asarray(state))
         self.barrier.warm_up(lean=self.schedule.async_refine)  # compile the scheduled refine now, not mid-episode
@@ -169,24 +182,25 @@ class SafetyFilter(UpdateCounters):
         self.refine_updates += 1
         self._safe_fraction = float(self.barrier.safe_fraction())
 
-    def _converge_initial(self, state: np.ndarray) -> None:
+    def _converge_initial(self, state: np.ndarray) -> tuple[Optional[int], bool]:
         """Refine the first value function to convergence where it matters.
 
         Only states with ℓ ≥ 0 can be certified, and h = ℓ < 0 elsewhere is already a fixed
         point, so on large maps the convergence runs on the certified region's bounding box
         grown by a margin (the reach of the braking/turning dynamics), not on the whole grid.
+
+        :returns: the barrier's (substeps taken, whether it converged); (None, False) for a
+            barrier whose ``converge`` does not say.
         """
         if self.mapper is None or not self.barrier.supports_region_convergence:
-            self.barrier.converge()
-            return
+            return _convergence(self.barrier.converge())
         free = np.argwhere(np.asarray(self.mapper.sdf) >= 0.0)
         if len(free) == 0:
-            self.barrier.converge()
-            return
+            return _convergence(self.barrier.converge())
         (i0, j0), (i1, j1) = free.min(0), free.max(0)
         x0, y0, x1, y1 = self.mapper.grid.node_box_bounds(i0, i1 + 1, j0, j1 + 1)
         margin = self.schedule.converge_margin_m
-        self.barrier.converge_region((x0 - margin, y0 - margin, x1 + margin, y1 + margin))
+        return _convergence(self.barrier.converge_region((x0 - margin, y0 - margin, x1 + margin, y1 + margin)))
 
     def update_map(self, state: np.ndarray, scan: Optional[dict], pipelined: Optional[bool] = None,
                    tick: Optional[Tick] = None) -> None:

@@ -146,8 +146,10 @@ class SafetyFilterWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
 
     The reset's ``info["safety_filter"]`` has ``h``, ``safe_fraction``, ``intervened``,
     ``fallback``, ``start_certified`` (some speed has h ≥ 0 at the start pose,
-    :func:`start_certificate`) and ``start_h_max`` (that best h); an uncertified start also
-    warns (:class:`UncertifiedStartWarning`).
+    :func:`start_certificate`), ``start_h_max`` (that best h), ``start_substeps`` and
+    ``start_converged`` (the refine substeps of the reset's convergence and whether it met
+    ``convergence_eps`` before ``max_iterations``; None and False without a convergence); an
+    uncertified start also warns (:class:`UncertifiedStartWarning`).
     """
 
     def __init__(self, env: gym.Env, make_filter: Callable[[Any], SafetyFilter], threaded: bool = False,
@@ -229,6 +231,8 @@ class SafetyFilterWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
             "fallback": False,
             "start_certified": certified,
             "start_h_max": h_max,
+            "start_substeps": self.safety_filter.start_convergence[0],
+            "start_converged": self.safety_filter.start_convergence[1],
         }
         if not certified:
             warnings.warn(
