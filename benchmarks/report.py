@@ -346,7 +346,7 @@ def _world_change_reset(recs: list[dict]) -> list[str]:
                          str(len(m.get("worlds", []))), _f(m.get("first_reset_s"), 2), _f(m.get("later_reset_s_median"), 2),
                          _f(m.get("later_reset_s_max"), 2), str(m.get("compiles_first_world", "–")),
                          str(m.get("compiles_later_worlds", "–")), str(len(m.get("uncertified_starts", []))),
-                         f"{_f(m.get('substeps_median'), 0)} / {m.get('substeps_max', '–')}",
+                         f"{_f(m.get('substeps_median'), 0)} / {_f(m.get('substeps_max'), 0)}",
                          str(len(m.get("unconverged_starts", [])))])
             if r.get("preset") == "training" and name == "gpcbf":
                 med = m.get("later_reset_s_median")

@@ -120,7 +120,7 @@ def test_the_page_puts_every_number_beside_its_command_and_names_the_machine():
     assert "Test CPU 9000" in page and "| 2 |" in page and "0.10.0" in page
     for number in ("5,182", "0.14 / 0.28", "95×", "1.16", "52.0", "0.08 %", "118.0", "32.5", "154",
                    "**9.9×**", "180 / 600", "4/5", "**150**", "13.3× on 2", "1,083", "**0.110**", "39 %",
-                   "| 0.44 |", "**46.2**", "| 940 / 3000 | 1 |"):
+                   "| 0.44 |", "**46.2**", "| 940 / 3,000 | 1 |"):
         assert number in page, number
     for target in ("filtered >= 0.5× unfiltered: not met", "training preset: median reset <= 0.3 s: not met",
                    "no compiles after the first world: met", "all 300 worlds <= 45 min per method: not met"):
