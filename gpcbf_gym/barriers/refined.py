@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import threading
-from typing import Optional, Sequence
+from typing import Any, Optional, Sequence
 
 import jax.numpy as jnp
 import numpy as np
@@ -38,8 +38,9 @@ class RefinedBarrier(Barrier):
     :param speed_axis: the state axis the ``v − v_min`` constraint applies to (``None``: none;
         ``"auto"``, the default: the state named ``v`` if the dynamics has one).
     :param fixed_shapes: run every refine, the initial region convergence included, on the
-        ``window_m`` window's compiled kernel (:meth:`converge_region` tiles its box with it)
-        or the full grid's, so no map content ever needs a kernel of another shape. For envs
+        ``window_m`` window's compiled kernel (:meth:`converge_region` tiles its box with it and
+        with its halves along each axis) or the full grid's, so no map content ever needs a
+        kernel of another shape. For envs
         whose world changes at reset: a new world then compiles nothing. Off, the region
         convergence compiles one kernel per box shape it meets (rounded up to ``quantum``).
     """
@@ -114,6 +115,7 @@ class RefinedBarrier(Barrier):
         self._version = 0  # bumped by every change of the host mirror (see value_and_grad)
         self._block = None  # (node indices, version, the 4^n block of h they address)
         self._pending = None  # a dispatched, unpublished refine update (see refine_async)
+        self._tiles = None  # the region convergence's kernels by window shape (see _tile_kernels)
         # Plain Python per-axis constants for the 40 Hz lookup (scalar indexing of numpy arrays
         # costs more than the arithmetic there).
         ndim = self.grid.ndim
@@ -366,15 +368,30 @@ class RefinedBarrier(Barrier):
         self._write_back(kernel, oi, oj, window)
         return steps, False
 
+    def _tile_kernels(self) -> dict[tuple[int, int], Any]:
+        """The kernels that tile a region convergence: the refine window and its halves along
+        each axis (four shapes, built and compiled on the first convergence, so that a later
+        world compiles nothing whichever shapes its box needs)."""
+        if self._tiles is None:
+            (wx, wy), (hx, hy) = self._kernel_window.window, _half_window(self._kernel_window.window)
+            self._tiles = {(a, b): self._kernel_window if (a, b) == (wx, wy) else get_kernel(self.dynamics, self.grid, (a, b))
+                           for a in dict.fromkeys((wx, hx)) for b in dict.fromkeys((wy, hy))}
+        for kernel in self._tiles.values():
+            kernel.warm_up(self._l_dev, self._l_state, lean=False)
+        return self._tiles
+
     def _converge_tiles(self, i0: int, j0: int, i1: int, j1: int, eps: float, cap: int) -> tuple[int, bool]:
-        """Converge on the nodes [i0, i1] × [j0, j1] with the window kernel: sweeps over the
+        """Converge on the nodes [i0, i1] × [j0, j1] with compiled kernels only: sweeps over the
         windows tiling the box, each window refined a chunk of substeps with its neighbours'
         current h as its frozen halo, until one sweep changes no window by ``eps`` or more.
-        The fixed point is the region convergence's; only compiled shapes are used."""
-        kernel = self._kernel_window
-        wx, wy = kernel.window
-        origins = list(dict.fromkeys(kernel.origin(i0 + a * wx, j0 + b * wy)
-                                     for a in range(-(-(i1 - i0 + 1) // wx)) for b in range(-(-(j1 - j0 + 1) // wy))))
+        The fixed point is the region convergence's. Each axis is covered by refine windows and
+        at most one half window (:func:`_tile_cover`): a box a few nodes wider than a window
+        costs a window and a half along that axis, not two windows."""
+        kernels = self._tile_kernels()
+        full, half = self._kernel_window.window, _half_window(self._kernel_window.window)
+        tiles = list(dict.fromkeys((kernels[(a, b)], *kernels[(a, b)].origin(x, y))
+                                   for x, a in _tile_cover(i0, i1, full[0], half[0])
+                                   for y, b in _tile_cover(j0, j1, full[1], half[1])))
         chunk = max(self.config.substeps_per_update, 10)
         steps, converged = 0, False
         while steps < cap and not converged:
@@ -382,7 +399,7 @@ class RefinedBarrier(Barrier):
             # the sweep's windows are all dispatched before any max |Δh| is read: reading each
             # one right after its dispatch would leave the queue empty while the host waits
             deltas = []
-            for oi, oj in origins:
+            for kernel, oi, oj in tiles:
                 self._h, _, d = kernel(self._h, self._l_dev, oi, oj, self.dt, n, self._l_state)
                 deltas.append(d)
             values = [float(d) for d in deltas]
@@ -392,7 +409,8 @@ class RefinedBarrier(Barrier):
             steps += n
             converged = delta < eps
         h = np.asarray(self._h)
-        for oi, oj in origins:  # overlapping windows (clamped at the grid edge) read the final h
+        for kernel, oi, oj in tiles:  # overlapping windows (clamped at the grid edge) read the final h
+            wx, wy = kernel.window
             self._write_back(kernel, oi, oj, h[oi:oi + wx, oj:oj + wy])
         return steps, converged
 
@@ -536,6 +554,26 @@ class RefinedBarrier(Barrier):
 def _substeps(n_steps, default: int) -> int:
     """``n_steps`` (None: ``default``) as a substep count >= 0."""
     return int(default) if n_steps is None else check_integer("n_steps", n_steps, 0)
+
+
+def _half_window(window: tuple[int, int]) -> tuple[int, int]:
+    """The half window of a region convergence's tiling, per axis (at least 2 nodes)."""
+    return tuple(max(2, (int(w) + 1) // 2) for w in window)  # type: ignore[return-value]
+
+
+def _tile_cover(lo: int, hi: int, full: int, half: int) -> list[tuple[int, int]]:
+    """(start, size) of the windows that cover the nodes lo..hi along one axis, side by side:
+    whole windows while more than half a window is left, then a half window if one is.
+
+    >>> _tile_cover(0, 41, 41, 21)
+    [(0, 41), (41, 21)]
+    """
+    out, start = [], int(lo)
+    while start <= hi:
+        size = full if hi - start + 1 > half else half
+        out.append((start, size))
+        start += size
+    return out
 
 
 def _convergence_args(config, eps, max_iterations) -> tuple[float, int]:
