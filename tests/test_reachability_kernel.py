@@ -215,6 +215,10 @@ def test_windowed_kernel_matches_numpy_reference(dyn, rest, v_axis):
                 h_lean, none, none2 = k(jnp.asarray(h0), ell[0], i0, j0, dt, n, ell[1], lean=True)
                 assert none is None and none2 is None
                 np.testing.assert_array_equal(np.asarray(h_lean), np.asarray(h))
+                # the Δ-only variant (no window copy) gives the same h and Δ
+                h_d, same, delta_d = k(jnp.asarray(h0), ell[0], i0, j0, dt, n, ell[1], window=False)
+                np.testing.assert_array_equal(np.asarray(h_d), np.asarray(h))
+                assert same is h_d and float(delta_d) == float(delta)
                 assert np.max(np.abs(np.asarray(w) - ref[win])) < 2e-5
                 assert abs(float(delta) - np.max(np.abs(ref[win] - prev[win]))) < 2e-5
 

@@ -377,7 +377,7 @@ class RefinedBarrier(Barrier):
             self._tiles = {(a, b): self._kernel_window if (a, b) == (wx, wy) else get_kernel(self.dynamics, self.grid, (a, b))
                            for a in dict.fromkeys((wx, hx)) for b in dict.fromkeys((wy, hy))}
         for kernel in self._tiles.values():
-            kernel.warm_up(self._l_dev, self._l_state, lean=False)
+            kernel.warm_up(self._l_dev, self._l_state, lean=False, window=False)
         return self._tiles
 
     def _converge_tiles(self, i0: int, j0: int, i1: int, j1: int, eps: float, cap: int) -> tuple[int, bool]:
@@ -399,8 +399,8 @@ class RefinedBarrier(Barrier):
             # the sweep's windows are all dispatched before any max |Δh| is read: reading each
             # one right after its dispatch would leave the queue empty while the host waits
             deltas = []
-            for kernel, oi, oj in tiles:
-                self._h, _, d = kernel(self._h, self._l_dev, oi, oj, self.dt, n, self._l_state)
+            for kernel, oi, oj in tiles:  # the final h is read at the end: no window copies
+                self._h, _, d = kernel(self._h, self._l_dev, oi, oj, self.dt, n, self._l_state, window=False)
                 deltas.append(d)
             values = [float(d) for d in deltas]
             delta = max(values) if all(map(math.isfinite, values)) else math.nan

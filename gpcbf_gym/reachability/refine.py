@@ -421,13 +421,13 @@ class RefineKernel:
         self._spare: list = []  # persistent ping-pong buffers, donated through each call
         self._lock = threading.Lock()
         self._kept = False
-        self._warmed: set = set()  # (lean, ℓ shape, l_state shape) variants compiled by warm_up
+        self._warmed: set = set()  # (lean, window, ℓ shape, l_state shape) variants compiled by warm_up
         self._l_cache = None  # (ℓ as given, ℓ in the internal layout) for a full-size ℓ
 
         def l_internal(l):
             return to_int(l, 0, 0)
 
-        def run(h, A, B, l, l_state, i0, j0, dt, n_steps, l_ready, lean):
+        def run(h, A, B, l, l_state, i0, j0, dt, n_steps, l_ready, lean, want_window):
             i0 = jnp.clip(i0, 0, nx - wx)
             j0 = jnp.clip(j0, 0, ny - wy)
             start = (i0, j0) + (0,) * m
@@ -490,21 +490,21 @@ class RefineKernel:
             h = jax.lax.dynamic_update_slice(h, new, start)
             # lean: h only. The separate window output is a transposed copy of ~40 % of an update's
             # fixed cost; a caller can read the window from h before its next call instead.
-            window = None if (full or lean) else new
+            window = None if (full or lean or not want_window) else new
             return h, window, delta, A.reshape(padded), B.reshape(padded)
 
-        self._run = jax.jit(run, donate_argnums=(0, 1, 2), static_argnums=(9, 10))
+        self._run = jax.jit(run, donate_argnums=(0, 1, 2), static_argnums=(9, 10, 11))
         self._l_internal = jax.jit(l_internal)
 
-    def warm_up(self, l, l_state=None, lean: bool = False) -> None:
+    def warm_up(self, l, l_state=None, lean: bool = False, window: bool = True) -> None:
         """Compile the variant for ℓ / l_state of these shapes now, on scratch data (once each):
         a first call in the middle of an episode would otherwise stall 2-3 s compiling it."""
-        key = (bool(lean), tuple(np.shape(l)), None if l_state is None else tuple(np.shape(l_state)))
+        key = (bool(lean), bool(window), tuple(np.shape(l)), None if l_state is None else tuple(np.shape(l_state)))
         if key in self._warmed:
             return
         scratch = jnp.zeros(self.grid.shape, jnp.float32)
         zeros = lambda x: None if x is None else jnp.zeros(np.shape(x), jnp.float32)  # noqa: E731
-        self(scratch, zeros(l), 0, 0, self.dt_max, 1, zeros(l_state), lean=lean)[0].block_until_ready()
+        self(scratch, zeros(l), 0, 0, self.dt_max, 1, zeros(l_state), lean=lean, window=window)[0].block_until_ready()
         self._warmed.add(key)
 
     def origin(self, i0: int, j0: int) -> tuple[int, int]:
@@ -512,9 +512,12 @@ class RefineKernel:
         nx, ny = self.grid.shape[:2]
         return int(np.clip(i0, 0, nx - self.window[0])), int(np.clip(j0, 0, ny - self.window[1]))
 
-    def __call__(self, h, l, i0: int, j0: int, dt: float, n_steps: int, l_state=None, lean: bool = False):
+    def __call__(self, h, l, i0: int, j0: int, dt: float, n_steps: int, l_state=None, lean: bool = False,
+                 window: bool = True):
         """See the class docstring. ``lean=True`` returns ``(h, None, None)``: no window copy and
-        no max |Δh| (a separately compiled variant, for callers that read the window from h)."""
+        no max |Δh| (a separately compiled variant, for callers that read the window from h).
+        ``window=False`` keeps max |Δh| but skips the window copy (another variant): the second
+        item is then h itself."""
         if n_steps < 1:
             raise ValueError("n_steps must be >= 1")
         i0, j0 = self.origin(i0, j0)
@@ -536,7 +539,7 @@ class RefineKernel:
         if bufs is None:
             bufs = (jnp.zeros(self._buffer_shape, jnp.float32), jnp.zeros(self._buffer_shape, jnp.float32))
         h, new, delta, A, B = self._run(h, bufs[0], bufs[1], l, l_state, np.int32(i0), np.int32(j0),
-                                        np.float32(dt), np.int32(n_steps), l_ready, bool(lean))
+                                        np.float32(dt), np.int32(n_steps), l_ready, bool(lean), bool(window))
         with self._lock:
             if not self._spare and self._may_keep():
                 self._spare.append((A, B))
