@@ -644,6 +644,7 @@ def test_a_model_saved_before_the_policies_moved_still_loads(tmp_path):
     import base64
     import pickle
     import shutil
+    import subprocess
     import sys
     import types
     import zipfile
@@ -679,3 +680,9 @@ def test_a_model_saved_before_the_policies_moved_still_loads(tmp_path):
     assert type(loaded.model.policy.features_extractor) is BoxScaledExtractor
     for a, b in zip(loaded.model.policy.parameters(), shipped.model.policy.parameters()):
         assert a.detach().numpy().tobytes() == b.detach().numpy().tobytes()
+    # ... also in a fresh process, where nothing has defined the extractor class yet
+    code = ("import sys; from gpcbf_gym.policies.learned import load_policy; "
+            "m = load_policy(sys.argv[1]).model.policy.features_extractor; print(type(m).__module__, type(m).__name__)")
+    res = subprocess.run([sys.executable, "-c", code, str(dst)], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.split()[-2:] == ["gpcbf_gym.policies.learned", "BoxScaledExtractor"]

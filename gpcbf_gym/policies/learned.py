@@ -96,11 +96,18 @@ def _box_scaled_extractor():
     return BoxScaledExtractor
 
 
+def _extractor_class():
+    """:class:`BoxScaledExtractor`, defined on the first call (code in this module reads it
+    through here: a bare global name would not reach the module's ``__getattr__``)."""
+    if "BoxScaledExtractor" not in globals():
+        globals()["BoxScaledExtractor"] = _box_scaled_extractor()
+    return globals()["BoxScaledExtractor"]
+
+
 def __getattr__(name: str):
     # a saved model's pickled policy_kwargs name the class as gpcbf_gym.policies.learned.BoxScaledExtractor
     if name == "BoxScaledExtractor":
-        value = globals()[name] = _box_scaled_extractor()
-        return value
+        return _extractor_class()
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
@@ -215,7 +222,7 @@ def load_model(cls: type, path: Union[str, Path], **kwargs: Any) -> Any:
             saved = json.loads(z.read("data")).get("policy_kwargs", {})
         rebuilt = {k: v for k, v in saved.items() if not k.startswith(":")}
         if "features_extractor_class" in rebuilt:
-            rebuilt["features_extractor_class"] = BoxScaledExtractor
+            rebuilt["features_extractor_class"] = _extractor_class()
         custom = {**kwargs.pop("custom_objects", {}), "policy_kwargs": rebuilt}
         return cls.load(str(path), custom_objects=custom, **kwargs)
 
