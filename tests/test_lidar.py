@@ -194,6 +194,16 @@ def test_culled_circles_are_the_dense_cast_to_the_bit(index):
     # inside a cylinder, on its surface, and just outside it (tangent beams)
     r = np.sqrt(caster._r2[0])
     origins += [centres[0], centres[1] + [0.5 * r, 0.0], centres[2] + [r, 0.0], centres[3] + [0.0, r + 1e-7]]
+    # a hair outside a surface, with beams packed about the tangents, where arcsin's rounding is largest
+    for c, eps in zip(centres[4:64], np.tile([1e-16, 3e-16, 1e-15, 1e-13, 1e-11, 1e-9], 10)):
+        phi = rng.uniform(-np.pi, np.pi)
+        o = c + r * (1.0 + eps) * np.array([np.cos(phi), np.sin(phi)])
+        d = np.hypot(*(o - c))
+        to_c = np.arctan2(*(c - o)[::-1])
+        tangents = [to_c + s * np.arcsin(min(1.0, r / d)) for s in (-1.0, 1.0)]
+        angles = np.concatenate([t + np.linspace(-3e-7, 3e-7, 61) for t in tangents])
+        got = caster._circles_culled(float(o[0]), float(o[1]), np.cos(angles), np.sin(angles), angles)
+        np.testing.assert_array_equal(got, _dense_circles(caster, o, angles))
     for o in origins:
         heading = rng.uniform(-np.pi, np.pi)
         for angles in (heading + np.linspace(-np.pi, np.pi, 360, endpoint=False),

@@ -189,8 +189,8 @@ class RayCaster:
         whose beam lies in the angle the circle subtends from the origin (widened by 1e-9 rad),
         so a clutter of small circles costs a few beams each, not every beam. Every other pair
         misses, and the pairs kept are computed with the dense expression's operations in its
-        order: the distances are the same to the bit. A circle the origin is in or on is paired
-        with every beam."""
+        order: the distances are the same to the bit. A circle the origin is in, on or within
+        ~1e-7 of (where arcsin's rounding could exceed the widening) is paired with every beam."""
         n = len(angles)
         qx = ox - self._c[:, 0]
         qy = oy - self._c[:, 1]
@@ -206,7 +206,9 @@ class RayCaster:
         lo = np.mod(np.arctan2(-qy, -qx) - half, two_pi)
         i0 = np.searchsorted(ext, lo, side="left")
         i1 = np.searchsorted(ext, lo + 2.0 * half, side="right")
-        every = (k <= 0.0) | ~(d > np.sqrt(self._r2)) | (i1 - i0 >= n)
+        # arcsin's slope is unbounded at 1: within ~1e-7 of a surface its rounding alone exceeds
+        # the widening, so an origin that close (relative, 1e-10 of d²) pairs with every beam
+        every = (k <= 1e-10 * d * d) | ~(d > np.sqrt(self._r2)) | (i1 - i0 >= n)
         i0 = np.where(every, 0, i0)
         count = np.where(every, n, np.minimum(i1 - i0, n))
         ci = np.repeat(np.arange(len(k)), count)
