@@ -38,6 +38,7 @@ def _records(journal: Path) -> list[dict]:
 
 def sweep(method: str, args: argparse.Namespace) -> dict:
     from gpcbf_gym.cli import main as cli
+    from gpcbf_gym.worlds.barn import parse_barn_indices
 
     out = Path(args.out) / method
     argv = ["bench", "--barn", args.barn, "--methods", method, "--policy", args.policy, "--workers", str(args.workers),
@@ -51,7 +52,9 @@ def sweep(method: str, args: argparse.Namespace) -> dict:
     wall = time.perf_counter() - t0
     if rc not in (0, None):
         raise SystemExit(f"barn_sweep.py: gpcbf-gym {' '.join(argv)} exited with {rc}")
-    recs = [r for r in _records(out / "journal.jsonl") if r.get("method") == method]
+    # this spec's worlds only: a resumed journal may hold other worlds' episodes
+    wanted = set(parse_barn_indices(args.barn))
+    recs = [r for r in _records(out / "journal.jsonl") if r.get("method") == method and r.get("barn_index") in wanted]
     ep = [float(r["wall_time_s"]) for r in recs]
     res = {"method": method, "command": "gpcbf-gym " + " ".join(argv), "episodes": len(recs),
            "sweep_wall_s": round(wall, 1), "sweep_wall_min": round(wall / 60.0, 2),
@@ -60,6 +63,8 @@ def sweep(method: str, args: argparse.Namespace) -> dict:
            "successes": sum(bool(r.get("barn_success")) for r in recs),
            "contacts": sum(int(r.get("collisions", 0) or 0) > 0 for r in recs),
            "fallbacks": sum(int(r.get("fallbacks", 0) or 0) for r in recs),
+           "solved": sorted(int(r["barn_index"]) for r in recs if r.get("barn_success")),
+           "closest_m": round(min(float(r["min_clearance_m"]) for r in recs), 4) if recs else None,
            "filter_steps": sum(int(r.get("filter_steps", 0) or 0) for r in recs)}
     # the budget is for all 300 worlds: a sweep of them all counts its own wall time; a subset, or
     # a resumed sweep, its episodes' mean scaled to 300 worlds over the workers

@@ -84,9 +84,10 @@ def run_method(name: str, kinds: list[str], worlds: int, steps: int, config: dic
         "compiles_later_worlds": int(sum(r["compiles_reset"] + r["compiles_steps"] for r in rows[1:])),
         "uncertified_starts": [r["seed"] for r in rows if not r["start_certified"]],
         # the convergence's substeps (what a reset's time is made of) and the worlds where it stopped at the cap
-        "substeps_median": float(np.median([r["substeps"] for r in rows if r["substeps"] is not None] or [np.nan])),
-        "substeps_max": max((r["substeps"] for r in rows if r["substeps"] is not None), default=None),
-        "unconverged_starts": [r["seed"] for r in rows if not r["converged"]],
+        "substeps_median": float(np.median(counted)) if (counted := [r["substeps"] for r in rows
+                                                                     if r["substeps"] is not None]) else None,
+        "substeps_max": max(counted, default=None),
+        "unconverged_starts": [r["seed"] for r in rows if r["substeps"] is not None and not r["converged"]],
     }
 
 
@@ -95,21 +96,24 @@ def main() -> None:
     ap.add_argument("--methods", nargs="+", default=["gpcbf", "oracle"], choices=sorted(METHODS))
     ap.add_argument("--worlds", type=int, default=20)
     ap.add_argument("--steps", type=int, default=20, help="PD steps after each reset")
-    ap.add_argument("--kinds", nargs="+", default=["forest", "rooms", "maze", "warehouse"])
-    ap.add_argument("--beams", type=int, default=360, help="LiDAR beams")
+    ap.add_argument("--kinds", nargs="+", default=None,
+                    help="world kinds (default: forest rooms maze warehouse; with --training, forest rooms)")
+    ap.add_argument("--beams", type=int, default=None, help="LiDAR beams (default 360; with --training, 90)")
     preset = ap.add_mutually_exclusive_group()
     preset.add_argument("--coarse", action="store_true", help=f"the test config {COARSE} instead of the paper preset")
     preset.add_argument("--training", action="store_true",
                         help="the training preset (FAST_FILTER_CONFIG, forest and rooms at difficulty 0, 90 beams)")
     args = ap.parse_args()
     jax.monitoring.register_event_duration_secs_listener(_count)
-    config, env_kwargs, kinds, beams, name = {}, {}, args.kinds, args.beams, "paper"
+    config, env_kwargs, kinds, beams, name = {}, {}, ["forest", "rooms", "maze", "warehouse"], 360, "paper"
     if args.coarse:
         config, name = dict(COARSE), "coarse"
     elif args.training:
         from gpcbf_gym.training import FAST_FILTER_CONFIG
 
         config, env_kwargs, kinds, beams, name = dict(FAST_FILTER_CONFIG), {"difficulty": 0.0}, ["forest", "rooms"], 90, "training"
+    kinds = args.kinds if args.kinds is not None else kinds  # given flags win over the preset's
+    beams = args.beams if args.beams is not None else beams
     out = {"benchmark": "world_change_reset", "kinds": kinds, "worlds": args.worlds, "steps": args.steps,
            "preset": name, "config": config or "paper", "beams": beams, "machine": platform.machine(),
            "jax_backend": jax.default_backend(), "methods": {}}

@@ -334,8 +334,9 @@ class RefinedBarrier(Barrier):
         refining it is wasted work. The box is rounded up to a multiple of ``quantum`` nodes so a
         few compiled window shapes serve every episode. Falls back to the full grid when the box
         covers most of it. With ``fixed_shapes``, the box is
-        tiled with the refine window's kernel instead (:meth:`_converge_tiles`): no new shape,
-        at the price of more sweeps (slower than one box-shaped kernel).
+        tiled with the refine window's kernel and its half windows instead
+        (:meth:`_converge_tiles`): no new shape after the first convergence, at the price of more
+        sweeps (slower than one box-shaped kernel).
 
         :param box: ``(xmin, ymin, xmax, ymax)`` in m.
         :returns: (substeps taken, whether it converged).

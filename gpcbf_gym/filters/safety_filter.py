@@ -110,7 +110,7 @@ def check_parts(mapper: Optional[Mapper], barrier: Barrier) -> None:
 def _convergence(result: Any) -> tuple[Optional[int], bool]:
     """A barrier's ``converge`` result as (substeps, converged); the contract lets it return
     anything, so a result of another form is (None, False)."""
-    if isinstance(result, tuple) and len(result) == 2:
+    if isinstance(result, tuple) and len(result) == 2 and isinstance(result[0], (int, np.integer)):
         return int(result[0]), bool(result[1])
     return None, False
 
