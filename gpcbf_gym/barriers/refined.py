@@ -40,9 +40,9 @@ class RefinedBarrier(Barrier):
     :param fixed_shapes: run every refine, the initial region convergence included, on the
         ``window_m`` window's compiled kernel (:meth:`converge_region` tiles its box with it and
         with its halves along each axis) or the full grid's, so no map content ever needs a
-        kernel of another shape. For envs
-        whose world changes at reset: a new world then compiles nothing. Off, the region
-        convergence compiles one kernel per box shape it meets (rounded up to ``quantum``).
+        kernel of another shape. For envs whose world changes at reset: a new world then
+        compiles nothing. Off, the region convergence compiles one kernel per box shape it
+        meets (rounded up to ``quantum``).
     """
 
     #: ℓ is read only by refine/converge, never by a lookup: a map handed over and replaced
