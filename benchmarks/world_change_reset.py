@@ -72,6 +72,7 @@ def run_method(name: str, kinds: list[str], worlds: int, steps: int, config: dic
     env.close()
     later = np.array([r["reset_s"] for r in rows[1:]]) if len(rows) > 1 else np.array([np.nan])
     half = len(later) // 2
+    counted = [r["substeps"] for r in rows if r["substeps"] is not None]  # resets that converged at all
     return {
         "worlds": rows,
         "first_reset_s": rows[0]["reset_s"],
@@ -84,8 +85,7 @@ def run_method(name: str, kinds: list[str], worlds: int, steps: int, config: dic
         "compiles_later_worlds": int(sum(r["compiles_reset"] + r["compiles_steps"] for r in rows[1:])),
         "uncertified_starts": [r["seed"] for r in rows if not r["start_certified"]],
         # the convergence's substeps (what a reset's time is made of) and the worlds where it stopped at the cap
-        "substeps_median": float(np.median(counted)) if (counted := [r["substeps"] for r in rows
-                                                                     if r["substeps"] is not None]) else None,
+        "substeps_median": float(np.median(counted)) if counted else None,
         "substeps_max": max(counted, default=None),
         "unconverged_starts": [r["seed"] for r in rows if r["substeps"] is not None and not r["converged"]],
     }

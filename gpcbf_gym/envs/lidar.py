@@ -103,6 +103,7 @@ class RayCaster:
         self._n_polys = len(shape) - 1
         self._c = np.array([c for c, _ in disks], dtype=float).reshape(-1, 2)
         self._r2 = np.array([r**2 for _, r in disks], dtype=float)
+        self._r = np.sqrt(self._r2)
 
     def _faces(self, ox: float, oy: float) -> np.ndarray:
         """Indices of the segments a ray from (ox, oy) can hit first."""
@@ -194,10 +195,10 @@ class RayCaster:
         n = len(angles)
         qx = ox - self._c[:, 0]
         qy = oy - self._c[:, 1]
-        k = qx * qx + qy * qy - self._r2  # (C,)
-        d = np.sqrt(qx * qx + qy * qy)
+        d2 = qx * qx + qy * qy
+        k = d2 - self._r2  # (C,), the dense path's k to the bit (the same operations)
         with np.errstate(divide="ignore", invalid="ignore"):
-            half = np.arcsin(np.minimum(1.0, np.sqrt(self._r2) / d)) + 1e-9
+            half = np.arcsin(np.minimum(1.0, self._r / np.sqrt(d2))) + 1e-9
         two_pi = 2.0 * np.pi
         # beams sorted by angle in [0, 2π), the list repeated once shifted by 2π for the wrap
         s = np.mod(angles, two_pi)
@@ -207,8 +208,9 @@ class RayCaster:
         i0 = np.searchsorted(ext, lo, side="left")
         i1 = np.searchsorted(ext, lo + 2.0 * half, side="right")
         # arcsin's slope is unbounded at 1: within ~1e-7 of a surface its rounding alone exceeds
-        # the widening, so an origin that close (relative, 1e-10 of d²) pairs with every beam
-        every = (k <= 1e-10 * d * d) | ~(d > np.sqrt(self._r2)) | (i1 - i0 >= n)
+        # the widening, so an origin that close (relative, 1e-10 of d²), on or inside a circle
+        # (or NaN) pairs with every beam
+        every = ~(k > 1e-10 * d2) | (i1 - i0 >= n)
         i0 = np.where(every, 0, i0)
         count = np.where(every, n, np.minimum(i1 - i0, n))
         ci = np.repeat(np.arange(len(k)), count)
@@ -227,7 +229,6 @@ class RayCaster:
         tc[inside] = 0.0
         missc = ~(disc >= 0.0)
         missc |= tc < 0.0
-        missc &= ~inside
         tc[missc] = np.inf
         out = np.full(n, np.inf)
         np.minimum.at(out, bi, tc)

@@ -39,13 +39,12 @@ __all__ = [
     "training_algorithm_class",
 ]
 
-#: The names of the modules that import stable-baselines3 (and torch) where they are installed
-#: (the callbacks and safe_rl subclass its classes), loaded on first use: the command line reads
-#: ``config``, and a command's start stays free of torch.
-_LAZY = {"DifficultyCurriculum": "callbacks", "SafetyStatsCallback": "callbacks",
-         **dict.fromkeys(("CollisionCounter", "ExecutedActionPPO",
-                                                               "ExecutedActionSAC", "LagrangeMultiplier",
-                                                               "LagrangeUpdateCallback", "LagrangianReward"), "safe_rl")}
+#: Names whose modules subclass stable-baselines3's classes (so they import it, and torch, where
+#: installed), loaded on first use: the command line reads ``config``, and a command's start stays
+#: free of torch.
+_LAZY = {**dict.fromkeys(("DifficultyCurriculum", "SafetyStatsCallback"), "callbacks"),
+         **dict.fromkeys(("CollisionCounter", "ExecutedActionPPO", "ExecutedActionSAC", "LagrangeMultiplier",
+                          "LagrangeUpdateCallback", "LagrangianReward"), "safe_rl")}
 
 
 def __getattr__(name: str):

@@ -22,7 +22,6 @@ except ImportError:  # pragma: no cover
     _BaseCallback = object  # type: ignore[assignment,misc]
 
 
-
 class SafetyStatsCallback(_BaseCallback):
     """Collisions, interventions and goals during training, logged every step.
 
