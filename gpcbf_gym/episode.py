@@ -88,6 +88,7 @@ class EpisodeRecorder(Recorder):
         self.termination = "time_budget"
         self._goals = 0
         self.env_name = self.world_name = ""
+        self.footprint: Optional[dict] = None  # the footprint's to_dict(); None: the default disk
         self._t0 = time.perf_counter()
 
     def reset(self, wrapped: gym.Env, info: dict) -> None:
@@ -95,6 +96,8 @@ class EpisodeRecorder(Recorder):
         spec = base.spec if base.spec is not None else wrapped.spec
         self.start(info, env=spec.id if spec is not None else base.world.name, world=base.world.name,
                    timing=filter_timing(wrapped))
+        fp = getattr(base, "footprint", None)
+        self.footprint = None if fp is None or fp.is_default else fp.to_dict()
 
     def start(self, info: dict, env: str, world: str, timing: Optional[dict] = None) -> None:
         """Start from a reset info (what :meth:`reset` does, given the env's names instead of the env).
@@ -174,6 +177,8 @@ class EpisodeRecorder(Recorder):
             "termination": self.termination,
             "goal_times_s": list(self.goal_times),
         }
+        if self.footprint is not None:  # the default disk's records carry no footprint
+            record["footprint"] = self.footprint
         sf = info.get("safety_filter")
         if sf is not None:
             sf = {**sf, **(timing or {})}

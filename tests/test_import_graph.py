@@ -14,6 +14,7 @@ ROOT = Path(__file__).resolve().parents[1] / "gpcbf_gym"
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("gpcbf_gym._checks", "gpcbf_gym._extras", "gpcbf_gym._compile_cache", "gpcbf_gym.grid2d", "gpcbf_gym.dynamics"),  # leaf helpers, the robot
     ("gpcbf_gym.worlds",),
+    ("gpcbf_gym.footprint",),  # the robot's shape: its clearance in a world, the filter's bound
     ("gpcbf_gym.envs", "gpcbf_gym.registration"),  # the Gymnasium envs (ROS 2 backend included), their ids
     ("gpcbf_gym.mapping",),
     ("gpcbf_gym.reachability",),

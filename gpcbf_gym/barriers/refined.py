@@ -21,9 +21,11 @@ import numpy as np
 
 from .._checks import check_integer, check_number
 from ..dynamics import ControlAffineDynamics, Jackal4D
+from ..footprint import Footprint, filter_cover, filter_covers, footprint_constraint, heading_drop
 from ..grid2d import Grid2D
 from ..reachability.grid import StateGrid
 from ..reachability.refine import RefineConfig, get_kernel
+from ..worlds.world import JACKAL_RADIUS
 from .base import Barrier
 
 __all__ = ["RefinedBarrier"]
@@ -37,6 +39,13 @@ class RefinedBarrier(Barrier):
     :param config: refine settings.
     :param speed_axis: the state axis the ``v − v_min`` constraint applies to (``None``: none;
         ``"auto"``, the default: the state named ``v`` if the dynamics has one).
+    :param footprint: the robot's :class:`~gpcbf_gym.footprint.Footprint` (None: the default
+        disk). A disk of another radius than ``map_radius`` shifts ℓ_sdf by the difference; a
+        polygon makes ℓ depend on the heading: ℓ(x, y, θ_k) is
+        :func:`~gpcbf_gym.footprint.footprint_constraint` of the map's distance bound ℓ_sdf +
+        ``map_radius`` over the cover of :func:`~gpcbf_gym.footprint.filter_covers` at each heading,
+        less the clearance margin (computed by the config for the footprint's cover).
+    :param map_radius: the disk radius the mapper subtracted from its distance bound, m.
     :param fixed_shapes: run every refine, the initial region convergence included, on the
         ``window_m`` window's compiled kernel (:meth:`converge_region` tiles its box with it and
         with its halves along each axis) or the full grid's, so no map content ever needs a
@@ -62,6 +71,8 @@ class RefinedBarrier(Barrier):
         config: RefineConfig = RefineConfig.paper(),
         speed_axis: Optional[int] | str = "auto",
         fixed_shapes: bool = False,
+        footprint: Any = None,
+        map_radius: float = JACKAL_RADIUS,
     ):
         if speed_axis == "auto":  # the state named "v" (3 for the Jackal; none for Unicycle3D)
             names = tuple(dynamics.state_names)
@@ -78,6 +89,23 @@ class RefinedBarrier(Barrier):
         self.grid = StateGrid.from_grid2d(grid2d, dynamics, rest)
         self.grid2d = grid2d
         dx, dy = grid2d.spacing
+        self.footprint = Footprint.parse(footprint)
+        self.map_radius = check_number("map_radius", map_radius)
+        if self.map_radius < 0:
+            raise ValueError(f"map_radius must be >= 0 m, got {map_radius!r}")
+        self._heading_axis: Optional[int] = None
+        if not self.footprint.is_disk:
+            if len(dynamics.periodic_dims) != 1:
+                raise ValueError(f"a polygon footprint needs one heading axis; {type(dynamics).__name__} has "
+                                 f"periodic axes {tuple(dynamics.periodic_dims)}")
+            self._heading_axis = int(dynamics.periodic_dims[0])
+            thetas = self.grid.coordinate_vectors[self._heading_axis]
+            if not np.allclose(thetas, -np.pi + 2.0 * np.pi * np.arange(len(thetas)) / len(thetas)):
+                raise ValueError("a polygon footprint needs heading nodes -π + 2πk/n_θ")
+            self._covers = filter_covers(self.footprint, (dx, dy), config.n_theta)
+            body = filter_cover(self.footprint, (dx, dy), config.n_theta)
+            self._drop = heading_drop(body, config.n_theta)
+            self._reach = body.reach  # how far from a node its ℓ reads the map
         reach = dynamics.reach_m()
         # per axis: a window that spans the grid along an axis is the full grid there
         short = [config.window_m < grid2d.hi[k] - grid2d.lo[k] for k in (0, 1)]
@@ -175,14 +203,33 @@ class RefinedBarrier(Barrier):
                     (i0, j0), (i1, j1) = changed.min(0), changed.max(0)
                     xs, ys = self.grid.coordinate_vectors[:2]
                     dirty = (xs[i0], ys[j0], xs[i1], ys[j1])
+            if dirty is not None and self._heading_axis is not None:
+                # a footprint's ℓ at c reads the map around c + R(θ)p_j and its cell's corners
+                pad = self._reach + float(sum(self.grid2d.spacing))
+                dirty = (dirty[0] - pad, dirty[1] - pad, dirty[2] + pad, dirty[3] + pad)
             if dirty is not None:
                 self.dirty = dirty if self.dirty is None else (
                     min(self.dirty[0], dirty[0]), min(self.dirty[1], dirty[1]),
                     max(self.dirty[2], dirty[2]), max(self.dirty[3], dirty[3]))
         self._l_sdf = l_sdf_2d
-        self._l_dev = jnp.asarray(l_sdf_2d.reshape(l_sdf_2d.shape + (1,) * (self.grid.ndim - 2)))
+        self._l_dev = jnp.asarray(self._constraint_table(l_sdf_2d))
         if self._h is None:
             self.set_values(np.asarray(self.constraint_values()))
+
+    def _constraint_table(self, l_sdf_2d: np.ndarray) -> np.ndarray:
+        """ℓ as the kernel takes it: (nx, ny, 1, …) for the disk, (nx, ny, n_θ, 1, …) (the heading
+        axis full) for a polygon footprint; ``l_sdf_2d`` has the margin subtracted already."""
+        if self._heading_axis is None:
+            if self.footprint.radius != self.map_radius:  # another disk than the map's
+                l_sdf_2d = l_sdf_2d + np.float32(self.map_radius - self.footprint.radius)
+            return l_sdf_2d.reshape(l_sdf_2d.shape + (1,) * (self.grid.ndim - 2))
+        # the distance bound the map's disk clearance came from; the margin moves with it
+        bound = l_sdf_2d + np.float32(self.map_radius)
+        ax = self._heading_axis
+        l3 = footprint_constraint(bound, self.grid2d.spacing, self._covers, self._drop)
+        shape = [1] * self.grid.ndim
+        shape[0], shape[1], shape[ax] = l3.shape
+        return np.ascontiguousarray(l3.astype(np.float32)).reshape(shape)
 
     def constraint_values(self):
         """ℓ on the full state grid (JAX array; allocates the whole grid)."""

@@ -66,7 +66,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
         beams = getattr(controller, "lidar_beams", None)
         if beams is not None:
             args.lidar_beams = beams
-    env = make_env(args.env, args.world, lidar_beams=args.lidar_beams)
+    env_kwargs: dict[str, Any] = {"lidar_beams": args.lidar_beams}
+    if args.footprint is not None:
+        env_kwargs["footprint"] = args.footprint
+    env = make_env(args.env, args.world, **env_kwargs)
     video = None
     if getattr(args, "video", None):
         from ..bench.plots import VideoRecorder
@@ -136,6 +139,9 @@ def add_subcommands(sub: Any) -> None:
     run.add_argument("--map-resolution", type=float, default=None, help="map/value grid spacing in m (None: the paper preset, 0.1)")
     run.add_argument("--out", default="runs", help="output directory for the plot, JSON record and states")
     run.add_argument("--lidar-beams", type=int, default=360, help="LiDAR beams per scan (a --policy sets its own)")
+    run.add_argument("--footprint", default=None, metavar="disk|jackal|RADIUS",
+                     help="the robot's shape in the env and the filter (None: the 0.3328 m disk; jackal: the "
+                          "0.508 x 0.430 m body)")
     run.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     run.add_argument("--video", default=None, metavar="OUT.gif|OUT.mp4",
                      help="also save a video of the episode with the certified safe set drawn (.mp4 needs imageio-ffmpeg)")

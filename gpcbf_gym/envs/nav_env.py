@@ -17,9 +17,10 @@ import pymunk.autogeometry
 from gymnasium import spaces
 
 from ..dynamics import Jackal4D
+from ..footprint import Footprint, FootprintSpec
 from ..worlds.builtin import get_world
 from ..worlds.loaders import load_world
-from ..worlds.world import JACKAL_RADIUS, World
+from ..worlds.world import World
 from .navigation import GoalSequence, NormalisedActions, check_cost_margin, nav_observation, nav_observation_space, step_cost
 from .lidar import LidarConfig, RayCaster, beam_angles
 from .trajectory import TrajectoryBuffer
@@ -77,11 +78,13 @@ class NavEnv(NormalisedActions, gym.Env):
 
     ## Description
     A Jackal (eq. (21) of the paper: x = [px, py, θ, v], ẋ = [v cos θ, v sin θ, ω, a]) must visit
-    the world's goals in order. The robot body is a disk of radius ``JACKAL_RADIUS`` = 0.3328 m,
-    the disk circumscribing the 0.508 × 0.430 m footprint, so disk clearance ≥ 0 implies the real
-    box is collision-free. Dynamics are integrated in closed form for the zero-order-hold input
+    the world's goals in order. The robot body is its ``footprint``: by default a disk of radius
+    ``JACKAL_RADIUS`` = 0.3328 m, the disk circumscribing the 0.508 × 0.430 m Jackal, so disk
+    clearance ≥ 0 implies the real box is collision-free; ``footprint="jackal"`` is the box itself
+    (any convex polygon may be given, see :class:`~gpcbf_gym.footprint.Footprint`). Dynamics are integrated in closed form for the zero-order-hold input
     (``Jackal4D.exact_step``) at 40 Hz with v ∈ [0, 1] m/s enforced exactly; collisions are
-    detected by pymunk (``point_query_nearest`` against the static world).
+    detected from the exact clearance (pymunk's ``point_query_nearest`` against the static world
+    for the disk, :meth:`~gpcbf_gym.footprint.Footprint.clearance` for a polygon).
 
     ## Action Space
     ``Box(-1, 1, (2,), float32)``, mapped linearly to u = [a, ω] ∈ [−0.5, 0.5] m/s² × [−1.5, 1.5]
@@ -102,8 +105,8 @@ class NavEnv(NormalisedActions, gym.Env):
     ## Info (at reset and every step; the contract safety filters rely on)
     ``state`` (float64 [px, py, θ, v], θ ∈ [−π, π)); ``scan`` (dict: ``ranges`` (N,), ``angles``
     (N,) robot frame, ``points`` (N, 2) world frame, ``hit`` (N,) bool, ``origin`` [x, y, θ],
-    ``range_max``, ``noise_std``); ``clearance`` (signed distance from the robot disk to the
-    nearest obstacle or wall, m, negative in penetration); ``collision`` (bool); ``cost``
+    ``range_max``, ``noise_std``); ``clearance`` (signed distance from the robot's footprint to
+    the nearest obstacle or wall, m, negative in penetration); ``collision`` (bool); ``cost``
     (see Cost); ``goal`` (2,), ``goal_index``, ``goals_reached``, ``goals_total``; ``sim_time`` (s).
 
     ## Reward
@@ -151,6 +154,9 @@ class NavEnv(NormalisedActions, gym.Env):
     - ``terminate_on_collision`` (True), ``goal_bonus``, ``collision_penalty``, ``progress_weight``.
     - ``cost_margin`` (0.0 m): width of the clearance band in which ``info["cost"]`` is paid
       (see Cost).
+    - ``footprint`` (None: the 0.3328 m disk): the robot's shape, ``"jackal"``, a radius, a
+      convex vertex list or a :class:`~gpcbf_gym.footprint.Footprint`; the filters built on
+      this env certify it (``env.footprint``).
     - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"``.
 
     ## Version History
@@ -174,6 +180,7 @@ class NavEnv(NormalisedActions, gym.Env):
         progress_weight: float = 1.0,
         render_mode: str | None = None,
         cost_margin: float = 0.0,
+        footprint: FootprintSpec = None,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
@@ -196,8 +203,9 @@ class NavEnv(NormalisedActions, gym.Env):
         self.progress_weight = float(progress_weight)
         self.cost_margin = check_cost_margin(cost_margin)
         self._beam_angles = beam_angles(self.lidar)
+        self.footprint: Footprint = Footprint.parse(footprint)
         self.robot_body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
-        self.robot_shape = pymunk.Circle(self.robot_body, JACKAL_RADIUS)
+        self.robot_shape = self.footprint.pymunk_shape(self.robot_body)
         self.robot_shape.filter = pymunk.ShapeFilter(categories=_ROBOT_CATEGORY, mask=_OBSTACLE_CATEGORY)
         self.robot_shape.sensor = True
         self._query_filter = pymunk.ShapeFilter(mask=_OBSTACLE_CATEGORY)
@@ -231,15 +239,18 @@ class NavEnv(NormalisedActions, gym.Env):
 
     # --- sensing -----------------------------------------------------------------------------
     def _clearance(self) -> float:
-        """Signed clearance of the robot disk: the nearest obstacle or wall surface minus the
-        radius. The walls are a finite-thickness frame, so the distance to the bounds' boundary
+        """Signed clearance of the robot: for a polygon footprint its exact clearance
+        (:meth:`~gpcbf_gym.footprint.Footprint.clearance`); for the disk the nearest obstacle or
+        wall surface minus the radius. The walls are a finite-thickness frame, so the distance to the bounds' boundary
         (negative outside them) is taken too: beyond the frame the robot is in collision, not free."""
+        if not self.footprint.is_disk:
+            return self.footprint.clearance(self.world, self._x)
         px, py = float(self._x[0]), float(self._x[1])
         xmin, ymin, xmax, ymax = self.world.bounds
         inside = min(px - xmin, xmax - px, py - ymin, ymax - py)
         q = self.space.point_query_nearest((px, py), self._query_range, self._query_filter)
         d = inside if q is None else min(float(q.distance), inside)
-        return d - JACKAL_RADIUS
+        return d - float(self.footprint.radius)
 
     def _cast_scan(self) -> dict[str, Any]:
         px, py, th = float(self._x[0]), float(self._x[1]), float(self._x[2])
@@ -363,7 +374,8 @@ class NavEnv(NormalisedActions, gym.Env):
         from .rendering import NavRenderer
 
         if self._renderer is None:
-            self._renderer = NavRenderer(self.world, human=self.render_mode == "human", fps=self.metadata["render_fps"])
+            self._renderer = NavRenderer(self.world, human=self.render_mode == "human", fps=self.metadata["render_fps"],
+                                         footprint=self.footprint)
         frame = self._renderer.draw(
             state=self._x,
             scan=self._scan,

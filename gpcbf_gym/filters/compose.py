@@ -10,6 +10,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any, Callable, Mapping, Optional, Union
 
 from ..grid2d import Grid2D
+from ..worlds.world import JACKAL_RADIUS
 from .config import GPCBFConfig, MapperKeys, env_map_bounds, gp_sdf_keys
 from .safety_filter import SafetyFilter
 
@@ -59,7 +60,13 @@ def build_gpcbf_filter(
     mapper = GPSDFMapper(grid, config.mapper) if make_mapper is None else make_mapper(base_env, grid, config.mapper)
     if make_barrier is None:
         # an env whose world changes at reset: every world's convergence on the compiled shapes
-        barrier = RefinedBarrier(grid, base_env.dynamics, config.refine, fixed_shapes=bool(base_env.world_varies))
+        barrier = RefinedBarrier(grid, base_env.dynamics, config.refine, fixed_shapes=bool(base_env.world_varies),
+                                 footprint=config.footprint,
+                                 map_radius=getattr(mapper, "robot_radius", JACKAL_RADIUS))
     else:
+        if not config.footprint.is_default:
+            raise ValueError(f"{name}: this method's barrier certifies the default disk only; the footprint "
+                             f"{config.footprint.name!r} needs a method with a RefinedBarrier (gpcbf, oracle, sdfcbf, "
+                             "isdf), or footprint='disk'")
         barrier = make_barrier(base_env, grid, config.refine)
     return SafetyFilter(base_env.dynamics, mapper, barrier, config.qp, config.schedule)

@@ -26,8 +26,8 @@ from __future__ import annotations
 from dataclasses import dataclass, fields, replace
 from typing import TYPE_CHECKING, Any, Callable, Mapping, Optional
 
+from ..footprint import Footprint, filter_cover, point_speed
 from ..grid2d import Grid2D
-from ..worlds.world import JACKAL_RADIUS
 from .cbf_qp import FilterConfig
 from .margin import clearance_margin
 from .scheduler import SchedulerConfig
@@ -36,7 +36,7 @@ if TYPE_CHECKING:
     from ..envs.base import RobotEnv
     from ..reachability import RefineConfig
 
-__all__ = ["GridConfig", "GPCBFConfig", "MapperKeys", "gp_sdf_keys", "sound_gp_sdf_keys", "take_fields",
+__all__ = ["GridConfig", "GPCBFConfig", "MapperKeys", "gp_sdf_keys", "sound_gp_sdf_keys", "take_fields", "check_footprint",
            "map_resolution", "refine_keys", "env_map_bounds", "GRID_KEY"]
 
 #: The flat key of the map grid's spacing, m.
@@ -147,6 +147,8 @@ class GPCBFConfig:
     :param refine: the value function's ``RefineConfig`` (its ``clearance_margin`` included).
     :param qp: the filter QP's ``FilterConfig`` (its ``sample_dt`` included).
     :param schedule: Algorithm 1's ``SchedulerConfig``.
+    :param footprint: the robot's :class:`~gpcbf_gym.footprint.Footprint` the value function
+        certifies (the env's unless the flat key ``footprint`` names another).
     """
 
     grid: GridConfig
@@ -154,6 +156,7 @@ class GPCBFConfig:
     refine: RefineConfig
     qp: FilterConfig
     schedule: SchedulerConfig
+    footprint: Footprint = Footprint.disk()
 
     @classmethod
     def from_flat(cls, env: RobotEnv, flat: Optional[Mapping[str, Any]] = None, *,
@@ -164,7 +167,8 @@ class GPCBFConfig:
             and ``dynamics.max_speed()``).
         :param flat: fields of ``RefineConfig``, the mapper's config, ``FilterConfig`` and
             ``SchedulerConfig``, ``map_resolution`` (m), or whole configs as ``refine_config``,
-            ``gp_config`` (the mapper's own key), ``filter_config``, ``scheduler_config``.
+            ``gp_config`` (the mapper's own key), ``filter_config``, ``scheduler_config``, and
+            ``footprint`` (any spelling :meth:`Footprint.parse` reads; default: the env's).
         :param mapper_keys: the mapper's section (:func:`gp_sdf_keys`; None: it takes no keys).
         :param name: labels errors.
         :raises TypeError: a key no section takes, or a model without ``max_speed()`` whose
@@ -185,6 +189,7 @@ class GPCBFConfig:
         schedule = take_fields(SchedulerConfig, cfg, cfg.pop("scheduler_config", None))
         grid = GridConfig(bounds=env_map_bounds(env), resolution=map_resolution(cfg, refine))
         cfg.pop(GRID_KEY, None)
+        footprint = Footprint.parse(cfg.pop("footprint", getattr(env, "footprint", None)))
         # last: a mapper's own config may share a field name with the sections above, which take it
         mapper = None if mapper_keys is None else mapper_keys(cfg)
         if cfg:
@@ -194,11 +199,17 @@ class GPCBFConfig:
             if speed is None and qp.sample_dt is not None:
                 raise TypeError(f"{name}: {type(env.dynamics).__name__} declares no max_speed(), which the clearance "
                                 "margin's motion-between-samples term needs; define it or pass clearance_margin=")
-            # every env's robot is the Jackal disk (the mapper subtracts the same radius)
+            # the disk's radius, or the radius of the footprint's cover disks, whose centres move
+            # at v + ω·ρ as the robot turns
+            spacing = grid.build().spacing
+            radius = filter_cover(footprint, spacing, refine.n_theta).radius
+            if speed is not None and not footprint.is_disk:
+                speed = point_speed(footprint, spacing, refine.n_theta, speed, _max_turn_rate(env.dynamics))
             refine = replace(refine, clearance_margin=clearance_margin(
-                *grid.build().spacing, JACKAL_RADIUS, speed, qp.sample_dt)
+                *spacing, radius, speed, qp.sample_dt)
                 + (qp.sample_slack if qp.sample_dt is not None else 0.0))
-        return cls(grid=grid, mapper=mapper, refine=refine, qp=qp, schedule=schedule)
+        check_footprint(footprint, getattr(env, "footprint", None), name)
+        return cls(grid=grid, mapper=mapper, refine=refine, qp=qp, schedule=schedule, footprint=footprint)
 
     def flat(self) -> dict[str, Any]:
         """Every setting as flat keys (``map_resolution`` and the sections' fields; the grid's
@@ -209,15 +220,46 @@ class GPCBFConfig:
             if section is not None:
                 out.update({f.name: getattr(section, f.name) for f in fields(section)})
         out[GRID_KEY] = self.grid.resolution
+        out["footprint"] = self.footprint.to_dict()
         return out
 
     def check_env(self, env: RobotEnv, name: str = "GPCBF") -> "GPCBFConfig":
         """This config, checked against ``env``: its grid must span ``env.map_bounds``.
 
-        :raises ValueError: the grid was built for other map bounds.
+        :raises ValueError: the grid was built for other map bounds, or the config certifies a
+            footprint that does not hold the env's (:func:`check_footprint`).
         """
+        check_footprint(self.footprint, getattr(env, "footprint", None), name)
         bounds = env_map_bounds(env)
         if tuple(self.grid.bounds) != bounds:
             raise ValueError(f"{name}: config's grid spans {tuple(self.grid.bounds)}, but the env's map bounds are "
                              f"{bounds}; build it with GPCBFConfig.from_flat(env, ...)")
         return self
+
+
+def check_footprint(certified: Footprint, robot: Any, name: str = "GPCBF") -> None:
+    """Refuse a filter whose certified footprint may not hold the robot's: it must be the robot's
+    own, or a disk at least the robot's circumradius.
+
+    :param certified: the config's footprint. :param robot: the env's (None: the default disk).
+    :raises ValueError: otherwise.
+    """
+    robot = Footprint.parse(robot)
+    if certified == robot or (certified.is_disk and certified.radius >= robot.circumradius - 1e-12):
+        return
+    raise ValueError(f"{name}: the filter certifies the footprint {certified.name!r} but the robot is "
+                     f"{robot.name!r}, which it does not hold; give the env footprint={certified.name!r} or leave "
+                     "the filter's footprint to the env")
+
+
+def _max_turn_rate(dynamics: Any) -> float:
+    """The model's largest |ω|, rad/s (its control named ``omega``).
+
+    :raises TypeError: a model without an ``omega`` control.
+    """
+    names = tuple(getattr(dynamics, "control_names", ()))
+    if "omega" not in names:
+        raise TypeError(f"{type(dynamics).__name__} has no control named 'omega'; a polygon footprint needs the "
+                        "turn rate to bound how fast its corners move")
+    k = names.index("omega")
+    return float(max(abs(dynamics.control_lo[k]), abs(dynamics.control_hi[k])))

@@ -68,7 +68,8 @@ class PlannerConfig:
     """Settings of :class:`PlannerPolicy` (lengths in m, times in s of ``info["sim_time"]``).
 
     :param resolution: planning grid spacing (coarse keeps D* Lite cheap).
-    :param robot_radius: the robot disk's radius.
+    :param robot_radius: the robot disk's radius (for an env with a polygon footprint and no
+        config given: the footprint's :meth:`~gpcbf_gym.footprint.Footprint.planning_radius`).
     :param block_margin: cells closer than ``robot_radius + block_margin`` to an occupied cell
         are blocked.
     :param clearance_band: width beyond the blocked distance over which the clearance cost
@@ -182,6 +183,10 @@ class PlannerPolicy:
                  bounds: Optional[tuple[float, float, float, float]] = None, mapper: Optional[Mapper] = None,
                  **overrides: Any) -> None:
         cfg = config if config is not None else PlannerConfig()
+        footprint = getattr(env.unwrapped, "footprint", None)
+        if config is None and "robot_radius" not in overrides and footprint is not None and not footprint.is_default:
+            # the width a filter certifies for the polygon along its heading, not its corners
+            overrides = {**overrides, "robot_radius": footprint.planning_radius()}
         if overrides:
             unknown = set(overrides) - {f.name for f in fields(PlannerConfig)}
             if unknown:
