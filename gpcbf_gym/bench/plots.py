@@ -373,7 +373,9 @@ def save_trajectory_plot(world: Any, traj: np.ndarray, record: dict[str, Any], p
 
     :param world: the World. :param traj: states (T, 4). :param record: the episode record
         (``world``, ``method``, ``seed``, ``goals_reached``, ``goals_total``, ``collisions``,
-        ``min_clearance_m``; ``interventions`` if any). :param path: the PNG.
+        ``min_clearance_m``; ``interventions`` if any; ``footprint``, the robot's
+        :meth:`~gpcbf_gym.footprint.Footprint.to_dict` where it is not the disk: the shape drawn
+        at the final state). :param path: the PNG.
     :param barrier: the filter's barrier (its final certified set is drawn).
     """
     from ..envs.rendering import draw_robot, draw_world
@@ -389,7 +391,7 @@ def save_trajectory_plot(world: Any, traj: np.ndarray, record: dict[str, Any], p
         draw_mask(ax, mask, [xs[0], xs[-1], ys[0], ys[-1]])
     sc = ax.scatter(traj[:, 0], traj[:, 1], c=traj[:, 3], s=2, cmap="viridis", vmin=0.0, vmax=1.0, zorder=3)
     fig.colorbar(sc, ax=ax, label="v [m/s]", shrink=0.8)
-    draw_robot(ax, traj[-1])
+    draw_robot(ax, traj[-1], footprint=record.get("footprint"))
     ax.set_title(
         f"{record['world']} · {record['method']} · seed {record['seed']}: goals {record['goals_reached']}/{record['goals_total']},"
         f" collisions {record['collisions']}, min clearance {record['min_clearance_m']:.2f} m"

@@ -9,7 +9,8 @@ from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
 
-from ..worlds.world import JACKAL_RADIUS, World
+from ..footprint import Footprint, FootprintSpec
+from ..worlds.world import World
 
 __all__ = ["draw_world", "draw_robot", "draw_safe_set", "draw_motion", "NavRenderer"]
 
@@ -42,13 +43,28 @@ def draw_world(ax, world: World, goals_reached: int = 0, goal_index: int = 0, la
     ax.set_ylabel("y [m]")
 
 
-def draw_robot(ax, state: np.ndarray, color: str = "#1f5fbf") -> None:
-    """The robot disk (radius ``JACKAL_RADIUS``) and a heading tick."""
-    import matplotlib.patches as mpatches
+def draw_robot(ax, state: np.ndarray, color: str = "#1f5fbf", footprint: FootprintSpec = None) -> None:
+    """The robot's footprint at ``state`` and a heading tick from its centre to its front.
 
+    :param footprint: the robot's shape (any spelling :meth:`Footprint.parse` reads; None: the
+        disk of radius ``JACKAL_RADIUS``).
+    """
+    fp = Footprint.parse(footprint)
     px, py, th = float(state[0]), float(state[1]), float(state[2])
-    ax.add_patch(mpatches.Circle((px, py), JACKAL_RADIUS, fc=color, ec="k", lw=1, alpha=0.85, zorder=5))
-    ax.plot([px, px + JACKAL_RADIUS * np.cos(th)], [py, py + JACKAL_RADIUS * np.sin(th)], "w-", lw=2, zorder=6)
+    ax.add_patch(fp.patch((px, py, th), fc=color, ec="k", lw=1, alpha=0.85, zorder=5))
+    reach = _front_reach(fp)
+    ax.plot([px, px + reach * np.cos(th)], [py, py + reach * np.sin(th)], "w-", lw=2, zorder=6)
+
+
+def _front_reach(footprint: Footprint) -> float:
+    """How far the footprint's boundary lies ahead of the body origin along the heading (+x), m."""
+    if footprint.is_disk:
+        return float(footprint.radius)
+    v = np.asarray(footprint.vertices, dtype=float)
+    e = np.roll(v, -1, axis=0) - v
+    normal = np.stack([e[:, 1], -e[:, 0]], -1)  # outward for a counter-clockwise polygon
+    ahead = normal[:, 0] > 0
+    return float(np.min(np.sum(normal[ahead] * v[ahead], -1) / normal[ahead, 0]))
 
 
 def draw_safe_set(ax, mask: np.ndarray, extent: Sequence[float]) -> None:
@@ -86,10 +102,14 @@ class NavRenderer:
     :param world: the world to draw.
     :param human: show a window (``plt.pause``) instead of only returning arrays.
     :param fps: the human-mode frame rate.
+    :param footprint: the robot's shape drawn at its state (None: the disk of radius
+        ``JACKAL_RADIUS``; an env passes its ``env.footprint``).
     """
 
-    def __init__(self, world: World, human: bool = False, fps: int = 40, size_px: int = 480) -> None:
+    def __init__(self, world: World, human: bool = False, fps: int = 40, size_px: int = 480,
+                 footprint: FootprintSpec = None) -> None:
         self.world = world
+        self.footprint: Footprint = Footprint.parse(footprint)
         self.human = human
         self.fps = fps
         w, h = world.size
@@ -127,7 +147,7 @@ class NavRenderer:
         if scan:
             pts, hit = scan["points"], scan["hit"]
             ax.scatter(pts[hit, 0], pts[hit, 1], s=2, c="#d62728", zorder=4, linewidths=0)
-        draw_robot(ax, state)
+        draw_robot(ax, state, footprint=self.footprint)
         extra = overlay(ax) if overlay is not None else ""
         ax.set_title(f"t = {sim_time:6.2f} s   goals {goals_reached}/{len(self.world.goals)}" + (extra or ""), fontsize=9)
         self.fig.canvas.draw()

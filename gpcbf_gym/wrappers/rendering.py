@@ -21,6 +21,7 @@ import numpy as np
 
 from ..barriers.base import Barrier
 from ..envs.rendering import NavRenderer, draw_motion, draw_safe_set
+from ..footprint import Footprint
 
 __all__ = ["PREVIEW_S", "safe_set_at_speed", "preview_path", "draw_filter", "FilterOverlay"]
 
@@ -109,8 +110,8 @@ def draw_filter(ax, barrier: Optional[Barrier], dynamics: Any, info: dict) -> st
 
 
 class FilterOverlay:
-    """Frames of a (filtered) env: the env's scene (:class:`NavRenderer`) with :func:`draw_filter`
-    over it.
+    """Frames of a (filtered) env: the env's scene (:class:`NavRenderer`, the robot drawn as the
+    env's ``footprint``) with :func:`draw_filter` over it.
 
     :param world: the env's world. :param human: show a window instead of only returning arrays.
     :param fps: the human-mode frame rate. :param size_px: frame width in pixels.
@@ -128,6 +129,7 @@ class FilterOverlay:
             unfiltered env: the scene alone.
         """
         base = env.unwrapped
+        self.renderer.footprint = Footprint.parse(getattr(base, "footprint", None))
         trajectory = getattr(base, "trajectory", None)  # not part of RobotEnv: an env may keep none
         state = np.asarray(info["state"], dtype=float)
         if trajectory is None or len(trajectory) == 0:

@@ -23,7 +23,8 @@ import numpy as np
 from gymnasium import spaces
 
 from ...dynamics import Jackal4D, wrap_angle
-from ...worlds.world import JACKAL_FOOTPRINT, World
+from ...footprint import Footprint, FootprintSpec
+from ...worlds.world import JACKAL_FOOTPRINT, JACKAL_RADIUS, World
 from ..navigation import GoalSequence, NormalisedActions, check_cost_margin, nav_observation, nav_observation_space, step_cost
 from ..trajectory import TrajectoryBuffer
 from .config import RosConfig, resolve_topic
@@ -84,6 +85,26 @@ def _footprint_clearance(points_robot: np.ndarray, length: float, width: float) 
     return float(np.min(outside + np.minimum(np.maximum(d[:, 0], d[:, 1]), 0.0)))
 
 
+def _signed_distances(points_robot: np.ndarray, footprint: Footprint) -> np.ndarray:
+    """Signed distance (m) from each robot-frame point to ``footprint``, negative inside."""
+    p = np.asarray(points_robot, dtype=float).reshape(-1, 2)
+    if footprint.is_disk:
+        return np.linalg.norm(p, axis=1) - float(footprint.radius)
+    v = np.asarray(footprint.vertices, dtype=float)
+    e = np.roll(v, -1, axis=0) - v
+    w = p[:, None, :] - v[None]
+    t = np.clip(np.sum(w * e, -1) / np.sum(e * e, -1), 0.0, 1.0)
+    dist = np.linalg.norm(w - t[..., None] * e, axis=-1).min(axis=1)
+    inside = np.all(e[None, :, 0] * w[..., 1] - e[None, :, 1] * w[..., 0] > 0, axis=1)
+    return np.where(inside, -dist, dist)
+
+
+def _measured_body(footprint: Footprint) -> Optional[tuple[float, float]]:
+    """The (length, width) box the LiDAR collision estimate measures for the default disk (the
+    Jackal's box, which the disk circumscribes); None where it measures ``footprint`` itself."""
+    return JACKAL_FOOTPRINT if footprint.is_disk and float(footprint.radius) == JACKAL_RADIUS else None
+
+
 class JackalROS2Env(NormalisedActions, gym.Env):
     """A Clearpath Jackal driving a goal sequence, through ROS 2 (the real robot or ``sim-bridge``).
 
@@ -107,9 +128,10 @@ class JackalROS2Env(NormalisedActions, gym.Env):
     ## Info (the NavEnv contract minus ``clearance``, which only a simulator knows)
     ``state`` [px, py, θ, v] (v clamped to the model's [0, 1]; ``state_measured`` is raw);
     ``scan`` (the newest LaserScan as the NavEnv scan dict, ``points`` in the world frame);
-    ``collision`` (estimated: a LiDAR return inside the footprint box) and ``cost`` (NavEnv's,
-    with the clearance estimated as the distance from the footprint box to the nearest return,
-    ``clearance_estimate``); ``goal``,
+    ``collision`` (estimated: a LiDAR return inside the robot's body) and ``cost`` (NavEnv's,
+    with the clearance estimated as the distance from the body to the nearest return,
+    ``clearance_estimate``); the body is the ``footprint``, except for the default disk, whose
+    estimate measures the 0.508 × 0.430 m Jackal box inside it (the real robot); ``goal``,
     ``goal_index``, ``goals_reached``, ``goals_total``; ``sim_time`` = ROS time since reset, s.
     Added: ``watchdog`` (``stale``, ``reason``, ``scan_age_s``, ``odom_age_s``, ``faults``),
     ``link_fault`` (bool), ``command`` (published v, ω, ``clamped``, ``lead_limited``),
@@ -125,7 +147,12 @@ class JackalROS2Env(NormalisedActions, gym.Env):
     sleeps to this rate when ``pace``), ``lidar_beams`` (360), ``terminate_on_collision``,
     ``anchor_to_start``, ``record_bag`` (path of an MCAP bag to record scans, odometry and
     commands to), ``on_scan`` (callback ``(scan, state)`` run in the executor thread for every
-    scan), reward weights, ``cost_margin`` (0.0 m, as NavEnv's), ``render_mode``.
+    scan), reward weights, ``cost_margin`` (0.0 m, as NavEnv's), ``render_mode``, and
+    ``footprint``: the robot's shape, which the filters built on this env certify
+    (``env.footprint``), the collision estimate measures, the bag records and ``render`` draws.
+    None (the default) is NavEnv's 0.3328 m disk circumscribing the Jackal; ``"jackal"`` is the
+    real robot's 0.508 × 0.430 m box; any spelling :meth:`~gpcbf_gym.footprint.Footprint.parse`
+    reads is taken.
 
     ## Version History
     - v0: initial release.
@@ -151,6 +178,7 @@ class JackalROS2Env(NormalisedActions, gym.Env):
         progress_weight: float = 1.0,
         render_mode: Optional[str] = None,
         cost_margin: float = 0.0,
+        footprint: FootprintSpec = None,
     ) -> None:
         from ..nav_env import resolve_world
         from ._deps import require_rclpy, ros_messages
@@ -171,6 +199,8 @@ class JackalROS2Env(NormalisedActions, gym.Env):
         self.anchor_to_start = bool(anchor_to_start)
         self.goal_bonus, self.collision_penalty, self.progress_weight = float(goal_bonus), float(collision_penalty), float(progress_weight)
         self.cost_margin = check_cost_margin(cost_margin)
+        self.footprint: Footprint = Footprint.parse(footprint)
+        self._measured_box = _measured_body(self.footprint)
         self._on_scan = on_scan
         self._goals = GoalSequence(self.world, self.progress_weight, self.goal_bonus)
         self._u_lo, self._u_hi = self.dynamics.u_lo, self.dynamics.u_hi
@@ -211,7 +241,7 @@ class JackalROS2Env(NormalisedActions, gym.Env):
             from .bags import BagRecorder
 
             self.recorder = BagRecorder(record_bag, self.config)
-            self.recorder.write_meta(self.world, self.config, self._odom_in_world)
+            self.recorder.write_meta(self.world, self.config, self._odom_in_world, footprint=self.footprint)
 
         from .runtime import NodeRuntime
 
@@ -337,8 +367,13 @@ class JackalROS2Env(NormalisedActions, gym.Env):
         c, s = np.cos(state[2]), np.sin(state[2])
         hits = np.asarray(scan["points"])[np.asarray(scan["hit"], bool)] - state[:2]
         local = np.stack([c * hits[:, 0] + s * hits[:, 1], -s * hits[:, 0] + c * hits[:, 1]], -1) if len(hits) else np.zeros((0, 2))
-        collision = _footprint_hits(local, *JACKAL_FOOTPRINT)
-        clearance = _footprint_clearance(local, *JACKAL_FOOTPRINT)
+        if self._measured_box is not None:
+            collision = _footprint_hits(local, *self._measured_box)
+            clearance = _footprint_clearance(local, *self._measured_box)
+        else:
+            d = _signed_distances(local, self.footprint)
+            collision = bool(np.any(d < 0.0))
+            clearance = float(np.min(d)) if len(d) else float("inf")
         info = {
             "state": state,
             "state_measured": measured,
@@ -404,7 +439,7 @@ class JackalROS2Env(NormalisedActions, gym.Env):
             self._t_step = time.monotonic()
             self._needs_reset = False
         if self.recorder is not None:
-            self.recorder.write_meta(self.world, self.config, self._odom_in_world, self.runtime.now_ns())
+            self.recorder.write_meta(self.world, self.config, self._odom_in_world, self.runtime.now_ns(), footprint=self.footprint)
         obs, info, state = self._observe(time.monotonic())
         self._goals.reset(state)
         self._trajectory.clear()
@@ -479,7 +514,7 @@ class JackalROS2Env(NormalisedActions, gym.Env):
         from ..rendering import NavRenderer
 
         if self._renderer is None:
-            self._renderer = NavRenderer(self.world, human=False, fps=self.metadata["render_fps"])
+            self._renderer = NavRenderer(self.world, human=False, fps=self.metadata["render_fps"], footprint=self.footprint)
         info = self._last_info
         return self._renderer.draw(
             state=info["state"], scan=info["scan"], goal_index=info["goal_index"], goals_reached=info["goals_reached"],

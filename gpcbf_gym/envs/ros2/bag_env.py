@@ -4,9 +4,9 @@
 after the first scan), and its ``info`` holds the same keys as the live env's — ``state`` (the
 odometry in the world frame), ``scan`` (the newest scan up to then, rebuilt with the newest
 odometry before it, as the live backend rebuilt it), ``sim_time`` (bag time, s since its first
-message), the true ``clearance`` and ``collision`` in the bag's world, and the goal sequence. A
-safety filter wrapped around it therefore maps and refines on Algorithm 1's schedule in bag time,
-exactly as behind ``JackalROS2Env``.
+message), the true ``clearance`` and ``collision`` of the robot's footprint in the bag's world,
+and the goal sequence. A safety filter wrapped around it therefore maps and refines on Algorithm
+1's schedule in bag time, exactly as behind ``JackalROS2Env``, and certifies the same footprint.
 
 The actions do not move anything: the robot's motion is the recorded one. What a filter is given
 to filter is :meth:`BagEnv.recorded_action`, the command the robot was sent then, as the env's
@@ -23,6 +23,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from ...footprint import Footprint, FootprintSpec
 from ...worlds.world import World
 from ..navigation import GoalSequence, NormalisedActions, nav_observation, nav_observation_space
 
@@ -37,13 +38,17 @@ class BagEnv(NormalisedActions, gym.Env):
     :param dynamics: the robot model (default :class:`~gpcbf_gym.dynamics.Jackal4D`).
     :param dt: the nominal control period, s (the live env's 40 Hz); a step lasts until the next
         odometry message whatever it is.
+    :param footprint: the robot's shape, which the filters built on this env certify
+        (``env.footprint``) and ``clearance`` measures; None: the one the bag's meta stores, else
+        the default disk.
     :raises ValueError: no world, no scan, or fewer than two odometry messages from the first scan on.
     """
 
     metadata = {"render_modes": []}
     world_varies = False
 
-    def __init__(self, path: str | Path, world: Optional[World] = None, dynamics: Any = None, dt: float = 0.025) -> None:
+    def __init__(self, path: str | Path, world: Optional[World] = None, dynamics: Any = None, dt: float = 0.025,
+                 footprint: FootprintSpec = None) -> None:
         from ...dynamics import Jackal4D
         from .bags import replay_bag
 
@@ -55,6 +60,7 @@ class BagEnv(NormalisedActions, gym.Env):
             raise ValueError(f"{path}: no scan in the bag")
         self.world = log.world
         self.log = log
+        self.footprint: Footprint = Footprint.parse(footprint if footprint is not None else log.footprint)
         self.dynamics = dynamics if dynamics is not None else Jackal4D()
         self.dt = float(dt)
         self._u_lo = np.asarray(self.dynamics.u_lo, dtype=float)
@@ -91,7 +97,7 @@ class BagEnv(NormalisedActions, gym.Env):
         t = float(self.log.times[i])
         state = np.asarray(self.log.states[i], dtype=float)
         scan = self._scans[int(np.searchsorted(self._scan_times, t, side="right")) - 1]
-        clearance = float(self.world.clearance(state[:2]))
+        clearance = self.footprint.clearance(self.world, state)
         return {"state": state.copy(), "scan": scan, "sim_time": t, "clearance": clearance,
                 "collision": clearance < 0.0, **self._goals.info()}
 

@@ -2,11 +2,12 @@
 
 Recording stores the CDR bytes of every message exactly as received (``rclpy`` serialization,
 written with ``rosbags``), in receive order, plus a ``/gpcbf/meta`` JSON message (world, link
-configuration, odometry-to-world transform) at start and at every reset. Replaying reads the
-messages in that order and rebuilds each scan dict with the newest odometry before it — the
-same pairing the live backend used — so a mapper fed by the replay sees bit-identical input,
-and ℓ_sdf (eq. (15) of the paper) comes out bit-identical. That is how a hardware run's learned
-safe set is inspected offline (``gpcbf-gym replay bag.mcap --method gpcbf``, :mod:`gpcbf_gym.replay`).
+configuration, odometry-to-world transform, and the robot's footprint where it is not the default
+disk) at start and at every reset. Replaying reads the messages in that order and rebuilds each
+scan dict with the newest odometry before it — the same pairing the live backend used — so a
+mapper fed by the replay sees bit-identical input, and ℓ_sdf (eq. (15) of the paper) comes out
+bit-identical. That is how a hardware run's learned safe set is inspected offline
+(``gpcbf-gym replay bag.mcap --method gpcbf``, :mod:`gpcbf_gym.replay`).
 
 Replay needs only ``rosbags`` (messages are deserialized by its typestore), not rclpy. A bag
 recorded with ``ros2 bag record`` replays too: topics are found by message type; pass the world
@@ -23,6 +24,7 @@ from typing import Any, Callable, Optional
 
 import numpy as np
 
+from ...footprint import Footprint
 from ...worlds.loaders import world_from_dict, world_to_dict
 from ...worlds.world import World
 from .conversions import command_from_twist, odom_to_world, scan_from_laserscan, state_from_odometry
@@ -101,11 +103,16 @@ class BagRecorder:
             self._writer.write(self._conn[kind], t, data)
             self.counts[kind] += 1
 
-    def write_meta(self, world: World, config: Any, odom_in_world, t_ns: Optional[int] = None) -> None:
-        """Store the world, the link configuration and the current odometry-to-world transform."""
+    def write_meta(self, world: World, config: Any, odom_in_world, t_ns: Optional[int] = None, footprint: Any = None) -> None:
+        """Store the world, the link configuration, the current odometry-to-world transform and,
+        where it is not the default disk, the robot's footprint (its ``to_dict()``)."""
         from ._deps import ros_messages
 
-        text = json.dumps({"world": world_to_dict(world), "ros_config": json.loads(config.to_json()), "odom_in_world": list(odom_in_world)})
+        meta = {"world": world_to_dict(world), "ros_config": json.loads(config.to_json()), "odom_in_world": list(odom_in_world)}
+        fp = Footprint.parse(footprint)
+        if fp != Footprint.disk():
+            meta["footprint"] = fp.to_dict()
+        text = json.dumps(meta)
         self.write("meta", ros_messages().String(data=text), time.time_ns() if t_ns is None else t_ns)
 
     @property
@@ -129,6 +136,8 @@ class ReplayResult:
     :param commands: published commands as rows [t, v, ω], (K, 3).
     :param n_scans: scans replayed. :param world: the world from the bag's meta (or as given).
     :param config: the ``RosConfig`` used to rebuild scans.
+    :param footprint: the robot's footprint from the bag's meta (``Footprint.to_dict()``); None
+        for the default disk or a bag without one.
     """
 
     times: np.ndarray
@@ -138,6 +147,7 @@ class ReplayResult:
     world: Optional[World]
     config: Any
     scan_times: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    footprint: Optional[dict] = None
 
 
 def replay_bag(
@@ -171,6 +181,7 @@ def replay_bag(
     odom_in_world = tuple(config.odom_in_world) if config is not None else (0.0, 0.0, 0.0)
     raw = state = None
     t_first = None
+    footprint = None
     with AnyReader([directory], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
         conns = list(reader.connections)
         for conn, t_ns, data in reader.messages(connections=conns):
@@ -184,6 +195,7 @@ def replay_bag(
                 if config is None:
                     cfg = RosConfig.from_json(json.dumps(meta["ros_config"]))
                 odom_in_world = tuple(meta["odom_in_world"])
+                footprint = meta.get("footprint", footprint)
                 if raw is not None:
                     state = odom_to_world(raw, odom_in_world)
                 continue
@@ -215,6 +227,7 @@ def replay_bag(
         world=world,
         config=cfg,
         scan_times=np.asarray(scan_times),
+        footprint=footprint,
     )
 
 

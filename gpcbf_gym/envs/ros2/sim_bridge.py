@@ -43,6 +43,8 @@ class SimBridge:
     :param lidar_beams: beams per scan. :param lidar_range: range, m. :param lidar_noise_std: σ, m.
     :param seed: LiDAR noise seed. :param cmd_timeout_s: stop when no command came for this long, s.
     :param max_catch_up: most simulation steps per tick when the timer runs late.
+    :param footprint: the simulated robot's body, NavEnv's ``footprint`` (None: the 0.3328 m disk;
+        ``"jackal"``: the real robot's 0.508 × 0.430 m box); the published clearance is its.
     """
 
     def __init__(
@@ -58,6 +60,7 @@ class SimBridge:
         seed: int = 0,
         cmd_timeout_s: float = 0.5,
         max_catch_up: int = 8,
+        footprint: Any = None,
     ) -> None:
         from ..nav_env import NavEnv
         from ._deps import require_rclpy, ros_messages
@@ -69,7 +72,8 @@ class SimBridge:
             if not (value > 0 and np.isfinite(value)):
                 raise ValueError(f"SimBridge {name} must be positive, got {value}")
         self.config = config
-        self.env = NavEnv(world, lidar_range=lidar_range, lidar_noise_std=lidar_noise_std, lidar_beams=lidar_beams, terminate_on_collision=False)
+        self.env = NavEnv(world, lidar_range=lidar_range, lidar_noise_std=lidar_noise_std, lidar_beams=lidar_beams, terminate_on_collision=False,
+                          footprint=footprint)
         _, info = self.env.reset(seed=seed)
         self.world = self.env.world
         self.rate_hz, self.rtf, self.scan_hz = float(rate_hz), float(real_time_factor), float(scan_hz)
@@ -184,6 +188,8 @@ def add_bridge_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--lidar-noise-std", type=float, default=0.05, help="LiDAR range noise σ, m")
     parser.add_argument("--seed", type=int, default=0, help="seed of the LiDAR noise")
     parser.add_argument("--cmd-timeout", type=float, default=0.5, help="stop after this long without a command, s")
+    parser.add_argument("--footprint", default=None, metavar="disk|jackal|RADIUS",
+                        help="the simulated robot's body (default: the 0.3328 m disk; jackal: the 0.508 x 0.430 m box)")
     parser.add_argument("--duration", type=float, default=None, help="exit after this many wall seconds (None: run until Ctrl-C)")
 
 
@@ -195,7 +201,7 @@ def bridge_from_args(args: argparse.Namespace) -> SimBridge:
     return SimBridge(
         args.world, config, rate_hz=args.rate, real_time_factor=args.real_time_factor, scan_hz=args.scan_hz,
         lidar_beams=args.lidar_beams, lidar_range=args.lidar_range, lidar_noise_std=args.lidar_noise_std,
-        seed=args.seed, cmd_timeout_s=args.cmd_timeout,
+        seed=args.seed, cmd_timeout_s=args.cmd_timeout, footprint=getattr(args, "footprint", None),
     )
 
 
