@@ -89,6 +89,7 @@ ENTRIES: tuple[Entry, ...] = (
           ("--training", "--methods", "gpcbf", "--worlds", "3", "--steps", "5"), "--training"),
     Entry("reset_paper", "world_change_reset", ("--methods", "gpcbf", "--worlds", "4"),
           ("--methods", "gpcbf", "--worlds", "2", "--steps", "5", "--kinds", "forest"), "paper preset", in_quick=False),
+    Entry("footprint_cost", "footprint_cost", ("--seconds", "20"), ("--seconds", "3")),
     # the longest entry by far (one method over the 300 worlds): `--only barn_sweep` reruns it alone
     Entry("barn_sweep", "barn_sweep", ("--barn", "all", "--methods", "gpcbf", "--out", "runs/barn_sweep"),
           ("--barn", "0", "--methods", "gpcbf", "--max-time", "5", "--out", "runs/barn_sweep_quick")),
@@ -374,6 +375,18 @@ def _barn_sweep(recs: list[dict]) -> list[str]:
                            r0.get("meets_target")})
 
 
+def _footprint_cost(recs: list[dict]) -> list[str]:
+    r = recs[0]["result"]
+    keys = (("reset_s", "reset s", 2, 1.0), ("map_ms_per_update", "map update ms", 2, 1.0),
+            ("constraint_ms", "ℓ alone (set_constraint) ms", 2, 1.0),
+            ("refine_ms_per_update", "refine update ms", 2, 1.0), ("refine_window_ms", "windowed refine ms", 2, 1.0),
+            ("filter_us_median", "filter call µs (median)", 1, 1.0))
+    rows = [[label, _f(r["disk"].get(k), d), _f(r["jackal"].get(k), d), f"**{_f(r['jackal_over_disk'].get(k), 2)}×**"]
+            for k, label, d, _ in keys]
+    out = [f"BARN world {r.get('world', '–')}, {_f(r.get('seconds'), 0)} simulated s each, the same seed and steps.", ""]
+    return out + _table(["", "disk", "Jackal box", "box / disk"], rows)
+
+
 def _targets(targets: Optional[dict]) -> list[str]:
     if not targets:
         return []
@@ -438,6 +451,11 @@ _SECTIONS: tuple[_Section, ...] = (
              "nothing. The convergence is most of a reset: its substeps are set by how slowly h settles "
              "(max |Δh| < 1e-4 per substep), and each sweeps the refine windows that tile the certified box.",
              _world_change_reset),
+    _Section("footprint_cost", "Footprint",
+             "GP-CBF behind the planner with the Jackal's 0.508 × 0.430 m box against the 0.3328 m disk, one run. "
+             "The box's ℓ(x, y, θ) is built from the map on every map update a refine reads (24 headings, two "
+             "covers each), so the map update pays for it; the refine and the filter call do not change.",
+             _footprint_cost),
     _Section("barn_sweep", "BARN sweep",
              "One method over the BARN worlds behind the planner, as `gpcbf-gym bench --barn` runs it (one episode "
              "per world, 100 simulated s at most). *All 300 worlds* is the sweep's own wall time when it ran all "

@@ -27,6 +27,7 @@ over-estimates are plotted against it (``docs/soundness_range.png``).
 Usage::
 
     python benchmarks/soundness.py --quick
+    python benchmarks/soundness.py --seeds 0-4 --cycle --gp sound --footprint jackal   # ℓ(x, y, θ) too
     python benchmarks/soundness.py --seeds 0-49 --cycle --gp sound --workers 2   # 50 worlds per kind
     python benchmarks/soundness.py --kinds forest rooms maze warehouse --seeds 0-4 \\
         --sigmas 0.01 0.05 0.1 --policies random pd planner --seconds 30 --period 5 --workers 2
@@ -208,6 +209,12 @@ def run_episode(job: dict) -> dict:
                           "free_share": float(nc / max(truly_free, 1)),
                           "gap_hist": np.histogram(gaps, bins=_GAP_EDGES)[0].tolist()})
             samples.extend(_classify(world, grid, nodes[over], err[over], near[over], hit_nodes, poses))
+            if job.get("footprint"):
+                from gpcbf_gym.footprint import Footprint
+
+                snaps[-1]["footprint"] = footprint_snapshot(world, grid, sdf, Footprint.parse(job["footprint"]),
+                                                            job["n_theta"], mapper.robot_radius,
+                                                            np.random.default_rng([seed, k]))
         if k == n_steps:
             break
         action = np.asarray(policy(obs, info), dtype=np.float32)
@@ -221,6 +228,53 @@ def run_episode(job: dict) -> dict:
     return {"kind": kind, "seed": seed, "sigma": sigma, "policy": pol, "world": world.name,
             "snapshots": snaps, "samples": samples, "collisions": collisions,
             "wall_s": round(time.perf_counter() - t0, 2)}
+
+
+def footprint_snapshot(world, grid, sdf: np.ndarray, footprint, n_theta: int, robot_radius: float,
+                       rng: np.random.Generator, tight_samples: int = 400) -> dict:
+    """ℓ(x, y, θ_k) of ``footprint`` built from the map's ℓ_sdf as the filter builds it (before its
+    margin) against the footprint's exact clearance at every certified (node, heading).
+
+    The exact check is exhaustive: a pair whose ℓ is at most the exact clearance of the cover's
+    disks (``world.signed_distance`` at their centres, less the radius; at most the
+    footprint's, since the disks hold it) cannot over-estimate; every other certified pair gets
+    the polygon's exact clearance (``Footprint.clearance``). The tightness is sampled.
+    """
+    from gpcbf_gym.footprint import filter_cover, filter_covers, footprint_constraint, heading_drop
+
+    covers = filter_covers(footprint, grid.spacing, n_theta)
+    drop = heading_drop(filter_cover(footprint, grid.spacing, n_theta), n_theta)
+    ell = footprint_constraint(np.asarray(sdf, float) + robot_radius, grid.spacing, covers, drop)
+    nodes = grid.points()
+    thetas = -np.pi + 2.0 * np.pi * np.arange(n_theta) / n_theta
+    certified = over = coll = 0
+    worst = -np.inf
+    near_pairs = []
+    for k in range(n_theta):
+        cert = ell[..., k] >= 0.0
+        certified += int(cert.sum())
+        if not cert.any():
+            continue
+        # the exact clearance of the cover's disks at its radius: at most the footprint's, so a
+        # pair whose ℓ stays below it cannot over-estimate
+        cov = covers[k]
+        exact_cover = np.min([world.signed_distance(nodes + off) for off in cov.centres], axis=0) - cov.radius
+        check = np.argwhere(cert & (ell[..., k] > exact_cover))
+        for i, j in check:
+            c = footprint.clearance(world, (nodes[i, j, 0], nodes[i, j, 1], thetas[k]))
+            over += int(ell[i, j, k] > c)
+            coll += int(c < 0.0)
+            worst = max(worst, float(ell[i, j, k] - c))
+        near = np.argwhere(cert & (exact_cover <= NEAR_M))
+        near_pairs.extend((int(i), int(j), k) for i, j in near)
+    gaps = []
+    if near_pairs:
+        pick = rng.choice(len(near_pairs), min(tight_samples, len(near_pairs)), replace=False)
+        for q in pick:
+            i, j, k = near_pairs[q]
+            gaps.append(footprint.clearance(world, (nodes[i, j, 0], nodes[i, j, 1], thetas[k])) - float(ell[i, j, k]))
+    return {"certified": certified, "over": over, "coll": coll, "max_over": worst if over else 0.0,
+            "gap_samples": [round(g, 4) for g in gaps]}
 
 
 def _seeds(spec: list[str]) -> list[int]:
@@ -264,8 +318,18 @@ def summarize(records: list[dict]) -> dict:
         t["gap_median_m"], t["gap_p90_m"] = gap_quantiles(hists.get(key, np.zeros(1)))
     ok = worst["over"] <= 0.01 and worst["coll"] <= 0.001
     median, p90 = gap_quantiles(all_gaps)
-    return {"table": table, "worst": {m: round(v, 5) for m, v in worst.items()}, "target_met": ok,
-            "tightness": {"near_m": NEAR_M, "nodes": int(all_gaps.sum()), "gap_median_m": median, "gap_p90_m": p90}}
+    out = {"table": table, "worst": {m: round(v, 5) for m, v in worst.items()}, "target_met": ok,
+           "tightness": {"near_m": NEAR_M, "nodes": int(all_gaps.sum()), "gap_median_m": median, "gap_p90_m": p90}}
+    fps = [s["footprint"] for r in records for s in r["snapshots"] if "footprint" in s]
+    if fps:
+        gaps = np.array([g for f in fps for g in f["gap_samples"]], float)
+        out["footprint"] = {"snapshots": len(fps), "certified_pairs": sum(f["certified"] for f in fps),
+                            "over": sum(f["over"] for f in fps), "coll": sum(f["coll"] for f in fps),
+                            "max_over_m": round(max(f["max_over"] for f in fps), 4),
+                            "gap_samples": int(gaps.size),
+                            "gap_median_m": round(float(np.median(gaps)), 4) if gaps.size else None,
+                            "gap_p90_m": round(float(np.percentile(gaps, 90)), 4) if gaps.size else None}
+    return out
 
 
 def markdown(summary: dict) -> str:
@@ -336,6 +400,9 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--plot", type=str, nargs="?", const="docs/soundness_range.png", default=None)
     ap.add_argument("--records", type=str, default=None, help="write every episode's record here (JSON)")
     ap.add_argument("--markdown", type=str, default=None, help="write the per (kind, σ) table here (Markdown)")
+    ap.add_argument("--footprint", type=str, default=None,
+                    help="also check ℓ(x, y, θ) of this footprint (e.g. jackal) against its exact clearance")
+    ap.add_argument("--n-theta", type=int, default=24, help="heading nodes of --footprint's ℓ")
     ap.add_argument("--from-records", type=str, default=None,
                     help="summarize a --records file instead of running (with --markdown / --plot)")
     a = ap.parse_args(argv)
@@ -352,7 +419,7 @@ def main(argv: list[str] | None = None) -> dict:
         combos = [(k, s, sg, p) for k in a.kinds for s in seeds for sg in a.sigmas for p in a.policies]
     jobs = [{"kind": k, "seed": s, "sigma": sg, "policy": p, "seconds": a.seconds, "period": a.period,
              "difficulty": a.difficulty, "map_hz": a.map_hz, "refine_hz": a.refine_hz, "gp": gp,
-             "filtered": a.filtered} for k, s, sg, p in combos]
+             "filtered": a.filtered, "footprint": a.footprint, "n_theta": a.n_theta} for k, s, sg, p in combos]
     t0 = time.perf_counter()
     if a.from_records:
         with open(a.from_records) as f:

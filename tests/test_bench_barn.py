@@ -166,6 +166,18 @@ def test_barn_table_numbers_on_hand_made_records():
     assert "- gpcbf on BARN world 24 seed 0: ValueError: boom" in md
 
 
+def test_barn_table_rows_per_footprint():
+    """The same method with the Jackal's box and with the disk: two rows, the box's labelled."""
+    r = JACKAL_RADIUS
+    recs = [_rec("oracle", 0, "success", t=20.0, widest=r + 0.02), _rec("oracle", 6, "timeout", widest=r + 0.07),
+            {**_rec("oracle", 0, "success", t=20.0, widest=r + 0.02), "footprint": {"name": "jackal", "vertices": []}},
+            {**_rec("oracle", 6, "success", t=30.0, widest=r + 0.07), "footprint": {"name": "jackal", "vertices": []}}]
+    rows = {row["footprint"]: row for row in barn_summary(recs)}
+    assert (rows[""]["success"], rows["jackal"]["success"]) == (1, 2)
+    md = barn_table_markdown(recs)
+    assert "| Oracle + planner [jackal] | 2 | 2 | 100.0 % (2) |" in md and "| Oracle + planner | 2 | 2 | 50.0 % (1) |" in md
+
+
 def test_spare_bins_edges():
     assert BARN_SPARE_BINS == (0.05, 0.10, 0.15)
     assert [barn_spare_bin(v) for v in (-0.01, 0.0499, 0.05, 0.0999, 0.1, 0.15, 0.9)] == [

@@ -386,8 +386,8 @@ def _barn_cells(rs: Sequence[dict]) -> dict[str, Any]:
 
 
 def barn_summary(records: Sequence[dict[str, Any]], edges: Sequence[float] = BARN_SPARE_BINS) -> list[dict[str, Any]]:
-    """Per (method, policy) over its BARN episodes (records with ``barn_index``; failed runs left
-    out): ``worlds``, ``episodes``, the counts and shares (%) of ``success`` / ``collision`` /
+    """Per (method, policy, footprint) over its BARN episodes (records with ``barn_index``; failed
+    runs left out): ``footprint`` (the record's footprint name, ``""`` for the disk), ``worlds``, ``episodes``, the counts and shares (%) of ``success`` / ``collision`` /
     ``timeout``, ``score_mean`` (k = 2, best 0.5), ``score_k4_mean`` (k = 4, best 0.25),
     ``fallbacks``, ``filter_steps``, ``fallbacks_per_1000`` (None without a filter),
     ``min_clearance_m`` and ``bins``: the same shares and scores per difficulty bin
@@ -396,15 +396,15 @@ def barn_summary(records: Sequence[dict[str, Any]], edges: Sequence[float] = BAR
     :param records: episode records (``bench --barn``).
     :param edges: the difficulty bins' inner edges, m (:data:`BARN_SPARE_BINS`).
     """
-    groups: dict[tuple[str, str], list[dict]] = defaultdict(list)
+    groups: dict[tuple[str, str, str], list[dict]] = defaultdict(list)
     for r in _ok(records):
         if r.get("barn_index") is not None:
-            groups[(r["method"], _policy(r))].append(r)
+            groups[(r["method"], _policy(r), _footprint(r))].append(r)
     order = [m for m in METHODS if any(k[0] == m for k in groups)] + sorted({k[0] for k in groups if k[0] not in METHODS})
     labels = _bin_labels(edges)
     out = []
     for m in order:
-        for (method, policy), rs in sorted(groups.items(), key=lambda kv: kv[0][1]):
+        for (method, policy, footprint), rs in sorted(groups.items(), key=lambda kv: kv[0][1:]):
             if method != m:
                 continue
             fallbacks = sum(int(r.get("fallbacks", 0)) for r in rs)
@@ -412,11 +412,22 @@ def barn_summary(records: Sequence[dict[str, Any]], edges: Sequence[float] = BAR
             by_bin: dict[str, list[dict]] = defaultdict(list)
             for r in rs:
                 by_bin[barn_spare_bin(_spare(r), edges)].append(r)
-            out.append({"method": method, "policy": policy, **_barn_cells(rs), "fallbacks": fallbacks,
+            out.append({"method": method, "policy": policy, "footprint": footprint, **_barn_cells(rs), "fallbacks": fallbacks,
                         "filter_steps": steps, "fallbacks_per_1000": 1000.0 * fallbacks / steps if steps else None,
                         "min_clearance_m": float(min(float(r["min_clearance_m"]) for r in rs)),
                         "bins": [{"spare": label, **_barn_cells(by_bin[label])} for label in labels if by_bin.get(label)]})
     return out
+
+
+def _footprint(r: dict) -> str:
+    """A record's footprint name ("" for the disk, whose records carry none)."""
+    fp = r.get("footprint")
+    return str(fp.get("name", "polygon")) if isinstance(fp, dict) else ""
+
+
+def _barn_label(row: dict) -> str:
+    label = _row_label(row["method"], row["policy"])
+    return f"{label} [{row['footprint']}]" if row.get("footprint") else label
 
 
 def _pct(row: dict, key: str) -> str:
@@ -446,7 +457,7 @@ def barn_table_markdown(records: Sequence[dict[str, Any]]) -> str:
         for row in rows:
             per = row["fallbacks_per_1000"]
             lines.append("| " + " | ".join([
-                _row_label(row["method"], row["policy"]), str(row["worlds"]), str(row["episodes"]),
+                _barn_label(row), str(row["worlds"]), str(row["episodes"]),
                 _pct(row, "success"), _pct(row, "collision"), _pct(row, "timeout"),
                 f"{row['score_mean']:.3f}", f"{row['score_k4_mean']:.3f}",
                 "–" if per is None else f"{per:.1f} ({row['fallbacks']})", f"{row['min_clearance_m']:.4f}"]) + " |")
@@ -461,7 +472,7 @@ def barn_table_markdown(records: Sequence[dict[str, Any]]) -> str:
                 if b is None:
                     continue
                 lines.append("| " + " | ".join([
-                    label, _row_label(row["method"], row["policy"]), str(b["worlds"]), _pct(b, "success"),
+                    label, _barn_label(row), str(b["worlds"]), _pct(b, "success"),
                     _pct(b, "collision"), _pct(b, "timeout"), f"{b['score_mean']:.3f}", f"{b['score_k4_mean']:.3f}"]) + " |")
         lines.append("")
     else:
@@ -472,6 +483,7 @@ def barn_table_markdown(records: Sequence[dict[str, Any]]) -> str:
               " brackets). Score: success · OT / clip(T, k·OT, 8·OT), OT = A* path length / 2 m/s; today's scale"
               " k = 2 (best 0.5), the older k = 4 (best 0.25); a failure scores 0. Fallbacks: steps where the filter"
               " fell back to its most cautious input, per 1,000 steps it ran (total in brackets; – without a filter)."
-              " Smallest clearance: the robot disk's over every episode (< 0: contact)."]
+              " Smallest clearance: the robot's (its footprint's, in brackets after the method; else the disk's) over"
+              " every episode (< 0: contact)."]
     lines += _failed_runs(records, lambda r: f"BARN world {r.get('spec', {}).get('env_kwargs', {}).get('world_index', '?')}")
     return "\n".join(lines).rstrip() + "\n"

@@ -362,6 +362,8 @@ def _env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
         kw["lidar_range"] = args.lidar_range
     if getattr(args, "lidar_noise", None) is not None:
         kw["lidar_noise_std"] = args.lidar_noise
+    if getattr(args, "footprint", None) is not None:
+        kw["footprint"] = args.footprint
     return kw
 
 
@@ -595,6 +597,9 @@ def add_subcommands(subparsers) -> None:
                        help="env ids or short names (None: SimpleNav Warehouse; with --world: the first one only)")
     bench.add_argument("--lidar-range", type=float, default=None, help="LiDAR range, m (None: the env's, 30)")
     bench.add_argument("--lidar-noise", type=float, default=None, help="LiDAR noise σ, m (None: the env's, 0.05)")
+    bench.add_argument("--footprint", default=None, metavar="disk|jackal|RADIUS",
+                       help="the robot's shape in every env and filter (None: the 0.3328 m disk; jackal: the "
+                            "0.508 x 0.430 m body)")
     bench.add_argument("--generated", nargs="+", default=None, metavar="KIND:COUNT[@DIFFICULTY]",
                        help="the goal-completion benchmark on generated worlds instead of --envs, e.g. forest:50"
                             " rooms:50@0.7 (difficulty 0.5 unless given); budget max(60 s, 3 × shortest path / 0.5 m/s)"
