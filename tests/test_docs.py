@@ -40,6 +40,8 @@ _BUDGET_RUN = {"env": "gpcbf_gym/Warehouse-v0", "map_hz": 2.0, "refine_hz": 3.0,
 _SUMMARY = {"median_us": 32.5, "p90_us": 59.0, "p99_us": 120.0, "median_us_nominal_steps": 20.0,
             "median_us_qp_steps": 40.0, "qp_share": 0.56}
 
+_FP = {"reset_s": 10.3, "map_ms_per_update": 23.7, "constraint_ms": 0.65, "refine_ms_per_update": 8.1,
+       "refine_window_ms": 35.0, "filter_us_median": 168.0}
 CANNED = {
     "env_speed": {"steps_per_s": {"gpcbf_gym/SimpleNav-v0@360": 5182.3, "gpcbf_gym/SimpleNav-v0@1024": 2920.0},
                   "scan_ms": {"gpcbf_gym/SimpleNav-v0@360": 0.14, "gpcbf_gym/SimpleNav-v0@1024": 0.28}, "steps": 5000},
@@ -93,6 +95,9 @@ CANNED = {
                    "runs": [{"method": "gpcbf", "episodes": 300, "sweep_wall_min": 46.2, "episode_wall_s_mean": 18.3,
                              "episodes_wall_over_workers_min": 45.75, "projected_all_300_min": 46.2, "successes": 9,
                              "contacts": 0, "fallbacks": 41}]},
+    "footprint_cost": {"benchmark": "footprint_cost", "world": 0, "seconds": 20.0, "disk": _FP,
+                       "jackal": {**_FP, "constraint_ms": 25.3, "map_ms_per_update": 30.6},
+                       "jackal_over_disk": {"constraint_ms": 38.91, "map_ms_per_update": 1.29}}
 }
 
 
@@ -120,7 +125,7 @@ def test_the_page_puts_every_number_beside_its_command_and_names_the_machine():
     assert "Test CPU 9000" in page and "| 2 |" in page and "0.10.0" in page
     for number in ("5,182", "0.14 / 0.28", "95×", "1.16", "52.0", "0.08 %", "118.0", "32.5", "154",
                    "**9.9×**", "180 / 600", "4/5", "**150**", "13.3× on 2", "1,083", "**0.110**", "39 %",
-                   "| 0.44 |", "**46.2**", "| 940 / 3,000 | 1 |"):
+                   "| 0.44 |", "**46.2**", "| 940 / 3,000 | 1 |", "**38.91×**", "| 25.30 |"):
         assert number in page, number
     for target in ("filtered >= 0.5× unfiltered: not met", "training preset: median reset <= 0.3 s: not met",
                    "no compiles after the first world: met", "all 300 worlds <= 45 min per method: not met"):
@@ -128,7 +133,7 @@ def test_the_page_puts_every_number_beside_its_command_and_names_the_machine():
     # the section order is the page's, and the generator is named so nobody edits the page by hand
     titles = re.findall(r"^## (.+)$", page, flags=re.M)
     assert titles == ["Machine", "Env", "Refine engine", "GP-SDF mapper", "Filter step", "Closed loop", "CPU budget",
-                      "Training behind the filter", "Reset on a new world", "BARN sweep"]
+                      "Training behind the filter", "Reset on a new world", "Footprint", "BARN sweep"]
     assert "python benchmarks/report.py" in page
     assert "Smoke run" not in page
     # no dates on the page
