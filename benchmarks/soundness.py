@@ -351,6 +351,13 @@ def markdown(summary: dict) -> str:
         rows.append(f"Tightness: exact clearance − ℓ over the {g['nodes']:,} certified node-snapshots within {g['near_m']:g} m "
                     f"of an obstacle: median {g['gap_median_m']:.3f} m, 90th percentile {g['gap_p90_m']:.3f} m "
                     f"({GAP_BIN_M * 1000:g} mm bins; an over-estimate counts as 0).")
+    f = summary.get("footprint")
+    if f:
+        tight = (f"; tightness (exact − ℓ, {f['gap_samples']:,} sampled pairs within {NEAR_M:g} m of an obstacle): "
+                 f"median {f['gap_median_m']:.3f} m, 90th percentile {f['gap_p90_m']:.3f} m") if f["gap_samples"] else ""
+        rows.append(f"Footprint ℓ(x, y, θ) over {f['snapshots']} snapshots: {f['certified_pairs']:,} certified "
+                    f"(node, heading) pairs, {f['over']} over-estimating the footprint's exact clearance, {f['coll']} "
+                    f"in collision (largest over-estimate {f['max_over_m']:.3f} m){tight}.")
     return "\n".join(rows) + "\n"
 
 
