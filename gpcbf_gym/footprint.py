@@ -82,32 +82,37 @@ class Footprint:
     def __post_init__(self) -> None:
         if (self.radius is None) == (self.vertices is None):
             raise ValueError("a Footprint is either a disk (radius=) or a polygon (vertices=), exactly one")
+        if not isinstance(self.name, str):
+            raise TypeError(f"Footprint name must be a str, got {self.name!r}")
         if self.radius is not None:
-            r = float(self.radius)
-            if not (math.isfinite(r) and r > 0):
-                raise ValueError(f"Footprint radius must be a positive finite number, got {self.radius!r}")
+            object.__setattr__(self, "radius", _radius(self.radius))
             return
-        v = np.asarray(self.vertices, dtype=float)
-        if v.ndim != 2 or v.shape[1] != 2 or len(v) < 3:
-            raise ValueError(f"Footprint vertices must be at least 3 (x, y) pairs, got {self.vertices!r}")
-        if not np.all(np.isfinite(v)):
-            raise ValueError(f"Footprint vertices must be finite, got {self.vertices!r}")
+        v = _vertex_array(self.vertices)
         e = np.roll(v, -1, axis=0) - v
-        cross = e[:, 0] * np.roll(e, -1, axis=0)[:, 1] - e[:, 1] * np.roll(e, -1, axis=0)[:, 0]
-        if not np.all(cross > 0):
-            raise ValueError("Footprint vertices must form a convex polygon, counter-clockwise, without repeated "
-                             f"or collinear vertices; got {self.vertices!r}")
+        e_next = np.roll(e, -1, axis=0)
+        cross = e[:, 0] * e_next[:, 1] - e[:, 1] * e_next[:, 0]
+        # every turn left and one full turn in all: a convex CCW ring (a star or a ring walked
+        # twice turns left at every vertex too, but through 4π or more)
+        turning = float(np.sum(np.arctan2(cross, np.sum(e * e_next, axis=1))))
+        if not (np.all(cross > 0) and abs(turning - 2.0 * np.pi) < 1e-6):
+            raise ValueError("Footprint vertices must form a simple convex polygon, counter-clockwise, without "
+                             f"repeated or collinear vertices; got {self.vertices!r}")
         if not _polygon_signed_distance(np.zeros((1, 2)), v)[0] < 0:
             raise ValueError(f"the body origin (the centre of rotation) must lie inside the footprint {self.vertices!r}")
+        object.__setattr__(self, "vertices", tuple((float(x), float(y)) for x, y in v))
 
     # --- construction ------------------------------------------------------------------------
     @classmethod
     def disk(cls, radius: float = JACKAL_RADIUS) -> "Footprint":
         """A disk robot (the default: the disk circumscribing the Jackal)."""
-        r = float(radius)
+        r = _radius(radius)
         if abs(r - JACKAL_RADIUS) < 5e-5:  # "0.3328" spells the default disk
             return cls(radius=JACKAL_RADIUS, name="disk")
         return cls(radius=r, name=f"disk({r:g})")
+
+    def same_shape(self, other: "Footprint") -> bool:
+        """Whether ``other`` is the same body (its name aside)."""
+        return self.radius == other.radius and self.vertices == other.vertices
 
     @property
     def is_default(self) -> bool:
@@ -127,13 +132,17 @@ class Footprint:
 
     @classmethod
     def polygon(cls, vertices: Sequence[Sequence[float]], name: str = "polygon") -> "Footprint":
-        """A convex polygon, vertices in either orientation."""
-        v = np.asarray(vertices, dtype=float)
-        if v.ndim == 2 and len(v) > 3 and np.array_equal(v[0], v[-1]):
+        """A convex polygon, vertices in either orientation: ``(n, 2)`` pairs, n ≥ 3 (a closed ring,
+        last vertex equal to the first, as ROS writes footprints, is taken too).
+
+        :raises ValueError: not a convex polygon of finite (x, y) pairs around the body origin.
+        """
+        v = _vertex_array(vertices, allow_ring=True)
+        if np.array_equal(v[0], v[-1]):
             v = v[:-1]  # a closed ring (ROS footprints repeat the first vertex)
-        if v.ndim == 2 and v.shape[1] == 2 and len(v) >= 3 and _area(v) < 0:
+        if _area(v) < 0:
             v = v[::-1]
-        return cls(vertices=tuple((float(x), float(y)) for x, y in np.asarray(v).reshape(-1, 2)), name=name)
+        return cls(vertices=tuple((float(x), float(y)) for x, y in v), name=name)
 
     @classmethod
     def parse(cls, value: "FootprintSpec") -> "Footprint":
@@ -152,18 +161,19 @@ class Footprint:
             if key in PRESETS:
                 return PRESETS[key]()
             try:
-                return cls.disk(float(key))
+                radius = float(key)
             except ValueError:
                 raise ValueError(f"unknown footprint {value!r}; use one of {sorted(PRESETS)} or a radius in m (in "
                                  "Python also a vertex list or a Footprint)") from None
+            return cls.disk(radius)
         if isinstance(value, bool):
             raise TypeError(f"footprint must be a name, a radius or a vertex list, got {value!r}")
         if isinstance(value, (int, float, np.integer, np.floating)):
             return cls.disk(float(value))
         if isinstance(value, dict):
             if "radius" in value and value["radius"] is not None:
-                return cls.disk(float(value["radius"]))
-            if "vertices" in value:
+                return cls.disk(value["radius"])
+            if "vertices" in value and value["vertices"] is not None:
                 return cls.polygon(value["vertices"], name=str(value.get("name", "polygon")))
             raise ValueError(f"a footprint dict has 'radius' or 'vertices', got {sorted(value)}")
         if isinstance(value, (list, tuple, np.ndarray)):
@@ -273,6 +283,41 @@ PRESETS = {"disk": Footprint.disk, "jackal": Footprint.jackal}
 
 
 # --- geometry helpers ------------------------------------------------------------------------
+def _radius(value: Any) -> float:
+    """A disk radius as a float. :raises TypeError: not a real number. :raises ValueError: ≤ 0 or not finite."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TypeError(f"Footprint radius must be a number in m, got {value!r}")
+    r = float(value)
+    if not (math.isfinite(r) and r > 0):
+        raise ValueError(f"Footprint radius must be a positive finite number of m, got {value!r}")
+    return r
+
+
+def _vertex_array(vertices: Any, allow_ring: bool = False) -> np.ndarray:
+    """``vertices`` as an (n, 2) float array, n ≥ 3 (4 for a closed ring).
+
+    :raises TypeError: not a sequence of number pairs. :raises ValueError: another shape, or not finite.
+    """
+    if vertices is None or isinstance(vertices, (str, bytes, dict)):
+        raise TypeError(f"Footprint vertices must be a sequence of (x, y) pairs, got {vertices!r}")
+    try:
+        rows = [tuple(p) for p in vertices]
+    except TypeError:
+        raise TypeError(f"Footprint vertices must be a sequence of (x, y) pairs, got {vertices!r}") from None
+    if any(len(p) != 2 for p in rows):
+        raise ValueError(f"Footprint vertices must be (x, y) pairs, got {vertices!r}")
+    if any(isinstance(c, (bool, np.bool_, str, bytes)) or not isinstance(c, (int, float, np.integer, np.floating))
+           for p in rows for c in p):
+        raise TypeError(f"Footprint vertex coordinates must be numbers in m, got {vertices!r}")
+    v = np.array(rows, dtype=float).reshape(-1, 2)
+    closed = allow_ring and len(v) > 3 and np.array_equal(v[0], v[-1])
+    if len(v) - int(closed) < 3:
+        raise ValueError(f"Footprint needs at least 3 vertices, got {vertices!r}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"Footprint vertices must be finite, got {vertices!r}")
+    return v
+
+
 def _area(v: np.ndarray) -> float:
     return 0.5 * float(np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1]))
 

@@ -63,6 +63,50 @@ class TestFootprint:
         with pytest.raises(ValueError):
             Footprint.parse(float("nan"))
 
+    @pytest.mark.parametrize("vertices, error, match", [
+        # a pentagram turns left at every vertex, through 4π: a convexity check on the turns alone takes it
+        ([(0.3 * math.cos(a), 0.3 * math.sin(a)) for a in np.arange(5) * 4 * math.pi / 5], ValueError, "simple convex"),
+        ([(-0.2, -0.2), (0.2, -0.2), (0.2, 0.2), (-0.2, 0.2)] * 2, ValueError, "simple convex"),  # walked twice
+        ([(-0.2, -0.2), (0.0, -0.2), (0.2, -0.2), (0.2, 0.2), (-0.2, 0.2)], ValueError, "collinear"),
+        ([(-0.2, -0.2), (0.2, -0.2)], ValueError, "at least 3"),
+        ([(-0.2, -0.2), (0.2, float("nan")), (0.0, 0.2)], ValueError, "finite"),
+        ([(-0.2, -0.2), (0.2, -0.2), (0.2, 0.2, 0.0)], ValueError, "pairs"),
+        ([0.2, 0.1, -0.2, 0.1, 0.0, -0.2], TypeError, "pairs"),  # flat numbers are not silently paired up
+        ([("a", "b")] * 3, TypeError, "numbers"),
+        (None, TypeError, "pairs"),
+    ])
+    def test_malformed_polygons_are_refused(self, vertices, error, match):
+        with pytest.raises(error, match=match):
+            Footprint.polygon(vertices)
+
+    def test_malformed_radii_and_names_are_refused(self):
+        for spec in ("-0.3", "nan", "0", -1.0, float("inf")):
+            with pytest.raises(ValueError, match="positive finite"):
+                Footprint.parse(spec)
+        with pytest.raises(TypeError, match="number"):
+            Footprint(radius="0.3")
+        with pytest.raises(TypeError, match="number"):
+            Footprint.parse({"radius": "wide"})
+        with pytest.raises(ValueError, match="'radius' or 'vertices'"):
+            Footprint.parse({"vertices": None})
+        with pytest.raises(TypeError):
+            Footprint.disk(True)
+
+    def test_fields_are_normalised_and_named_geometry_compares(self):
+        """A list-of-lists polygon is the same hashable body as the preset, whatever its name; a
+        closed ROS ring drops its repeated vertex; the filter config takes the robot's own box
+        spelled out."""
+        from gpcbf_gym.filters.config import check_footprint
+
+        j = Footprint.jackal()
+        listed = Footprint(vertices=[list(p) for p in j.vertices], name="mine")
+        assert listed.vertices == j.vertices and hash(listed) != 0 and listed.same_shape(j) and listed != j
+        ring = Footprint.polygon(list(j.vertices) + [j.vertices[0]])
+        assert ring.vertices == j.vertices
+        check_footprint(listed, "jackal")  # no error: the same body
+        with pytest.raises(ValueError, match="does not hold"):
+            check_footprint(Footprint.rectangle(0.4, 0.3), "jackal")
+
     def test_cover_holds_the_polygon(self):
         rng = np.random.default_rng(0)
         for fp in (Footprint.jackal(), Footprint.rectangle(0.9, 0.3),
@@ -101,7 +145,14 @@ class TestFootprint:
                 state = (float(rng.uniform(0.2, 5.8)), float(rng.uniform(0.2, 5.8)), float(rng.uniform(-np.pi, np.pi)))
                 verts = fp.world_vertices(state)
                 c = fp.clearance(world, state)
-                assert c == pytest.approx(polygon_clearance(world, verts))
+                # reference: the SDF sampled densely on the box's boundary (1-Lipschitz, so the
+                # sampled minimum is at most half the spacing above the boundary's true minimum)
+                if c > 0:
+                    ring = np.concatenate([np.linspace(a, b, 200, endpoint=False)
+                                           for a, b in zip(verts, np.roll(verts, -1, axis=0))])
+                    sampled = float(world.signed_distance(ring).min())
+                    step = float(np.max(np.linalg.norm(np.diff(ring, axis=0), axis=1)))
+                    assert sampled - step / 2 - 1e-9 <= c <= sampled + 1e-9
                 if c > 2e-3:
                     assert not _pymunk_overlaps(world, verts, c - 1e-3)
                     assert _pymunk_overlaps(world, verts, c + 1e-3)
@@ -284,3 +335,51 @@ def test_barrier_takes_any_disk_and_a_polygon_per_heading():
             for k in range(8):
                 assert lb[i, j, k] <= Footprint.jackal().clearance(world, (*pts[i, j], thetas[k])) + 1e-6
     assert not np.allclose(lb[..., 0], lb[..., 2])  # it depends on the heading
+    # the map's ℓ_sdf each reads down to: its cover disks' radius less the map's
+    assert small.map_floor == pytest.approx(0.2 - JACKAL_RADIUS)
+    assert box.map_floor == pytest.approx(filter_cover(Footprint.jackal(), grid.spacing, 8).radius - JACKAL_RADIUS)
+
+
+@pytest.mark.slow
+def test_gpcbf_on_a_box_robot_keeps_its_map_growing():
+    """GP-CBF built for the box: the mapper's monotone rule reaches down to what the box's cover
+    disks read (the barrier's ``map_floor``), and the first convergence starts there too."""
+    import gymnasium as gym
+
+    import gpcbf_gym  # noqa: F401
+    from gpcbf_gym.wrappers import GPCBF
+
+    env = gym.make("gpcbf_gym/Nav-v0", world="simple_nav", footprint="jackal")
+    sf = GPCBF(env, map_resolution=0.25, n_theta=8, n_v=5).safety_filter
+    cover = filter_cover(Footprint.jackal(), sf.mapper.grid.spacing, 8)
+    assert sf.barrier.map_floor == pytest.approx(cover.radius - JACKAL_RADIUS) and sf.barrier.map_floor < 0
+    assert sf.mapper.config.monotone_floor == pytest.approx(sf.barrier.map_floor)
+    disk = GPCBF(gym.make("gpcbf_gym/Nav-v0", world="simple_nav"), map_resolution=0.25, n_theta=8, n_v=5).safety_filter
+    assert disk.barrier.map_floor == 0.0 and disk.mapper.config.monotone_floor == 0.0
+    env.close()
+
+
+def test_env_clearance_and_collision_are_the_boxs():
+    """Driven into a wall, the box env's ``info["clearance"]`` is the box's (sampled on its
+    boundary), and its first collision step is the first where pymunk finds the box touching."""
+    import gymnasium as gym
+
+    import gpcbf_gym  # noqa: F401
+
+    world = World("wall", (0.0, 0.0, 6.0, 4.0), (1.0, 2.0, 0.3), ((5.0, 2.0),), (Box((4.0, 2.0), (0.2, 3.0), 0.0),))
+    env = gym.make("gpcbf_gym/Nav-v0", world=world, footprint="jackal")
+    _, info = env.reset(seed=0)
+    fp = Footprint.jackal()
+    seen_collision = False
+    for _ in range(200):
+        _, _, term, trunc, info = env.step(np.array([1.0, 0.0], dtype=np.float32))
+        verts = fp.world_vertices(info["state"])
+        ring = np.concatenate([np.linspace(a, b, 100, endpoint=False) for a, b in zip(verts, np.roll(verts, -1, 0))])
+        if info["clearance"] > 0:
+            assert info["clearance"] <= float(world.signed_distance(ring).min()) + 1e-9
+        assert info["collision"] == _pymunk_overlaps(world, verts, 0.0) or abs(info["clearance"]) < 1e-6
+        seen_collision |= bool(info["collision"])
+        if term or trunc:
+            break
+    assert seen_collision
+    env.close()

@@ -245,7 +245,7 @@ def check_footprint(certified: Footprint, robot: Any, name: str = "GPCBF") -> No
     :raises ValueError: otherwise.
     """
     robot = Footprint.parse(robot)
-    if certified == robot or (certified.is_disk and certified.radius >= robot.circumradius - 1e-12):
+    if certified.same_shape(robot) or (certified.is_disk and certified.radius >= robot.circumradius - 1e-12):
         return
     raise ValueError(f"{name}: the filter certifies the footprint {certified.name!r} but the robot is "
                      f"{robot.name!r}, which it does not hold; give the env footprint={certified.name!r} or leave "
