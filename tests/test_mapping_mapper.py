@@ -488,3 +488,34 @@ def test_an_update_revisits_every_cell_a_changed_hinge_reaches_when_a_reach_span
     corners = {(xs[i], ys[j]) for xs, ys in boxes for i in (0, -1) for j in (0, -1)}
     assert max(len(xs) for xs, _ in boxes) == 3 and expected - corners  # the case: a middle cell
     assert upd.n_refit == len(expected)
+
+
+def test_monotone_growth_of_a_polygon_footprint():
+    """A polygon's ℓ(x, y, θ) reads the map below ℓ_sdf = 0 (its cover disks are smaller than the
+    map's disk): with the monotone rule reaching down to ``monotone_floor`` it only grows on its
+    own certified set too; with the disk's floor of 0 it drops there."""
+    from gpcbf_gym.footprint import Footprint, filter_cover, filter_covers, footprint_constraint, heading_drop
+    from gpcbf_gym.worlds.world import JACKAL_RADIUS
+
+    fp, n_theta = Footprint.jackal(), 24
+    covers, body = filter_covers(fp, GRID.spacing, n_theta), filter_cover(fp, GRID.spacing, n_theta)
+    drop, floor = heading_drop(body, n_theta), body.radius - JACKAL_RADIUS
+    drops = {}
+    for key, config in (("disk floor", None), ("footprint floor", GPSDFConfig.paper(monotone_floor=floor))):
+        _, hist = _run(0.05, 0, config=config)
+        drops[key] = 0
+        for (_, a), (_, b) in zip(hist[:-1], hist[1:]):
+            la = footprint_constraint(a + JACKAL_RADIUS, GRID.spacing, covers, drop)
+            lb = footprint_constraint(b + JACKAL_RADIUS, GRID.spacing, covers, drop)
+            safe = la >= 0
+            drops[key] += int(np.sum(lb[safe] < la[safe]))
+    assert drops["footprint floor"] == 0 and drops["disk floor"] > 0, drops
+
+
+def test_monotone_floor_is_checked():
+    with pytest.raises(ValueError, match="monotone_floor"):
+        GPSDFConfig.paper(monotone_floor=0.1)
+    with pytest.raises(ValueError, match="monotone_floor"):
+        GPSDFConfig.paper(monotone_floor=float("nan"))
+    with pytest.raises(ValueError, match="above −robot_radius"):
+        GPSDFMapper(GRID, GPSDFConfig.paper(monotone_floor=-0.4))

@@ -216,6 +216,14 @@ class RefinedBarrier(Barrier):
         if self._h is None:
             self.set_values(np.asarray(self.constraint_values()))
 
+    @property
+    def map_floor(self) -> float:
+        """The lowest map ℓ_sdf that can take part in a certified ℓ here, m (≤ 0): 0 for the map's
+        own disk, the footprint's cover radius less ``map_radius`` otherwise. The mapper's
+        monotone rule and the first convergence's region start there."""
+        radius = self.footprint.radius if self._heading_axis is None else self._covers[0].radius
+        return min(0.0, float(radius) - self.map_radius)
+
     def _constraint_table(self, l_sdf_2d: np.ndarray) -> np.ndarray:
         """ℓ as the kernel takes it: (nx, ny, 1, …) for the disk, (nx, ny, n_θ, 1, …) (the heading
         axis full) for a polygon footprint; ``l_sdf_2d`` has the margin subtracted already."""

@@ -7,8 +7,10 @@ It holds no Gymnasium code: the wrappers (``gpcbf_gym.wrappers``), the method re
 """
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import TYPE_CHECKING, Any, Callable, Mapping, Optional, Union
 
+from ..footprint import filter_cover
 from ..grid2d import Grid2D
 from ..worlds.world import JACKAL_RADIUS
 from .config import GPCBFConfig, MapperKeys, env_map_bounds, gp_sdf_keys
@@ -57,12 +59,18 @@ def build_gpcbf_filter(
     else:
         config = GPCBFConfig.from_flat(base_env, config, mapper_keys=mapper_keys, name=name)
     grid = config.grid.build()
-    mapper = GPSDFMapper(grid, config.mapper) if make_mapper is None else make_mapper(base_env, grid, config.mapper)
+    mapper_config = _footprint_floor(config, grid, JACKAL_RADIUS)
+    mapper = GPSDFMapper(grid, mapper_config) if make_mapper is None else make_mapper(base_env, grid, mapper_config)
+    map_radius = getattr(mapper, "robot_radius", JACKAL_RADIUS)
+    floor = getattr(getattr(mapper, "config", None), "monotone_floor", None)
+    if floor is not None and floor > _footprint_floor_m(config, grid, map_radius) + 1e-12:
+        raise ValueError(f"{name}: the mapper's monotone_floor {floor} m does not cover what the footprint "
+                         f"{config.footprint.name!r} reads from a map of radius {map_radius} m")
     if make_barrier is None:
         # an env whose world changes at reset: every world's convergence on the compiled shapes
         barrier = RefinedBarrier(grid, base_env.dynamics, config.refine, fixed_shapes=bool(base_env.world_varies),
                                  footprint=config.footprint,
-                                 map_radius=getattr(mapper, "robot_radius", JACKAL_RADIUS))
+                                 map_radius=map_radius)
     else:
         if not config.footprint.is_default:
             raise ValueError(f"{name}: this method's barrier certifies the default disk only; the footprint "
@@ -70,3 +78,19 @@ def build_gpcbf_filter(
                              "isdf), or footprint='disk'")
         barrier = make_barrier(base_env, grid, config.refine)
     return SafetyFilter(base_env.dynamics, mapper, barrier, config.qp, config.schedule)
+
+
+def _footprint_floor_m(config: Any, grid: Grid2D, map_radius: float) -> float:
+    """The lowest map ℓ_sdf the config's footprint reads into a certified ℓ, m (≤ 0)."""
+    radius = filter_cover(config.footprint, grid.spacing, config.refine.n_theta).radius
+    return min(0.0, float(radius) - float(map_radius))
+
+
+def _footprint_floor(config: Any, grid: Grid2D, map_radius: float) -> Any:
+    """The mapper config with its monotone rule reaching down to what the footprint reads (a
+    config without ``monotone_floor`` as it is): the safe set of ℓ(x, y, θ) then only grows."""
+    section = config.mapper
+    floor = _footprint_floor_m(config, grid, map_radius)
+    if section is None or not hasattr(section, "monotone_floor") or section.monotone_floor <= floor:
+        return section
+    return replace(section, monotone_floor=floor)

@@ -185,8 +185,8 @@ class SafetyFilter(UpdateCounters):
     def _converge_initial(self, state: np.ndarray) -> tuple[Optional[int], bool]:
         """Refine the first value function to convergence where it matters.
 
-        Only states with ℓ ≥ 0 can be certified, and h = ℓ < 0 elsewhere is already a fixed
-        point, so on large maps the convergence runs on the certified region's bounding box
+        Only states with ℓ ≥ 0 can be certified (for a polygon footprint: map nodes with ℓ_sdf at
+        least the barrier's ``map_floor``), and h = ℓ < 0 elsewhere is already a fixed point, so on large maps the convergence runs on the certified region's bounding box
         grown by a margin (the reach of the braking/turning dynamics), not on the whole grid.
 
         :returns: the barrier's (substeps taken, whether it converged); (None, False) for a
@@ -194,7 +194,8 @@ class SafetyFilter(UpdateCounters):
         """
         if self.mapper is None or not self.barrier.supports_region_convergence:
             return _convergence(self.barrier.converge())
-        free = np.argwhere(np.asarray(self.mapper.sdf) >= 0.0)
+        # a polygon footprint certifies nodes whose disk ℓ_sdf is below 0 (its cover disks are smaller)
+        free = np.argwhere(np.asarray(self.mapper.sdf) >= float(getattr(self.barrier, "map_floor", 0.0)))
         if len(free) == 0:
             return _convergence(self.barrier.converge())
         (i0, j0), (i1, j1) = free.min(0), free.max(0)

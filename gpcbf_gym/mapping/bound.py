@@ -12,9 +12,10 @@ Eq. (15) as implemented (see the paper's remark after (15)), minus the robot rad
 
 Every distance saturates at ``distance_cap``.
 
-Monotone growth (Assumption 2, ``monotone``): where the previous ℓ was ≥ 0 the new ℓ is
+Monotone growth (Assumption 2, ``monotone``): where the previous ℓ was ≥ ``monotone_floor`` (0
+for the disk; a polygon footprint's filter lowers it to what its cover disks read) the new ℓ is
 ``max(new, old)``; elsewhere it is the new value, so the safe set {ℓ ≥ 0} only grows and ℓ never
-decreases on it.
+decreases on it, nor anywhere a footprint's ℓ(x, y, θ) reads it.
 
 The hit cap (:class:`HitCap`) bounds all of it from above by the measurements themselves.
 """
@@ -37,7 +38,7 @@ def node_bound(config: GPSDFConfig, robot_radius: float, free: np.ndarray, reach
                cap: np.ndarray, entry: np.ndarray | None = None) -> np.ndarray:
     """Eq. (15) on one cell's own nodes, with the monotone rule and the hit cap.
 
-    :param config: ``distance_cap`` and ``monotone``.
+    :param config: ``distance_cap``, ``monotone`` and ``monotone_floor``.
     :param robot_radius: subtracted from the clearance, m.
     :param free: where q certifies the nodes (q ≥ τ), the own box's shape.
     :param reaching: ``((x0, x1, y0, y1), field)`` per local GP that reaches the box: the overlap,
@@ -60,7 +61,7 @@ def node_bound(config: GPSDFConfig, robot_radius: float, free: np.ndarray, reach
     if entry is not None:
         np.minimum(new, entry, out=new)  # a node enters the safe set only below its hits
     if c.monotone:
-        new = np.where(old >= 0.0, np.maximum(new, old), new)
+        new = np.where(old >= c.monotone_floor, np.maximum(new, old), new)
     np.minimum(new, cap, out=new)  # measured hits bound everything
     return new
 

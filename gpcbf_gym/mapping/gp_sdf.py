@@ -69,6 +69,10 @@ class GPSDFMapper(Mapper):
         self.config = config if config is not None else GPSDFConfig.paper()
         self.robot_radius = float(robot_radius)
         c = self.config
+        if c.monotone_floor <= -self.robot_radius:
+            # below −radius ℓ may come from the occupied branch, which no later evidence may be held under
+            raise ValueError(f"GPSDFConfig.monotone_floor ({c.monotone_floor} m) must be above −robot_radius "
+                             f"({-self.robot_radius} m)")
         self._lattice = _bhm.HingeLattice.covering(grid.lo, grid.hi, c.hinge_spacing, c.rbf_scale)
         self._cells = CellTiling(grid, c, self._lattice, _lg.NODE_CHUNK)
         self._kernel = FieldKernel(c, self._cells.m_pad)

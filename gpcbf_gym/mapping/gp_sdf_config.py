@@ -8,6 +8,8 @@ domain) with one-line errors.
 """
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, replace
 
 from .._checks import check_integer, check_number
@@ -82,6 +84,12 @@ class GPSDFConfig:
         :class:`~gpcbf_gym.mapping.bound.HitCap`).
     :param hit_cap_sigmas: k of the near (entry) cap, in range-noise stds (default 1).
     :param monotone: enforce Assumption 2 (the safe set only grows).
+    :param monotone_floor: the monotone rule keeps ``max(new, old)`` where the previous ℓ was ≥
+        this, m (≤ 0). 0 for the disk robot the map subtracts; a filter for a polygon footprint
+        reads ℓ down to its cover disks' radius less the map's, and sets this there
+        (:meth:`~gpcbf_gym.filters.GPCBFConfig.from_flat`), so that its ℓ(x, y, θ) only grows
+        too. Any ℓ above −radius is the free branch's lower bound on a positive distance, so
+        keeping the larger of two such bounds stays a lower bound.
     :param seed: seed of the free-sample positions.
     """
 
@@ -111,6 +119,7 @@ class GPSDFConfig:
     hit_cap: str = "far"
     hit_cap_sigmas: float = 1.0
     monotone: bool = True
+    monotone_floor: float = 0.0
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -134,6 +143,10 @@ class GPSDFConfig:
         for name in ("beta", "free_gap", "position_std_floor", "occlusion_margin", "occlusion_margin_per_m",
                      "hit_cap_sigmas"):
             check_number(name, getattr(self, name))
+        floor = float(self.monotone_floor) if isinstance(self.monotone_floor, (int, float)) else math.nan
+        if isinstance(self.monotone_floor, bool) or not (math.isfinite(floor) and floor <= 0.0):
+            raise ValueError(f"monotone_floor must be a finite number <= 0 m (the rule covers at least the safe set), "
+                             f"got {self.monotone_floor!r}")
         for name in ("bhm_iterations", "free_samples_per_beam", "near_samples_per_beam"):
             check_integer(name, getattr(self, name), 0)
 
