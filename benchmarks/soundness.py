@@ -155,6 +155,15 @@ def run_episode(job: dict) -> dict:
     env = gym.make("gpcbf_gym/RandomNav-v0", kind=kind, lidar_noise_std=sigma,
                    max_size=(world.bounds[2], world.bounds[3]))
     cfg = GPSDFConfig.paper(**job.get("gp", {}))
+    if job.get("footprint") and not job["filtered"]:
+        # the map a filter for this footprint builds: its monotone rule starts at what the cover reads
+        from dataclasses import replace
+
+        from gpcbf_gym.footprint import Footprint, filter_cover
+        from gpcbf_gym.worlds.world import JACKAL_RADIUS
+
+        cover = filter_cover(Footprint.parse(job["footprint"]), (0.1, 0.1), job["n_theta"])
+        cfg = replace(cfg, monotone_floor=min(cfg.monotone_floor, min(0.0, cover.radius - JACKAL_RADIUS)))
     if job["filtered"]:
         from gpcbf_gym.wrappers import GPCBF
 
