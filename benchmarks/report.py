@@ -454,7 +454,9 @@ _SECTIONS: tuple[_Section, ...] = (
     _Section("footprint_cost", "Footprint",
              "GP-CBF behind the planner with the Jackal's 0.508 × 0.430 m box against the 0.3328 m disk, one run. "
              "The box's ℓ(x, y, θ) is built from the map on every map update a refine reads (24 headings, one "
-             "cover of six disks each), so the map update pays for it; the refine and the filter call do not change.",
+             "cover of six disks each), so the map update pays for it. The refine and the filter call run the same "
+             "kernels on the same grid shapes, so their box / disk ratios are this run's spread (the two run one "
+             "after the other in one process, the disk first).",
              _footprint_cost),
     _Section("barn_sweep", "BARN sweep",
              "One method over the BARN worlds behind the planner, as `gpcbf-gym bench --barn` runs it (one episode "
