@@ -159,11 +159,11 @@ def run_episode(job: dict) -> dict:
         # the map a filter for this footprint builds: its monotone rule starts at what the cover reads
         from dataclasses import replace
 
-        from gpcbf_gym.footprint import Footprint, filter_cover
+        from gpcbf_gym.footprint import Footprint, map_floor
         from gpcbf_gym.worlds.world import JACKAL_RADIUS
 
-        cover = filter_cover(Footprint.parse(job["footprint"]), (0.1, 0.1), job["n_theta"])
-        cfg = replace(cfg, monotone_floor=min(cfg.monotone_floor, min(0.0, cover.radius - JACKAL_RADIUS)))
+        floor = map_floor(Footprint.parse(job["footprint"]), (0.1, 0.1), job["n_theta"], JACKAL_RADIUS)
+        cfg = replace(cfg, monotone_floor=min(cfg.monotone_floor, floor))
     if job["filtered"]:
         from gpcbf_gym.wrappers import GPCBF
 

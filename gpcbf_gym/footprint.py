@@ -36,10 +36,11 @@ from typing import Any, Optional, Sequence, Union
 
 import numpy as np
 
-from .worlds.world import JACKAL_FOOTPRINT, JACKAL_RADIUS, Circle, World, _PolygonalShape
+from .worlds.world import (JACKAL_FOOTPRINT, JACKAL_RADIUS, Circle, World, _counter_clockwise, _PolygonalShape,
+                           _polygon_sdf, _self_intersection)
 
 __all__ = ["Footprint", "DiskCover", "FootprintSpec", "PRESETS", "offset_lower_bound", "footprint_constraint",
-           "filter_cover", "filter_covers", "heading_drop", "point_speed", "polygon_clearance"]
+           "filter_cover", "filter_covers", "heading_drop", "map_floor", "point_speed", "polygon_clearance"]
 
 #: The most disks a polygon's cover uses (each is a pass over the map per heading node).
 MAX_COVER_DISKS = 6
@@ -91,13 +92,12 @@ class Footprint:
         e = np.roll(v, -1, axis=0) - v
         e_next = np.roll(e, -1, axis=0)
         cross = e[:, 0] * e_next[:, 1] - e[:, 1] * e_next[:, 0]
-        # every turn left and one full turn in all: a convex CCW ring (a star or a ring walked
-        # twice turns left at every vertex too, but through 4π or more)
-        turning = float(np.sum(np.arctan2(cross, np.sum(e * e_next, axis=1))))
-        if not (np.all(cross > 0) and abs(turning - 2.0 * np.pi) < 1e-6):
+        # every turn left and no edges crossing: a convex CCW ring (a star or a ring walked twice
+        # turns left at every vertex too)
+        if not (np.all(cross > 0) and _self_intersection(v) is None):
             raise ValueError("Footprint vertices must form a simple convex polygon, counter-clockwise, without "
                              f"repeated or collinear vertices; got {self.vertices!r}")
-        if not _polygon_signed_distance(np.zeros((1, 2)), v)[0] < 0:
+        if not _polygon_sdf(np.zeros((1, 2)), v)[0] < 0:
             raise ValueError(f"the body origin (the centre of rotation) must lie inside the footprint {self.vertices!r}")
         object.__setattr__(self, "vertices", tuple((float(x), float(y)) for x, y in v))
 
@@ -140,8 +140,7 @@ class Footprint:
         v = _vertex_array(vertices, allow_ring=True)
         if np.array_equal(v[0], v[-1]):
             v = v[:-1]  # a closed ring (ROS footprints repeat the first vertex)
-        if _area(v) < 0:
-            v = v[::-1]
+        v = _counter_clockwise(v)
         return cls(vertices=tuple((float(x), float(y)) for x, y in v), name=name)
 
     @classmethod
@@ -203,7 +202,7 @@ class Footprint:
         """The largest disk about the body origin inside the footprint, m."""
         if self.is_disk:
             return float(self.radius)
-        return float(-_polygon_signed_distance(np.zeros((1, 2)), np.asarray(self.vertices))[0])
+        return float(-_polygon_sdf(np.zeros((1, 2)), np.asarray(self.vertices))[0])
 
     def body_vertices(self, n_disk: int = 48) -> np.ndarray:
         """(n, 2) counter-clockwise outline in the body frame (a disk: ``n_disk`` points on it)."""
@@ -318,24 +317,9 @@ def _vertex_array(vertices: Any, allow_ring: bool = False) -> np.ndarray:
     return v
 
 
-def _area(v: np.ndarray) -> float:
-    return 0.5 * float(np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1]))
-
-
 def _to_world(body: np.ndarray, state: Sequence[float]) -> np.ndarray:
     c, s = math.cos(float(state[2])), math.sin(float(state[2]))
     return body @ np.array([[c, s], [-s, c]]) + np.array([float(state[0]), float(state[1])])
-
-
-def _polygon_signed_distance(p: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Signed distance from points ``p`` (N, 2) to the convex CCW polygon ``v``: negative inside."""
-    p = np.asarray(p, dtype=float).reshape(-1, 2)
-    a, e = v, np.roll(v, -1, axis=0) - v
-    w = p[:, None, :] - a[None]
-    t = np.clip(np.sum(w * e, -1) / np.sum(e * e, -1), 0.0, 1.0)
-    dist = np.linalg.norm(w - t[..., None] * e, axis=-1).min(axis=1)
-    inside = np.all(e[None, :, 0] * w[..., 1] - e[None, :, 1] * w[..., 0] > 0, axis=1)
-    return np.where(inside, -dist, dist)
 
 
 def _segments_cross(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray) -> bool:
@@ -358,7 +342,7 @@ def polygon_clearance(world: World, verts: np.ndarray) -> float:
     if circles:
         centres = np.array([ob.center for ob in circles], dtype=float)
         radii = np.array([ob.radius for ob in circles], dtype=float)
-        best = min(best, float(np.min(_polygon_signed_distance(centres, verts) - radii)))
+        best = min(best, float(np.min(_polygon_sdf(centres, verts) - radii)))
     ring0, ring1 = verts, np.roll(verts, -1, axis=0)
     for ob in world.obstacles:
         if isinstance(ob, Circle):
@@ -367,7 +351,7 @@ def polygon_clearance(world: World, verts: np.ndarray) -> float:
             raise TypeError(f"a polygon footprint's clearance to a {type(ob).__name__} is not implemented (circles, "
                             "boxes and polygons are)")
         w = np.asarray(ob.vertices(), dtype=float)
-        d = min(float(np.min(ob.signed_distance(verts))), float(np.min(_polygon_signed_distance(w, verts))))
+        d = min(float(np.min(ob.signed_distance(verts))), float(np.min(_polygon_sdf(w, verts))))
         if d > 0.0 and _segments_cross(ring0, ring1, w, np.roll(w, -1, axis=0)):
             d = -1e-9  # edges cross with no vertex inside either: overlap of unknown depth
         best = min(best, d)
@@ -511,6 +495,13 @@ def filter_covers(footprint: Footprint, spacing: Sequence[float], n_theta: int) 
         c, s_ = math.cos(th), math.sin(th)
         out.append(DiskCover(body.centres @ np.array([[c, s_], [-s_, c]]), body.radius))
     return tuple(out)
+
+
+def map_floor(footprint: Footprint, spacing: Sequence[float], n_theta: int, map_radius: float) -> float:
+    """The lowest map ℓ_sdf (the distance bound less ``map_radius``) that can take part in a
+    certified ℓ of ``footprint``, m (≤ 0): its cover disks' radius less the map's, 0 for the
+    map's own disk or a larger one. The mapper's monotone rule must reach down to it."""
+    return min(0.0, filter_cover(footprint, spacing, n_theta).radius - float(map_radius))
 
 
 def heading_drop(cover: DiskCover, n_theta: int) -> float:

@@ -148,10 +148,8 @@ class TestFootprint:
                 # reference: the SDF sampled densely on the box's boundary (1-Lipschitz, so the
                 # sampled minimum is at most half the spacing above the boundary's true minimum)
                 if c > 0:
-                    ring = np.concatenate([np.linspace(a, b, 200, endpoint=False)
-                                           for a, b in zip(verts, np.roll(verts, -1, axis=0))])
-                    sampled = float(world.signed_distance(ring).min())
-                    step = float(np.max(np.linalg.norm(np.diff(ring, axis=0), axis=1)))
+                    step = 0.005
+                    sampled = float(world.signed_distance(Polygon(tuple(map(tuple, verts))).boundary_points(step)).min())
                     assert sampled - step / 2 - 1e-9 <= c <= sampled + 1e-9
                 if c > 2e-3:
                     assert not _pymunk_overlaps(world, verts, c - 1e-3)
@@ -374,8 +372,8 @@ def test_env_clearance_and_collision_are_the_boxs():
     for _ in range(200):
         _, _, term, trunc, info = env.step(np.array([1.0, 0.0], dtype=np.float32))
         verts = fp.world_vertices(info["state"])
-        ring = np.concatenate([np.linspace(a, b, 100, endpoint=False) for a, b in zip(verts, np.roll(verts, -1, 0))])
         if info["clearance"] > 0:
+            ring = Polygon(tuple(map(tuple, verts))).boundary_points(0.005)
             assert info["clearance"] <= float(world.signed_distance(ring).min()) + 1e-9
         assert info["collision"] == _pymunk_overlaps(world, verts, 0.0) or abs(info["clearance"]) < 1e-6
         seen_collision |= bool(info["collision"])

@@ -21,7 +21,7 @@ import numpy as np
 
 from .._checks import check_integer, check_number
 from ..dynamics import ControlAffineDynamics, Jackal4D
-from ..footprint import Footprint, filter_cover, filter_covers, footprint_constraint, heading_drop
+from ..footprint import Footprint, filter_cover, filter_covers, footprint_constraint, heading_drop, map_floor
 from ..grid2d import Grid2D
 from ..reachability.grid import StateGrid
 from ..reachability.refine import RefineConfig, get_kernel
@@ -221,8 +221,7 @@ class RefinedBarrier(Barrier):
         """The lowest map ℓ_sdf that can take part in a certified ℓ here, m (≤ 0): 0 for the map's
         own disk, the footprint's cover radius less ``map_radius`` otherwise. The mapper's
         monotone rule and the first convergence's region start there."""
-        radius = self.footprint.radius if self._heading_axis is None else self._covers[0].radius
-        return min(0.0, float(radius) - self.map_radius)
+        return map_floor(self.footprint, self.grid2d.spacing, self.config.n_theta, self.map_radius)
 
     def _constraint_table(self, l_sdf_2d: np.ndarray) -> np.ndarray:
         """ℓ as the kernel takes it: (nx, ny, 1, …) for the disk, (nx, ny, n_θ, 1, …) (the heading

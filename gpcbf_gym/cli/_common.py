@@ -94,6 +94,13 @@ def run_command(prog: str, func: Callable[[argparse.Namespace], int], args: argp
         return 2
 
 
+def add_footprint_argument(parser: argparse.ArgumentParser, where: str) -> None:
+    """``--footprint`` (any spelling :meth:`~gpcbf_gym.footprint.Footprint.parse` reads), the
+    robot's shape ``where`` (e.g. "in the env and the filter")."""
+    parser.add_argument("--footprint", default=None, metavar="disk|jackal|RADIUS",
+                        help=f"the robot's shape {where} (None: the 0.3328 m disk; jackal: the 0.508 x 0.430 m body)")
+
+
 def _value(text: str) -> Any:
     try:
         return json.loads(text)

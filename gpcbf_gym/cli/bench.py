@@ -68,7 +68,7 @@ import numpy as np
 
 from ..envs.make import make_env
 from ..methods import METHODS, paper_methods
-from ._common import parse_config
+from ._common import add_footprint_argument, parse_config
 
 __all__ = ["add_subcommands", "PAPER_METHODS", "ENV_PRESETS", "DEFAULT_MAX_TIME", "parse_config",
            "parse_generated", "parse_start_jitter", "generated_time_budget", "GENERATED_WORLD_SEED0",
@@ -597,9 +597,7 @@ def add_subcommands(subparsers) -> None:
                        help="env ids or short names (None: SimpleNav Warehouse; with --world: the first one only)")
     bench.add_argument("--lidar-range", type=float, default=None, help="LiDAR range, m (None: the env's, 30)")
     bench.add_argument("--lidar-noise", type=float, default=None, help="LiDAR noise σ, m (None: the env's, 0.05)")
-    bench.add_argument("--footprint", default=None, metavar="disk|jackal|RADIUS",
-                       help="the robot's shape in every env and filter (None: the 0.3328 m disk; jackal: the "
-                            "0.508 x 0.430 m body)")
+    add_footprint_argument(bench, "in every env and filter")
     bench.add_argument("--generated", nargs="+", default=None, metavar="KIND:COUNT[@DIFFICULTY]",
                        help="the goal-completion benchmark on generated worlds instead of --envs, e.g. forest:50"
                             " rooms:50@0.7 (difficulty 0.5 unless given); budget max(60 s, 3 × shortest path / 0.5 m/s)"

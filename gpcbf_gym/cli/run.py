@@ -12,7 +12,7 @@ from typing import Any
 from ..methods import METHODS, resolve_method
 from ..policies import POLICIES
 from ..registration import ENV_IDS
-from ._common import parse_config
+from ._common import add_footprint_argument, parse_config
 
 __all__ = ["add_subcommands"]
 
@@ -139,9 +139,7 @@ def add_subcommands(sub: Any) -> None:
     run.add_argument("--map-resolution", type=float, default=None, help="map/value grid spacing in m (None: the paper preset, 0.1)")
     run.add_argument("--out", default="runs", help="output directory for the plot, JSON record and states")
     run.add_argument("--lidar-beams", type=int, default=360, help="LiDAR beams per scan (a --policy sets its own)")
-    run.add_argument("--footprint", default=None, metavar="disk|jackal|RADIUS",
-                     help="the robot's shape in the env and the filter (None: the 0.3328 m disk; jackal: the "
-                          "0.508 x 0.430 m body)")
+    add_footprint_argument(run, "in the env and the filter")
     run.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     run.add_argument("--video", default=None, metavar="OUT.gif|OUT.mp4",
                      help="also save a video of the episode with the certified safe set drawn (.mp4 needs imageio-ffmpeg)")

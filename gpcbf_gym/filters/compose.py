@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import TYPE_CHECKING, Any, Callable, Mapping, Optional, Union
 
-from ..footprint import filter_cover
+from ..footprint import map_floor
 from ..grid2d import Grid2D
 from ..worlds.world import JACKAL_RADIUS
 from .config import GPCBFConfig, MapperKeys, env_map_bounds, gp_sdf_keys
@@ -63,7 +63,8 @@ def build_gpcbf_filter(
     mapper = GPSDFMapper(grid, mapper_config) if make_mapper is None else make_mapper(base_env, grid, mapper_config)
     map_radius = getattr(mapper, "robot_radius", JACKAL_RADIUS)
     floor = getattr(getattr(mapper, "config", None), "monotone_floor", None)
-    if floor is not None and floor > _footprint_floor_m(config, grid, map_radius) + 1e-12:
+    needed = map_floor(config.footprint, grid.spacing, config.refine.n_theta, map_radius)
+    if floor is not None and floor > needed + 1e-12:
         raise ValueError(f"{name}: the mapper's monotone_floor {floor} m does not cover what the footprint "
                          f"{config.footprint.name!r} reads from a map of radius {map_radius} m")
     if make_barrier is None:
@@ -80,17 +81,12 @@ def build_gpcbf_filter(
     return SafetyFilter(base_env.dynamics, mapper, barrier, config.qp, config.schedule)
 
 
-def _footprint_floor_m(config: Any, grid: Grid2D, map_radius: float) -> float:
-    """The lowest map ℓ_sdf the config's footprint reads into a certified ℓ, m (≤ 0)."""
-    radius = filter_cover(config.footprint, grid.spacing, config.refine.n_theta).radius
-    return min(0.0, float(radius) - float(map_radius))
-
 
 def _footprint_floor(config: Any, grid: Grid2D, map_radius: float) -> Any:
     """The mapper config with its monotone rule reaching down to what the footprint reads (a
     config without ``monotone_floor`` as it is): the safe set of ℓ(x, y, θ) then only grows."""
     section = config.mapper
-    floor = _footprint_floor_m(config, grid, map_radius)
+    floor = map_floor(config.footprint, grid.spacing, config.refine.n_theta, map_radius)
     if section is None or not hasattr(section, "monotone_floor") or section.monotone_floor <= floor:
         return section
     return replace(section, monotone_floor=floor)

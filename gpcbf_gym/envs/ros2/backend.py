@@ -24,7 +24,7 @@ from gymnasium import spaces
 
 from ...dynamics import Jackal4D, wrap_angle
 from ...footprint import Footprint, FootprintSpec
-from ...worlds.world import JACKAL_FOOTPRINT, JACKAL_RADIUS, World
+from ...worlds.world import JACKAL_FOOTPRINT, JACKAL_RADIUS, World, _polygon_sdf
 from ..navigation import GoalSequence, NormalisedActions, check_cost_margin, nav_observation, nav_observation_space, step_cost
 from ..trajectory import TrajectoryBuffer
 from .config import RosConfig, resolve_topic
@@ -90,13 +90,7 @@ def _signed_distances(points_robot: np.ndarray, footprint: Footprint) -> np.ndar
     p = np.asarray(points_robot, dtype=float).reshape(-1, 2)
     if footprint.is_disk:
         return np.linalg.norm(p, axis=1) - float(footprint.radius)
-    v = np.asarray(footprint.vertices, dtype=float)
-    e = np.roll(v, -1, axis=0) - v
-    w = p[:, None, :] - v[None]
-    t = np.clip(np.sum(w * e, -1) / np.sum(e * e, -1), 0.0, 1.0)
-    dist = np.linalg.norm(w - t[..., None] * e, axis=-1).min(axis=1)
-    inside = np.all(e[None, :, 0] * w[..., 1] - e[None, :, 1] * w[..., 0] > 0, axis=1)
-    return np.where(inside, -dist, dist)
+    return _polygon_sdf(p, np.asarray(footprint.vertices, dtype=float))
 
 
 def _measured_body(footprint: Footprint) -> Optional[tuple[float, float]]:

@@ -110,7 +110,7 @@ class BagRecorder:
 
         meta = {"world": world_to_dict(world), "ros_config": json.loads(config.to_json()), "odom_in_world": list(odom_in_world)}
         fp = Footprint.parse(footprint)
-        if fp != Footprint.disk():
+        if not fp.is_default:
             meta["footprint"] = fp.to_dict()
         text = json.dumps(meta)
         self.write("meta", ros_messages().String(data=text), time.time_ns() if t_ns is None else t_ns)
