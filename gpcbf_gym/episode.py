@@ -21,7 +21,7 @@ import numpy as np
 
 from .methods import get_method
 from .policies import DEFAULT_POLICY, make_policy
-from .wrappers.filter_wrapper import filter_timing
+from .wrappers.filter_wrapper import active_filter, filter_timing
 
 __all__ = ["Recorder", "EpisodeRecorder", "run_loop", "run_episode"]
 
@@ -254,7 +254,7 @@ def run_loop(
     steps = int(round(max_time / dt))
     if controller is None:
         policy = DEFAULT_POLICY if policy is None else str(policy)
-        controller = make_policy(policy, wrapped, **(policy_config or {}))
+        controller = make_policy(policy, wrapped, safety_filter=lambda: active_filter(wrapped), **(policy_config or {}))
     elif policy is None:
         policy = type(controller).__name__
     core = EpisodeRecorder(method, seed, policy)

@@ -37,11 +37,11 @@ __all__ = ["DStarLite", "DStarConfig", "PAPER_PLAN"]
 #: The navigator's settings for the paper's baseline: the planning grid and its blocking margin, PD
 #: tracking toward a waypoint with the PD controller's speed law (no slowing for turns or near
 #: obstacles, no turning in place), no clearance or unknown-space costs, a replan after each map
-#: update that changes the map, no stall recovery. ``map_hz`` is the filters' map rate.
+#: update that changes the map, no stall recovery, no local planner. ``map_hz`` is the filters' map rate.
 PAPER_PLAN = PlannerConfig(
     resolution=0.2, block_margin=0.05, clearance_weight=0.0, unknown_cost=0.0, lookahead=0.5, map_hz=10.0,
     replan_period_s=0.1, replan_new_cells=1, replan_on_map_change=True, min_replan_interval_s=0.1, v_max=1.0,
-    v_floor=0.1, v_gain=0.3, turn_in_place=math.pi, v_turn=1.0, stall_time_s=math.inf,
+    v_floor=0.1, v_gain=0.3, turn_in_place=math.pi, v_turn=1.0, stall_time_s=math.inf, local_planner=False,
 )
 
 #: The baseline's own names for navigator settings (flat key → ``PlannerConfig`` field).

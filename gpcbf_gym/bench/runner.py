@@ -83,13 +83,14 @@ def run_wrapped(
     :returns: the record and the full 40 Hz state trajectory, shape (T + 1, 4).
     """
     from ..policies import make_policy
+    from ..wrappers.filter_wrapper import active_filter
 
     base = wrapped.unwrapped
     recorders = [SafetyRecorder(wrapped, spec), GoalRecorder(spec), BarnRecorder()]
     options = None
     if spec.start_jitter is not None:
         options = {"state": jittered_start(base.world, spec.seed, *spec.start_jitter)}
-    controller = make_policy(spec.policy, wrapped, **dict(spec.policy_config))
+    controller = make_policy(spec.policy, wrapped, safety_filter=lambda: active_filter(wrapped), **dict(spec.policy_config))
     return run_loop(wrapped, method=spec.method, seed=spec.seed, max_time=spec.max_time, recorders=recorders,
                     controller=controller, policy=spec.policy, reset_options=options,
                     on_step=on_step, stall_time=spec.stall_time, stall_distance=spec.stall_distance,

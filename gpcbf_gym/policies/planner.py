@@ -24,6 +24,14 @@ the goal changes and repaired incrementally otherwise. A replan happens when a n
 cell lies on the remaining path, and at most every ``replan_period_s`` to take in the rest of
 the map (never more often than ``min_replan_interval_s``).
 
+Local planning (``local_planner``; the policy ``rollout``): :class:`~gpcbf_gym.policies.rollout.RolloutPlanner`
+rolls the unicycle forward under a fan of candidate inputs, each held and then braked to a stop,
+and takes the one that goes furthest along the path while keeping the robot disk
+``rollout_clearance_min`` from the last scans' hits and, behind a filter (``safety_filter=``), the
+filter's own h above what the filter's decay condition ḣ ≥ −γh allows, so that it plans where
+the the filter lets it go. The tracker below gives the remaining path length (the stall check reads
+it), and drives alone with ``local_planner=False`` (the default, the policy ``planner``).
+
 Tracking: the robot heads for the path point ``lookahead`` m ahead of its nearest path point;
 the speed target is ``v_gain`` × the remaining path length, clipped to ``[v_floor, v_max]``,
 scaled by the cosine of the heading error, at most ``v_max`` × the cosine of the bearing of the
@@ -50,17 +58,24 @@ from typing import Any, Optional
 
 import numpy as np
 from scipy import ndimage
+from scipy.spatial import cKDTree
 
 from .._checks import check_integer, check_number
+from ..filters.safety_filter import SafetyFilter
 from ..grid2d import Grid2D
 from ..mapping.base import Mapper
 from ..mapping.occupancy import OccupancyConfig, OccupancyMapper
 from ..planning import DStarLitePlanner, nearest_reachable
+from .rollout import RolloutPlanner, grid_values_at
 from ..worlds.world import JACKAL_RADIUS
 
 __all__ = ["PlannerConfig", "PlannerPolicy"]
 
-_MAY_BE_ZERO = ("block_margin", "clearance_weight", "unknown_cost")
+_MAY_BE_ZERO = ("block_margin", "clearance_weight", "unknown_cost", "rollout_clearance_min", "rollout_h_min",
+                "rollout_heading_ahead", "rollout_h_decay_share", "rollout_w_progress", "rollout_w_lateral", "rollout_w_heading",
+                "rollout_w_speed", "rollout_w_clearance", "rollout_w_h")
+_INTEGERS = ("hit_threshold", "seen_beam_stride", "replan_new_cells", "rollout_scans", "rollout_path_window")
+_BOOLS = ("replan_on_map_change", "local_planner")
 
 
 @dataclass(frozen=True)
@@ -109,6 +124,33 @@ class PlannerConfig:
     :param stall_mark_radius: cells within this distance of the marked path stretch (and of
         the point just ahead of the robot) are blocked for the current goal.
     :param new_episode_jump_m: a position jump beyond this between calls means a new episode.
+    :param local_planner: choose the input by rollouts (:mod:`~gpcbf_gym.policies.rollout`; the
+        policy ``rollout``); False (the default): the path tracker alone.
+    :param rollout_hold_s: each candidate input is held this long, s.
+    :param rollout_brake_s: then the rollout brakes at full deceleration, at most this long, s.
+    :param rollout_step_s: the rollouts' integration step, s.
+    :param rollout_accels: candidate accelerations, evenly across the input box.
+    :param rollout_omegas: candidate turn rates, evenly across the input box.
+    :param rollout_clearance_min: an admissible rollout keeps the robot disk this far from every
+        hit of the last ``rollout_scans`` scans, m.
+    :param rollout_clearance_band: below this clearance a rollout's score falls, m.
+    :param rollout_scans: the scans whose hits the rollouts are checked against.
+    :param rollout_h_min: behind a filter, an admissible rollout keeps h at or above this, and at
+        or above ``rollout_h_decay_share`` of h(now)·exp(−γt), the filter's decay bound, while it
+        holds its input.
+    :param rollout_h_decay_share: see above (1: the filter's bound itself; less leaves slack for
+        the interpolation).
+    :param rollout_h_band: below this h a rollout's score falls.
+    :param rollout_path_window: path points past the robot's nearest one the rollouts are
+        projected on.
+    :param rollout_heading_ahead: the heading error is to the path point this far past a
+        rollout's projection, m.
+    :param rollout_w_progress: score per metre of progress along the path.
+    :param rollout_w_lateral: score lost per metre from the path.
+    :param rollout_w_heading: score lost per radian of heading error.
+    :param rollout_w_speed: score at top speed (0 at rest).
+    :param rollout_w_clearance: score lost at zero clearance (falling to 0 at the band).
+    :param rollout_w_h: score lost at h = 0 (falling to 0 at the band).
     """
 
     resolution: float = 0.2
@@ -142,13 +184,35 @@ class PlannerConfig:
     stall_mark_length: float = 1.5
     stall_mark_radius: float = 0.35
     new_episode_jump_m: float = 1.0
+    local_planner: bool = False
+    rollout_hold_s: float = 1.0
+    rollout_brake_s: float = 2.0
+    rollout_step_s: float = 0.1
+    rollout_accels: int = 5
+    rollout_omegas: int = 15
+    rollout_clearance_min: float = 0.03
+    rollout_clearance_band: float = 0.3
+    rollout_scans: int = 2
+    rollout_h_min: float = 0.0
+    rollout_h_band: float = 0.1
+    rollout_h_decay_share: float = 0.9
+    rollout_path_window: int = 30
+    rollout_heading_ahead: float = 0.6
+    rollout_w_progress: float = 1.0
+    rollout_w_lateral: float = 0.8
+    rollout_w_heading: float = 0.4
+    rollout_w_speed: float = 0.3
+    rollout_w_clearance: float = 0.5
+    rollout_w_h: float = 0.5
 
     def __post_init__(self) -> None:
         for f in fields(self):
             name, value = f"PlannerConfig.{f.name}", getattr(self, f.name)
-            if f.name in ("hit_threshold", "seen_beam_stride", "replan_new_cells"):
+            if f.name in _INTEGERS:
                 check_integer(name, value, 1)
-            elif f.name == "replan_on_map_change":
+            elif f.name in ("rollout_accels", "rollout_omegas"):
+                check_integer(name, value, 2)  # both ends of the input box
+            elif f.name in _BOOLS:
                 if not isinstance(value, (bool, np.bool_)):
                     raise TypeError(f"{name} must be a bool, got {value!r}")
             elif f.name == "stall_time_s":
@@ -174,14 +238,20 @@ class PlannerPolicy:
         :class:`~gpcbf_gym.mapping.OccupancyMapper` on the planning grid, rebuilt for each world).
         The policy owns it: it folds in the scans, resets it with each episode and hands it a new
         world, so it must not be a filter's mapper.
+    :param safety_filter: the :class:`~gpcbf_gym.filters.SafetyFilter` in front of the robot, or a
+        function returning the current one (a filter wrapper rebuilds its filter for a new world),
+        or None. The local planner scores its rollouts on the filter's barrier where it has a
+        value grid (``has_value_grid``) and keeps to the filter's own decay rate γ of h. The
+        episode loop passes the method's filter here.
     :param overrides: fields of :class:`PlannerConfig` (e.g. ``resolution=0.2``).
-    :raises TypeError: the env is not a RobotEnv, ``mapper`` is not a Mapper, or an unknown config key.
+    :raises TypeError: the env is not a RobotEnv, ``mapper`` is not a Mapper, ``safety_filter`` is
+        neither a SafetyFilter, a function nor None, or an unknown config key.
     :raises ValueError: no bounds available, or a bad config value.
     """
 
     def __init__(self, env: Any, config: Optional[PlannerConfig] = None,
                  bounds: Optional[tuple[float, float, float, float]] = None, mapper: Optional[Mapper] = None,
-                 **overrides: Any) -> None:
+                 safety_filter: Any = None, **overrides: Any) -> None:
         cfg = config if config is not None else PlannerConfig()
         footprint = getattr(env.unwrapped, "footprint", None)
         if config is None and "robot_radius" not in overrides and footprint is not None and not footprint.is_default:
@@ -204,6 +274,12 @@ class PlannerPolicy:
         if mapper is not None and not isinstance(mapper, Mapper):
             raise TypeError(f"PlannerPolicy: mapper must be a gpcbf_gym.mapping.Mapper, got {type(mapper).__name__}")
         self._given_mapper = mapper
+        if safety_filter is not None and not (isinstance(safety_filter, SafetyFilter) or callable(safety_filter)):
+            raise TypeError(f"PlannerPolicy: safety_filter must be a gpcbf_gym.filters.SafetyFilter, a function "
+                            f"returning one, or None, got {type(safety_filter).__name__}")
+        self._filter = safety_filter
+        v_max = float(base.dynamics.x_hi[3]) if base.dynamics.state_dim > 3 else cfg.v_max
+        self._local = RolloutPlanner(self._u_lo, self._u_hi, min(v_max, cfg.v_max), cfg.robot_radius, cfg)
         if bounds is None and mapper is not None:
             bounds = (*mapper.grid.lo, *mapper.grid.hi)
         self._fixed_bounds = None if bounds is None else tuple(float(b) for b in bounds)
@@ -273,6 +349,10 @@ class PlannerPolicy:
         self.restarts = 0
         self.map_updates = 0
         self.stalls = 0
+        self._scan_hits: list[np.ndarray] = []
+        self._scan_seen: Any = None
+        self._tree: Optional[cKDTree] = None
+        self.last_rollout: Optional[dict] = None
         self.status = "idle"
 
     def _detect_new_episode(self, t: float, reached: int, x: float, y: float) -> None:
@@ -478,6 +558,41 @@ class PlannerPolicy:
         self._replan(xy, t)
         self._stall_ref = (t, self._s[-1] if self._s else math.inf)
 
+    # --- local planning ------------------------------------------------------------------------
+    def _note_scan(self, scan: Optional[dict]) -> None:
+        """Keep the hits of the last ``rollout_scans`` scans (world frame) and their KD-tree."""
+        if scan is None or scan is self._scan_seen:
+            return
+        self._scan_seen = scan
+        pts = np.asarray(scan.get("points", np.zeros((0, 2))), dtype=float).reshape(-1, 2)
+        hit = np.asarray(scan.get("hit", np.ones(len(pts), bool)), dtype=bool).reshape(-1)
+        pts = pts[hit & np.all(np.isfinite(pts), axis=1)] if len(hit) == len(pts) else pts[np.all(np.isfinite(pts), axis=1)]
+        self._scan_hits.append(pts)
+        del self._scan_hits[:-self.config.rollout_scans]
+        allpts = np.concatenate(self._scan_hits) if self._scan_hits else np.zeros((0, 2))
+        self._tree = cKDTree(allpts) if len(allpts) else None
+
+    def _h_of(self):
+        """``(h_of, v_floor, gamma)``: h at many states from the filter's value grid, the barrier's
+        speed floor (below it h < 0) and the filter's γ, or ``(None, 0.0, 0.0)`` (no filter, or a
+        barrier without a value grid)."""
+        f = self._filter
+        if f is not None and not isinstance(f, SafetyFilter):
+            f = f()
+        b = None if f is None else f.barrier
+        if b is None or not b.has_value_grid or b.grid is None:
+            return None, 0.0, 0.0
+        try:
+            values = b.values
+        except RuntimeError:  # no values yet (before the filter's first reset)
+            return None, 0.0, 0.0
+        grid = b.grid
+        try:
+            v_floor = max(float(b.v_min), 0.0)
+        except NotImplementedError:
+            v_floor = 0.0
+        return (lambda states: grid_values_at(grid, values, states)), v_floor, float(f.config.gamma)
+
     # --- the call ------------------------------------------------------------------------------
     def control(self, info: dict) -> np.ndarray:
         """Physical input [a, ω] for the env's ``info``."""
@@ -515,7 +630,14 @@ class PlannerPolicy:
         elif since >= cfg.replan_period_s and (self._new_occupied >= cfg.replan_new_cells or not self._path_cells
                                                or (cfg.replan_on_map_change and self._map_changed)):
             self._replan(xy, t)  # obstacles off the path change the clearance costs near it
-        u, remaining = self._track(state, t < self._careful_until)
+        careful = t < self._careful_until
+        u, remaining = self._track(state, careful)
+        if cfg.local_planner and len(self.path_xy) >= 2:
+            self._note_scan(info.get("scan"))
+            h_of, v_floor, gamma = self._h_of()
+            u, self.last_rollout = self._local.choose(
+                state, self._tree, np.asarray(self.path_xy), np.asarray(self._s), self._idx, h_of=h_of,
+                v_floor=v_floor, gamma=gamma, v_cap=max(cfg.v_turn, v_floor) if careful else math.inf)
         self.status = "tracking" if self.path_xy else "no_path"
         self._check_stall(xy, float(state[2]), t, remaining)
         return u

@@ -6,6 +6,8 @@ this registry; each entry is one :func:`register_policy` call:
 
 - ``pd`` (the default): the paper's naive PD goal-sequence controller (``PDController``);
 - ``planner``: :class:`~gpcbf_gym.policies.PlannerPolicy`, D* Lite on an occupancy map of the scans;
+- ``rollout``: the same with its local planner (``local_planner=True``): unicycle rollouts along the
+  path, checked on the scans and, behind a filter, on the filter's own h;
 - ``random``, ``adversarial``: stress policies for safety claims (``gpcbf_gym.policies.stress``);
 - ``pretrained``: PPO trained behind GP-CBF, shipped with the package (``nav_ppo_gpcbf``; ``name=nav_ppo``:
   the one trained without a filter; ``gpcbf_gym.policies.load_pretrained``);
@@ -56,6 +58,9 @@ class NominalPolicy:
     :param needs_env: the factory needs the env; False: it is called with ``env=None`` (before
         the env is made) and must not read it.
     :param description: one line for ``--help``.
+    :param reads_filter: the factory takes ``safety_filter=``, a function returning the method's
+        :class:`~gpcbf_gym.filters.SafetyFilter` (None: no filter), and plans on it;
+        :func:`make_policy` passes it.
     """
 
     name: str
@@ -63,6 +68,7 @@ class NominalPolicy:
     label: str
     needs_env: bool = True
     description: str = ""
+    reads_filter: bool = False
 
     def __call__(self, env: Any, **config: Any) -> Controller:
         """``self.factory(env, **config)``: the controller."""
@@ -74,7 +80,7 @@ POLICIES: dict[str, NominalPolicy] = {}
 
 
 def register_policy(name: str, factory: Callable[..., Controller], *, label: Optional[str] = None,
-                    needs_env: bool = True, description: str = "") -> NominalPolicy:
+                    needs_env: bool = True, description: str = "", reads_filter: bool = False) -> NominalPolicy:
     """Register (or replace) nominal policy ``name``; see :class:`NominalPolicy` for the fields.
 
     :param name: a non-empty name without path separators or surrounding spaces (a value of
@@ -87,7 +93,7 @@ def register_policy(name: str, factory: Callable[..., Controller], *, label: Opt
     if not callable(factory):
         raise TypeError(f"policy {name!r}: factory must be callable, got {factory!r}")
     entry = NominalPolicy(name=name, factory=factory, label=name if label is None else str(label),
-                          needs_env=bool(needs_env), description=str(description))
+                          needs_env=bool(needs_env), description=str(description), reads_filter=bool(reads_filter))
     POLICIES[name] = entry
     return entry
 
@@ -118,15 +124,21 @@ def resolve_policy(policy: Optional[str]) -> tuple[NominalPolicy, dict[str, Any]
     raise ValueError(f"--policy {name!r} is neither a registered policy ({', '.join(POLICIES)}) nor a model file")
 
 
-def make_policy(policy: Optional[str], env: Any, **config: Any) -> Controller:
+def make_policy(policy: Optional[str], env: Any, safety_filter: Optional[Callable[[], Any]] = None,
+                **config: Any) -> Controller:
     """The controller of ``--policy VALUE`` for ``env`` (see :func:`resolve_policy`).
 
     :param policy: a name, a model path, or None (``pd``).
     :param env: the env as the method wrapped it (ignored by entries with ``needs_env=False``).
+    :param safety_filter: a function returning the method's SafetyFilter (None: no filter), given
+        to entries with ``reads_filter`` unless ``config`` names one.
     :param config: the factory's keyword arguments (e.g. ``resolution=0.2`` for the planner).
     """
     entry, cfg = resolve_policy(policy)
-    return entry(env if entry.needs_env else None, **{**cfg, **config})
+    cfg = {**cfg, **config}
+    if entry.reads_filter and safety_filter is not None:
+        cfg.setdefault("safety_filter", safety_filter)
+    return entry(env if entry.needs_env else None, **cfg)
 
 
 def policy_label(policy: Optional[str]) -> str:
@@ -149,6 +161,12 @@ def _planner(env: Any, **config: Any) -> Controller:
     from .planner import PlannerPolicy
 
     return PlannerPolicy(env, **config)
+
+
+def _rollout(env: Any, **config: Any) -> Controller:
+    from .planner import PlannerPolicy
+
+    return PlannerPolicy(env, **{"local_planner": True, **config})
 
 
 def _model(env: Any, path: str, **config: Any) -> Controller:
@@ -177,7 +195,11 @@ def _pretrained(env: Any, **config: Any) -> Controller:
 
 register_policy("pd", _pd, label="PD", description="the paper's PD goal-sequence controller (default)")
 register_policy("planner", _planner, label="planner",
-                description="PlannerPolicy: D* Lite on an occupancy map of the scans, path tracking, stall recovery")
+                description="PlannerPolicy: D* Lite on an occupancy map of the scans, path tracking, stall recovery",
+                reads_filter=True)
+register_policy("rollout", _rollout, label="rollout planner", reads_filter=True,
+                description="PlannerPolicy with its local planner: rollouts along the D* Lite path, checked on the"
+                            " scans and scored on the filter's own h")
 register_policy("model", _model, label="model", needs_env=False,
                 description="a saved SB3 policy; given as --policy PATH.zip")
 register_policy("pretrained", _pretrained, label="pretrained", needs_env=False,

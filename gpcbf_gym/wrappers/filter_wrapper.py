@@ -436,6 +436,16 @@ def filter_barrier(env: gym.Env) -> Optional[Barrier]:
     return None if wrapper is None else wrapper.barrier
 
 
+def active_filter(env: gym.Env) -> Optional[SafetyFilter]:
+    """The :class:`SafetyFilter` of the first filter wrapper in ``env``'s wrapper chain as of now
+    (a world change may rebuild it), or None (an unfiltered env).
+
+    :param env: an env, filtered or not, possibly wrapped further.
+    """
+    wrapper = find_filter_wrapper(env)
+    return None if wrapper is None else wrapper.safety_filter
+
+
 def filter_timing(env: gym.Env) -> dict[str, float]:
     """The ``last_timing`` of the first :class:`SafetyFilterWrapper` in ``env``'s wrapper chain
     (a copy; keys :data:`TIMING_KEYS`), or ``{}`` when there is none (an unfiltered env).
