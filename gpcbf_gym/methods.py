@@ -381,4 +381,16 @@ register_method(
 register_method(
     "gpcbf", _wrapper("gpcbf_gym.wrappers", "GPCBF", "GP-CBF (GP-SDF mapper with the sound bound → refineCBF → OSQP QP)."),
     label="GP-CBF (ours)", color="#8c564b", maps=True, build_filter=_build_gpcbf)
+register_method(
+    "freespace", _wrapper("gpcbf_gym.baselines.free_space", "FreeSpaceCBF",
+                          "Free-space CBF: the beams' free-space bound → refineCBF → QP."),
+    label="Free-space CBF", color="#17becf", maps=True,
+    build_filter=_filter_builder("FreeSpaceCBF", "gpcbf_gym.baselines.free_space", make_mapper="free_space_mapper",
+                                  mapper_keys="free_space_keys"))
+register_method(
+    "gpcbf_fs", _wrapper("gpcbf_gym.baselines.free_space", "GPCBFFreeSpace",
+                         "GP-CBF with the larger of its GP-SDF bound and the free-space bound."),
+    label="GP-CBF + free-space bound", color="#bcbd22", maps=True,
+    build_filter=_filter_builder("GPCBFFreeSpace", "gpcbf_gym.baselines.free_space", make_mapper="gp_free_space_mapper",
+                                  mapper_keys="sound_gp_sdf_keys"))
 register_method("none", no_filter, label="PD only (no filter)", color="#7f7f7f")

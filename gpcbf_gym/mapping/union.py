@@ -1,0 +1,141 @@
+"""The larger of two lower bounds: :class:`BoundUnion`.
+
+Two mappers on one grid, each with ``ℓ_sdf`` a lower bound on the robot disk's clearance: their
+maximum is one too, and it only grows where both do (Assumption 2). GP-CBF with the free-space
+bound (the method ``gpcbf_fs``) is the GP-SDF mapper and a
+:class:`~gpcbf_gym.mapping.free_space.FreeSpaceMapper` joined so: the GP's bound where it reaches
+further, the beams' where the BHM smooths thin obstacles away.
+
+The primary mapper's capabilities are the union's: its pipelined and lazy updates are forwarded,
+and the secondary (cheap, synchronous) folds each scan in as it comes.
+"""
+from __future__ import annotations
+
+import time
+from typing import Optional
+
+import numpy as np
+
+from .base import Mapper, MapUpdate, changed_box
+from .cells import union_box
+
+__all__ = ["BoundUnion"]
+
+
+class BoundUnion(Mapper):
+    """``ℓ_sdf = max(primary.sdf, secondary.sdf)`` on their common grid.
+
+    :param primary: the mapper whose capabilities the union forwards (e.g. the GP-SDF mapper).
+    :param secondary: a mapper updated synchronously with every scan.
+    :raises ValueError: the two grids differ.
+    """
+
+    supports_pipelining = True
+    supports_lazy = True
+
+    def __init__(self, primary: Mapper, secondary: Mapper) -> None:
+        if primary.grid != secondary.grid:
+            raise ValueError(f"BoundUnion: the mappers' grids differ ({primary.grid} and {secondary.grid})")
+        self.primary, self.secondary = primary, secondary
+        self.grid = primary.grid
+        self.robot_radius = getattr(primary, "robot_radius", getattr(secondary, "robot_radius", None))
+        self.config = getattr(primary, "config", None)
+        self._held: Optional[tuple] = None  # a begun scan, for a primary that does not pipeline
+        self._box = None  # where the secondary changed since the union was last rebuilt
+        self._n_beams = 0
+        self._sdf = np.maximum(primary.sdf, secondary.sdf)
+
+    @property
+    def observed(self):  # noqa: D401 (the Mapper attribute)
+        """The nodes either mapper has observed (None when neither keeps track)."""
+        a, b = self.primary.observed, self.secondary.observed
+        if a is None or b is None:
+            return a if b is None else b
+        return a | b
+
+    def reset(self) -> None:
+        self.primary.reset()
+        self.secondary.reset()
+        self._held, self._box = None, None
+        self._sdf = np.maximum(self.primary.sdf, self.secondary.sdf)
+
+    def follow_world(self, world) -> None:
+        self.primary.follow_world(world)
+        self.secondary.follow_world(world)
+
+    @property
+    def sdf(self) -> np.ndarray:
+        return self._sdf
+
+    def query(self, points: np.ndarray) -> np.ndarray:
+        return np.maximum(self.primary.query(points), self.secondary.query(points))
+
+    # --- joining ---------------------------------------------------------------------------
+    def _second(self, scan: dict, state: np.ndarray) -> None:
+        upd = self.secondary.update(scan, state)
+        self._n_beams = upd.n_beams
+        if upd.dirty is not None:
+            self._box = union_box(self._box, upd.dirty)
+
+    def _joined(self, upd: Optional[MapUpdate], t0: float) -> Optional[MapUpdate]:
+        """Rebuild the maximum after ``upd`` (the primary's, or None) and the secondary's changes."""
+        if upd is None and self._box is None:
+            return None
+        old = self._sdf
+        self._sdf = np.maximum(self.primary.sdf, self.secondary.sdf)
+        self._box = None
+        dirty = changed_box(old, self._sdf)
+        if upd is None:
+            return MapUpdate(dirty, self._n_beams, 0, 0, time.perf_counter() - t0)
+        return MapUpdate(dirty, upd.n_beams, upd.n_dropped, upd.n_surface_points, upd.wall_time_s
+                         + (time.perf_counter() - t0), upd.n_refit)
+
+    def update(self, scan: dict, state: np.ndarray) -> MapUpdate:
+        t0 = time.perf_counter()
+        self._second(scan, state)
+        upd = self.primary.update(scan, state)
+        out = self._joined(upd, t0)
+        return out if out is not None else MapUpdate(None, upd.n_beams, upd.n_dropped, upd.n_surface_points,
+                                                     time.perf_counter() - t0, upd.n_refit)
+
+    # --- pipelined (forwarded) ---------------------------------------------------------------
+    def begin_update(self, scan: dict, state: np.ndarray) -> Optional[MapUpdate]:
+        t0 = time.perf_counter()
+        if not self.primary.supports_pipelining:
+            earlier = self.flush()
+            self._held = (scan, state)
+            return earlier
+        done = self.primary.begin_update(scan, state)
+        self._second(scan, state)
+        return self._joined(done, t0) if done is not None else None
+
+    def flush(self) -> Optional[MapUpdate]:
+        t0 = time.perf_counter()
+        if self._held is not None:
+            scan, state = self._held
+            self._held = None
+            return self.update(scan, state)
+        done = self.primary.flush() if self.primary.supports_pipelining else None
+        return self._joined(done, t0)
+
+    @property
+    def pending(self) -> bool:
+        return self._held is not None or (self.primary.supports_pipelining and self.primary.pending)
+
+    # --- lazy (forwarded) ----------------------------------------------------------------------
+    def fuse(self, scan: dict, state: np.ndarray) -> Optional[MapUpdate]:
+        t0 = time.perf_counter()
+        self._second(scan, state)
+        if not self.primary.supports_lazy:
+            return self._joined(self.primary.update(scan, state), t0)
+        done = self.primary.fuse(scan, state)
+        return self._joined(done, t0) if done is not None else None
+
+    def refresh(self) -> Optional[MapUpdate]:
+        t0 = time.perf_counter()
+        done = self.primary.refresh() if self.primary.supports_lazy else None
+        return self._joined(done, t0)
+
+    @property
+    def stale(self) -> bool:
+        return self._box is not None or (self.primary.supports_lazy and self.primary.stale)

@@ -1,0 +1,144 @@
+"""The free-space bound (``FreeSpaceMapper``) and the union of two bounds (``BoundUnion``): the bound
+checked against the exact clearance (``world.clearance``) on every node at every scan of drives
+through generated worlds and a BARN world it was not tuned on, the closed-form answer of a
+single round room, the monotone rule, dropped beams, bad settings, and the union's maximum."""
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import gpcbf_gym  # noqa: F401  (registers the envs)
+from gpcbf_gym.grid2d import Grid2D
+from gpcbf_gym.mapping import GPSDFConfig, GPSDFMapper
+from gpcbf_gym.mapping.free_space import FreeSpaceConfig, FreeSpaceMapper
+from gpcbf_gym.mapping.union import BoundUnion
+from gpcbf_gym.policies import PlannerPolicy
+from gpcbf_gym.worlds import World
+from gpcbf_gym.worlds.world import Circle
+
+
+def drive_and_check(env, seconds: float, seed: int = 0) -> tuple[int, float, FreeSpaceMapper]:
+    """Drive the rollout planner, map at 10 Hz; returns (certified node-snapshots, largest
+    over-estimate of the exact clearance, the mapper)."""
+    obs, info = env.reset(seed=seed)
+    world = env.unwrapped.world
+    grid = Grid2D.from_bounds(env.unwrapped.map_bounds, 0.1)
+    mapper = FreeSpaceMapper(grid)
+    true = world.clearance(grid.points()).reshape(grid.shape)
+    policy = PlannerPolicy(env, local_planner=True)
+    certified, worst = 0, -math.inf
+    for k in range(int(seconds / env.unwrapped.dt)):
+        if k % 4 == 0:
+            mapper.update(info["scan"], info["state"])
+            c = mapper.sdf >= 0
+            certified += int(c.sum())
+            if c.any():
+                worst = max(worst, float(np.max((mapper.sdf - true)[c])))
+        obs, _, term, trunc, info = env.step(policy(obs, info))
+        if term or trunc:
+            break
+    return certified, worst, mapper
+
+
+@pytest.mark.parametrize("kind", ["forest", "rooms", "maze"])
+def test_never_above_the_exact_clearance_on_generated_worlds(kind):
+    env = gym.make("gpcbf_gym/RandomNav-v0", kind=kind)
+    certified, worst, _ = drive_and_check(env, 12.0, seed=3)
+    assert certified > 10_000
+    assert worst <= 0.0, worst
+
+
+def test_never_above_the_exact_clearance_in_barn_clutter():
+    certified, worst, mapper = drive_and_check(gym.make("gpcbf_gym/BARN-v0", world_index=150), 12.0)
+    assert certified > 10_000 and worst <= 0.0, worst
+    # and it is tighter than the GP bound there: it certifies nodes within 0.2 m of the poles
+    grid = mapper.grid
+    env = gym.make("gpcbf_gym/BARN-v0", world_index=150)
+    true = env.unwrapped.world.clearance(grid.points()).reshape(grid.shape)
+    assert np.count_nonzero((mapper.sdf >= 0) & (true < 0.2)) > 20
+
+
+def test_a_round_room_seen_from_its_centre_is_its_closed_form():
+    """A ring of poles round the sensor, no noise: ℓ at the centre is the distance to the ring
+    less the beam's corner share, half a carving cell, and the radius (no more, not much less)."""
+    ring = tuple(Circle((5.0 + 1.2 * math.cos(a), 5.0 + 1.2 * math.sin(a)), 0.12)
+                 for a in np.linspace(0, 2 * math.pi, 60, endpoint=False))
+    w = World(name="ring", bounds=(0.0, 0.0, 10.0, 10.0), start=(5.0, 5.0, 0.0), goals=((5.5, 5.0),), obstacles=ring)
+    env = gym.make("gpcbf_gym/Nav-v0", world=w, lidar_noise_std=0.0)
+    obs, info = env.reset(seed=0)
+    grid = Grid2D.from_bounds(env.unwrapped.map_bounds, 0.1)
+    mapper = FreeSpaceMapper(grid)
+    mapper.update(info["scan"], info["state"])
+    centre = float(mapper.query(np.array([5.0, 5.0])))
+    exact = float(w.clearance(np.array([[5.0, 5.0]]))[0])
+    assert centre <= exact
+    assert centre >= exact - 0.12, (centre, exact)
+
+
+def test_monotone_dropped_beams_and_bad_input():
+    env = gym.make("gpcbf_gym/BARN-v0", world_index=0)
+    obs, info = env.reset(seed=0)
+    grid = Grid2D.from_bounds(env.unwrapped.map_bounds, 0.1)
+    m = FreeSpaceMapper(grid)
+    m.update(info["scan"], info["state"])
+    before = m.sdf.copy()
+    # a scan of NaNs folds in nothing and keeps the map (and never certifies more)
+    bad = dict(info["scan"], ranges=np.full_like(info["scan"]["ranges"], np.nan))
+    upd = m.update(bad, info["state"])
+    assert upd.dirty is None and np.array_equal(m.sdf, before)
+    # half the beams dropped: their sectors are not free, the rest still carve; nothing shrinks
+    half = dict(info["scan"], ranges=np.where(np.arange(info["scan"]["ranges"].size) % 2 == 0,
+                                              info["scan"]["ranges"], np.nan))
+    m.update(half, info["state"])
+    assert np.all(m.sdf[before >= 0] >= before[before >= 0])
+    m.reset()
+    assert np.all(m.sdf < 0)
+    with pytest.raises(ValueError, match="min_obstacle_width"):
+        FreeSpaceConfig(min_obstacle_width=0.0)
+    with pytest.raises(ValueError, match="monotone_floor"):
+        FreeSpaceConfig(monotone_floor=0.1)
+    with pytest.raises(TypeError, match="monotone"):
+        FreeSpaceConfig(monotone="yes")
+
+
+def test_the_union_is_the_larger_bound_and_reports_where_it_changed():
+    env = gym.make("gpcbf_gym/BARN-v0", world_index=0)
+    obs, info = env.reset(seed=0)
+    grid = Grid2D.from_bounds(env.unwrapped.map_bounds, 0.1)
+    gp, fs = GPSDFMapper(grid, GPSDFConfig.sound()), FreeSpaceMapper(grid)
+    union = BoundUnion(GPSDFMapper(grid, GPSDFConfig.sound()), FreeSpaceMapper(grid))
+    for _ in range(3):
+        a, b = gp.update(info["scan"], info["state"]), fs.update(info["scan"], info["state"])
+        upd = union.update(info["scan"], info["state"])
+        np.testing.assert_array_equal(union.sdf, np.maximum(gp.sdf, fs.sdf))
+        for _ in range(8):
+            obs, _, _, _, info = env.step(np.array([0.6, 0.1], dtype=np.float32))
+    assert upd.n_beams == a.n_beams
+    # pipelined: begun, then flushed, the same maximum
+    union.begin_update(info["scan"], info["state"])
+    assert union.pending
+    union.flush()
+    gp.update(info["scan"], info["state"]), fs.update(info["scan"], info["state"])
+    np.testing.assert_array_equal(union.sdf, np.maximum(gp.sdf, fs.sdf))
+    p = grid.points()[10:20, 30]
+    np.testing.assert_allclose(union.query(p), np.maximum(gp.query(p), fs.query(p)))
+    with pytest.raises(ValueError, match="grids differ"):
+        BoundUnion(gp, FreeSpaceMapper(Grid2D.from_bounds((0, 0, 5, 5), 0.1)))
+
+
+@pytest.mark.parametrize("method", ["freespace", "gpcbf_fs"])
+def test_the_methods_certify_the_start_and_stop_short_of_a_wall(method):
+    """Full throttle at a pole row behind each method: certified start, no contact."""
+    from gpcbf_gym.methods import get_method
+
+    env = get_method(method)(gym.make("gpcbf_gym/BARN-v0", world_index=60), map_resolution=0.2, n_theta=16)
+    obs, info = env.reset(seed=0)
+    assert info["safety_filter"]["start_certified"]
+    for _ in range(int(12.0 / env.unwrapped.dt)):
+        obs, _, term, _, info = env.step(np.array([1.0, 0.0], dtype=np.float32))
+        assert info["clearance"] > 0.0 and not info["collision"]
+        if term:
+            break
