@@ -28,6 +28,7 @@ Usage::
 
     python benchmarks/soundness.py --quick
     python benchmarks/soundness.py --seeds 0-4 --cycle --gp sound --footprint jackal   # ℓ(x, y, θ) too
+    python benchmarks/soundness.py --seeds 0-4 --cycle --gp sound --mapper freespace   # the free-space bound
     python benchmarks/soundness.py --seeds 0-49 --cycle --gp sound --workers 2   # 50 worlds per kind
     python benchmarks/soundness.py --kinds forest rooms maze warehouse --seeds 0-4 \\
         --sigmas 0.01 0.05 0.1 --policies random pd planner --seconds 30 --period 5 --workers 2
@@ -140,6 +141,27 @@ def _classify(world, grid, P: np.ndarray, err: np.ndarray, near: np.ndarray, hit
     return np.round(np.stack([near, err, D.min(1), inc, dh], -1), 3).tolist()
 
 
+#: ``--mapper``: the bound checked (the GP-SDF mapper's; the free-space bound; the larger of both)
+MAPPERS = ("gp", "freespace", "union")
+
+
+def _mapper(kind: str, grid, cfg):
+    """The mapper ``--mapper`` names on ``grid``, with the GP config ``cfg`` (its distance cap and
+    monotone floor for the free-space bound too)."""
+    from gpcbf_gym.mapping import GPSDFMapper
+    from gpcbf_gym.mapping.free_space import FreeSpaceConfig, FreeSpaceMapper
+    from gpcbf_gym.mapping.union import BoundUnion
+
+    fs = FreeSpaceConfig(distance_cap=cfg.distance_cap, monotone=cfg.monotone, monotone_floor=cfg.monotone_floor)
+    if kind == "gp":
+        return GPSDFMapper(grid, cfg)
+    if kind == "freespace":
+        return FreeSpaceMapper(grid, fs)
+    if kind == "union":
+        return BoundUnion(GPSDFMapper(grid, cfg), FreeSpaceMapper(grid, fs))
+    raise ValueError(f"--mapper must be one of {MAPPERS}, got {kind!r}")
+
+
 def run_episode(job: dict) -> dict:
     """One (kind, seed, σ, policy) episode; returns its snapshots and over-estimate samples."""
     os.environ.setdefault("JAX_PLATFORMS", "cpu")
@@ -174,7 +196,7 @@ def run_episode(job: dict) -> dict:
         mapper = env.safety_filter.mapper
     else:
         grid = Grid2D.from_bounds(world.bounds, 0.1)
-        mapper = GPSDFMapper(grid, cfg)
+        mapper = _mapper(job.get("mapper", "gp"), grid, cfg)
     grid = mapper.grid
     nodes = grid.points()
     true = world.clearance(nodes)
@@ -198,8 +220,11 @@ def run_episode(job: dict) -> dict:
                 near = np.minimum(near, np.hypot(nodes[..., 0] - pose[0], nodes[..., 1] - pose[1]))
                 _stamp(grid, hit_nodes, info["scan"])
                 poses.append(pose[:2])
-                mapper.fuse(info["scan"], np.asarray(info["state"]))
-            if k % refine_every == 0:
+                if mapper.supports_lazy:
+                    mapper.fuse(info["scan"], np.asarray(info["state"]))
+                else:
+                    mapper.update(info["scan"], np.asarray(info["state"]))
+            if k % refine_every == 0 and mapper.supports_lazy:
                 mapper.refresh()
         else:
             pose = np.asarray(info["state"], float)
@@ -411,6 +436,8 @@ def main(argv: list[str] | None = None) -> dict:
                          "policies[(i div n_σ) mod n_policies], instead of every σ × policy (more worlds "
                          "for the same time)")
     ap.add_argument("--filtered", action="store_true", help="drive a GPCBF-wrapped env (slow)")
+    ap.add_argument("--mapper", choices=MAPPERS, default="gp",
+                    help="the bound checked: the GP-SDF mapper's (default), the free-space bound, or the larger of both")
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--quick", action="store_true", help="smoke run: 1 seed, forest and rooms, σ=0.05, 10 s")
     ap.add_argument("--plot", type=str, nargs="?", const="docs/soundness_range.png", default=None)
@@ -435,7 +462,8 @@ def main(argv: list[str] | None = None) -> dict:
         combos = [(k, s, sg, p) for k in a.kinds for s in seeds for sg in a.sigmas for p in a.policies]
     jobs = [{"kind": k, "seed": s, "sigma": sg, "policy": p, "seconds": a.seconds, "period": a.period,
              "difficulty": a.difficulty, "map_hz": a.map_hz, "refine_hz": a.refine_hz, "gp": gp,
-             "filtered": a.filtered, "footprint": a.footprint, "n_theta": a.n_theta} for k, s, sg, p in combos]
+             "filtered": a.filtered, "footprint": a.footprint, "n_theta": a.n_theta, "mapper": a.mapper}
+            for k, s, sg, p in combos]
     t0 = time.perf_counter()
     if a.from_records:
         with open(a.from_records) as f:

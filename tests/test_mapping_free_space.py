@@ -142,3 +142,29 @@ def test_the_methods_certify_the_start_and_stop_short_of_a_wall(method):
         assert info["clearance"] > 0.0 and not info["collision"]
         if term:
             break
+
+
+def test_the_windowed_update_equals_a_whole_grid_recomputation():
+    """Each update recomputes the bound only where its new carving and returns reach; without the
+    monotone rule that must equal the distance transform of the whole carving grid."""
+    from scipy import ndimage
+
+    env = gym.make("gpcbf_gym/BARN-v0", world_index=100)
+    obs, info = env.reset(seed=0)
+    grid = Grid2D.from_bounds(env.unwrapped.map_bounds, 0.1)
+    m = FreeSpaceMapper(grid, FreeSpaceConfig(monotone=False, hit_sigmas=1.0))
+    policy = PlannerPolicy(env, local_planner=True)
+    c = m.config
+    for k in range(200):
+        if k % 10 == 0:
+            m.update(info["scan"], info["state"])
+            free = np.pad(m._carved & ~m._near_hit, 1)
+            si, sj = m._step
+            edt = ndimage.distance_transform_edt(free, sampling=m.fine.spacing)[1:-1:si, 1:-1:sj]
+            ref = np.where(free[1:-1:si, 1:-1:sj], np.minimum(edt - m._half_diag, c.distance_cap), -c.distance_cap)
+            nohit = np.pad(~m._near_hit, 1, constant_values=True)
+            cap = np.minimum(ndimage.distance_transform_edt(nohit, sampling=m.fine.spacing)[1:-1:si, 1:-1:sj]
+                             - m._half_diag, c.distance_cap)
+            cap = np.where(nohit[1:-1:si, 1:-1:sj], cap, -c.distance_cap)
+            np.testing.assert_allclose(m.sdf, np.minimum(ref, cap) - m.robot_radius, atol=1e-9)
+        obs, _, _, _, info = env.step(policy(obs, info))

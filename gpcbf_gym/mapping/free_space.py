@@ -47,6 +47,7 @@ from .._checks import check_number
 from ..grid2d import Grid2D
 from ..worlds.world import JACKAL_RADIUS
 from .base import Mapper, MapUpdate, bilinear, changed_box, parse_scan
+from .cells import union_box
 
 __all__ = ["FreeSpaceConfig", "FreeSpaceMapper"]
 
@@ -165,7 +166,8 @@ class FreeSpaceMapper(Mapper):
         return ang, np.maximum(floor, 0.0), reach
 
     def _carve(self, origin: np.ndarray, ang: np.ndarray, floor: np.ndarray, reach: float) -> tuple[int, int, int, int] | None:
-        """Mark the fine nodes whose cells lie in the scan's free sectors; the box they are in."""
+        """Mark the fine nodes whose cells lie in the scan's free sectors; the box of the newly
+        marked ones (None: none)."""
         f = self.fine
         h = self._half_diag
         lo, sp = np.asarray(f.lo), np.asarray(f.spacing)
@@ -200,16 +202,18 @@ class FreeSpaceMapper(Mapper):
             sel = (w == width) & ~wide
             if sel.any():
                 lowest[sel] = window[k[sel]]
-        carve = inside & (dist + h <= lowest)
-        if not carve.any():
+        new = inside & (dist + h <= lowest) & ~self._carved[i0:i1, j0:j1]
+        if not new.any():
             return None
-        self._carved[i0:i1, j0:j1] |= carve
-        return i0, i1, j0, j1
+        self._carved[i0:i1, j0:j1] |= new
+        ii, jj = np.nonzero(new)
+        return i0 + int(ii.min()), i0 + int(ii.max()) + 1, j0 + int(jj.min()), j0 + int(jj.max()) + 1
 
-    def _stamp_hits(self, hits: np.ndarray, noise: float) -> None:
-        """Nodes within ``hit_sigmas``·σ + half a fine cell of a return are never free."""
+    def _stamp_hits(self, hits: np.ndarray, noise: float) -> tuple[int, int, int, int] | None:
+        """Nodes within ``hit_sigmas``·σ + half a fine cell of a return are never free; the box of
+        the newly marked ones (None: none)."""
         if not len(hits) or self.config.hit_sigmas is None:
-            return
+            return None
         f = self.fine
         rad = self.config.hit_sigmas * noise + self._half_diag
         lo, sp = np.asarray(f.lo), np.asarray(f.spacing)
@@ -222,8 +226,14 @@ class FreeSpaceMapper(Mapper):
         px = lo[0] + ii * sp[0]
         py = lo[1] + jj * sp[1]
         close = ok & (np.hypot(px - hits[:, 0:1], py - hits[:, 1:2]) <= rad)
-        self._near_hit[ii[close], jj[close]] = True
         self._n_hits += len(hits)
+        ii, jj = ii[close], jj[close]
+        fresh = ~self._near_hit[ii, jj]
+        if not fresh.any():
+            return None
+        ii, jj = ii[fresh], jj[fresh]
+        self._near_hit[ii, jj] = True
+        return int(ii.min()), int(ii.max()) + 1, int(jj.min()), int(jj.max()) + 1
 
     def update(self, scan: dict, state: np.ndarray) -> MapUpdate:
         """Carve one scan, mark its returns and rebuild ℓ_sdf.
@@ -240,30 +250,50 @@ class FreeSpaceMapper(Mapper):
             return MapUpdate(None, n, n - len(ang), self._n_hits, time.perf_counter() - t0)
         ang = (ang + math.pi) % (2.0 * math.pi) - math.pi
         hits = origin[:2] + r[hit, None] * np.stack([np.cos(ang[hit]), np.sin(ang[hit])], -1)
-        self._stamp_hits(hits, noise)
+        box = self._stamp_hits(hits, noise)
         sorted_ang, floor, reach = self._sector_floors(ang, r, hit, noise, n)
-        self._carve(origin, sorted_ang, floor, reach)
-        old = self._sdf
-        new, cap = self._bound()
+        box = union_box(box, self._carve(origin, sorted_ang, floor, reach))
+        if box is None:  # nothing newly carved or marked: the bound is as it was
+            return MapUpdate(None, n, n - int(hit.sum()), self._n_hits, time.perf_counter() - t0)
+        (o0, o1, p0, p1), new, cap = self._bound(box)
+        old = self._sdf[o0:o1, p0:p1]
         if self.config.monotone:
             new = np.where(old >= self.config.monotone_floor, np.maximum(new, old), new)
         new = np.minimum(new, cap)  # the returns bound everything, the kept values too
-        self._sdf = new
-        self.observed |= new > -self.config.distance_cap - self.robot_radius
-        dirty = changed_box(old, new)
+        sub = changed_box(old, new)
+        self._sdf[o0:o1, p0:p1] = new
+        self.observed[o0:o1, p0:p1] |= new > -self.config.distance_cap - self.robot_radius
+        dirty = None if sub is None else (o0 + sub[0], o0 + sub[1], p0 + sub[2], p0 + sub[3])
         return MapUpdate(dirty, n, n - int(hit.sum()), self._n_hits, time.perf_counter() - t0)
 
-    def _bound(self) -> tuple[np.ndarray, np.ndarray]:
-        """The scans' bound on the output nodes, and the returns' cap on it."""
+    def _bound(self, box: tuple[int, int, int, int]):
+        """The bound and the returns' cap on the output nodes that fine nodes changed in ``box``
+        can reach (within the distance cap): ``((i0, i1, j0, j1) of those output nodes, bound, cap)``.
+
+        The distance transforms run on that region padded by the cap again, framed by non-free
+        nodes: beyond the frame nothing is nearer than the cap, and off the grid is unknown.
+        """
         c = self.config
         si, sj = self._step
-        free = self._carved & ~self._near_hit
-        # distance from each free fine node to the nearest non-free one (0 on non-free nodes)
-        edt = ndimage.distance_transform_edt(free, sampling=self.fine.spacing)[::si, ::sj]
-        bound = np.where(free[::si, ::sj], np.minimum(edt - self._half_diag, c.distance_cap), -c.distance_cap)
-        if self._near_hit.any():
-            to_hit = ndimage.distance_transform_edt(~self._near_hit, sampling=self.fine.spacing)[::si, ::sj]
-            cap = np.where(self._near_hit[::si, ::sj], -c.distance_cap, np.minimum(to_hit - self._half_diag, c.distance_cap))
+        nx, ny = self.fine.shape
+        sp = self.fine.spacing
+        pi_, pj = (int(math.ceil((c.distance_cap + self._half_diag) / d)) + 1 for d in sp)
+        # the output nodes the change reaches, in output indices, and their fine window
+        o0, o1 = max(-(-(box[0] - pi_) // si), 0), min((box[1] - 1 + pi_) // si + 1, self.grid.shape[0])
+        p0, p1 = max(-(-(box[2] - pj) // sj), 0), min((box[3] - 1 + pj) // sj + 1, self.grid.shape[1])
+        a0, a1 = max(o0 * si - pi_, 0), min((o1 - 1) * si + pi_ + 1, nx)
+        b0, b1 = max(p0 * sj - pj, 0), min((p1 - 1) * sj + pj + 1, ny)
+        free = np.zeros((a1 - a0 + 2, b1 - b0 + 2), bool)
+        free[1:-1, 1:-1] = self._carved[a0:a1, b0:b1] & ~self._near_hit[a0:a1, b0:b1]
+        rows = slice(o0 * si - a0 + 1, (o1 - 1) * si - a0 + 2, si)
+        cols = slice(p0 * sj - b0 + 1, (p1 - 1) * sj - b0 + 2, sj)
+        edt = ndimage.distance_transform_edt(free, sampling=sp)[rows, cols]
+        bound = np.where(free[rows, cols], np.minimum(edt - self._half_diag, c.distance_cap), -c.distance_cap)
+        hit = np.ones(free.shape, bool)
+        hit[1:-1, 1:-1] = ~self._near_hit[a0:a1, b0:b1]
+        if not hit[1:-1, 1:-1].all():
+            to_hit = ndimage.distance_transform_edt(hit, sampling=sp)[rows, cols]
+            cap = np.where(hit[rows, cols], np.minimum(to_hit - self._half_diag, c.distance_cap), -c.distance_cap)
         else:
             cap = np.full(bound.shape, c.distance_cap)
-        return bound - self.robot_radius, cap - self.robot_radius
+        return (o0, o1, p0, p1), bound - self.robot_radius, cap - self.robot_radius
