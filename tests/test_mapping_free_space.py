@@ -1,7 +1,8 @@
 """The free-space bound (``FreeSpaceMapper``) and the union of two bounds (``BoundUnion``): the bound
 checked against the exact clearance (``world.clearance``) on every node at every scan of drives
-through generated worlds and a BARN world it was not tuned on, the closed-form answer of a
-single round room, the monotone rule, dropped beams, bad settings, and the union's maximum."""
+through generated worlds and a BARN world, the closed-form answer of a single round room, what a
+scan does not show (no return within a short range, the blind side of a partial field of view,
+dropped beams), the monotone rule, bad settings, and the union's maximum, eager and lazy."""
 from __future__ import annotations
 
 import math
@@ -78,6 +79,47 @@ def test_a_round_room_seen_from_its_centre_is_its_closed_form():
     assert centre >= exact - 0.12, (centre, exact)
 
 
+def synthetic_scan(ranges, angles, range_max=30.0, origin=(5.0, 5.0, 0.0), noise=0.0):
+    ranges = np.asarray(ranges, float)
+    hit = ranges < range_max
+    return {"ranges": ranges, "angles": np.asarray(angles, float), "hit": hit, "origin": np.asarray(origin, float),
+            "range_max": range_max, "noise_std": noise}
+
+
+def test_what_a_scan_does_not_show_is_not_free():
+    grid = Grid2D.from_bounds((0.0, 0.0, 10.0, 10.0), 0.1)
+    n = 360
+    ang = np.linspace(-np.pi, np.pi, n, endpoint=False)
+
+    def certified_at(m, x, y):
+        return float(m.query(np.array([x, y]))) >= 0.0
+
+    # no return within a 3 m range: free up to 3 m, not to the 8 m carve range
+    m = FreeSpaceMapper(grid)
+    m.update(synthetic_scan(np.full(n, 3.0), ang, range_max=3.0), None)
+    assert certified_at(m, 6.5, 5.0) and not certified_at(m, 5.0 + 3.5, 5.0)
+    assert float(m.query(np.array([5.0, 5.0]))) <= 3.0 - m.robot_radius
+    # a 240° field of view: the blind 120° behind the sensor is not free, the rest is
+    fov = np.linspace(-2 * np.pi / 3, 2 * np.pi / 3, 241)
+    m = FreeSpaceMapper(grid)
+    m.update(synthetic_scan(np.full(fov.size, 4.0), fov), None)
+    assert certified_at(m, 7.0, 5.0) and not certified_at(m, 3.0, 5.0)
+    # 20 neighbouring beams dropped (NaN): the sector they leave is not free beyond the robot
+    r = np.full(n, 4.0)
+    r[170:190] = np.nan  # the beams within 10° of θ = 0 (ang[180] = 0)
+    m = FreeSpaceMapper(grid)
+    m.update(synthetic_scan(r, ang), None)
+    assert not certified_at(m, 7.5, 5.0) and certified_at(m, 5.0, 7.5)
+    # a beam marked without a return short of range_max (e.g. under a sensor's range_min) is not free
+    r = np.full(n, 4.0)
+    scan = synthetic_scan(r, ang)
+    scan["hit"] = scan["hit"].copy()
+    scan["hit"][175:185] = False
+    m = FreeSpaceMapper(grid)
+    m.update(scan, None)
+    assert not certified_at(m, 6.5, 5.0) and certified_at(m, 5.0, 6.5)
+
+
 def test_monotone_dropped_beams_and_bad_input():
     env = gym.make("gpcbf_gym/BARN-v0", world_index=0)
     obs, info = env.reset(seed=0)
@@ -89,11 +131,14 @@ def test_monotone_dropped_beams_and_bad_input():
     bad = dict(info["scan"], ranges=np.full_like(info["scan"]["ranges"], np.nan))
     upd = m.update(bad, info["state"])
     assert upd.dirty is None and np.array_equal(m.sdf, before)
-    # half the beams dropped: their sectors are not free, the rest still carve; nothing shrinks
+    # every other beam dropped: the gaps double, so each sector reaches half as far
     half = dict(info["scan"], ranges=np.where(np.arange(info["scan"]["ranges"].size) % 2 == 0,
                                               info["scan"]["ranges"], np.nan))
-    m.update(half, info["state"])
-    assert np.all(m.sdf[before >= 0] >= before[before >= 0])
+    alone = FreeSpaceMapper(grid)
+    alone.update(half, info["state"])
+    full = FreeSpaceMapper(grid)
+    full.update(info["scan"], info["state"])
+    assert np.count_nonzero(alone.sdf >= 0) < np.count_nonzero(full.sdf >= 0)
     m.reset()
     assert np.all(m.sdf < 0)
     with pytest.raises(ValueError, match="min_obstacle_width"):
@@ -117,14 +162,24 @@ def test_the_union_is_the_larger_bound_and_reports_where_it_changed():
         for _ in range(8):
             obs, _, _, _, info = env.step(np.array([0.6, 0.1], dtype=np.float32))
     assert upd.n_beams == a.n_beams
-    # pipelined: begun, then flushed, the same maximum
-    union.begin_update(info["scan"], info["state"])
-    assert union.pending
-    union.flush()
-    gp.update(info["scan"], info["state"]), fs.update(info["scan"], info["state"])
-    np.testing.assert_array_equal(union.sdf, np.maximum(gp.sdf, fs.sdf))
     p = grid.points()[10:20, 30]
     np.testing.assert_allclose(union.query(p), np.maximum(gp.query(p), fs.query(p)))
+    # lazy: fused scans are in neither map until the refresh, then the maximum is rebuilt
+    assert union.supports_lazy and not union.supports_pipelining and not union.stale
+    for _ in range(8):
+        obs, _, _, _, info = env.step(np.array([0.6, -0.1], dtype=np.float32))
+    held = union.sdf.copy()
+    union.fuse(info["scan"], info["state"])
+    assert union.stale and np.array_equal(union.sdf, held)
+    upd = union.refresh()
+    assert not union.stale and upd is not None
+    gp.update(info["scan"], info["state"]), fs.update(info["scan"], info["state"])
+    np.testing.assert_array_equal(union.sdf, np.maximum(gp.sdf, fs.sdf))
+    # a primary without lazy maps: the union has none either
+    plain = BoundUnion(FreeSpaceMapper(grid), FreeSpaceMapper(grid))
+    assert not plain.supports_lazy
+    with pytest.raises(NotImplementedError):
+        plain.fuse(info["scan"], info["state"])
     with pytest.raises(ValueError, match="grids differ"):
         BoundUnion(gp, FreeSpaceMapper(Grid2D.from_bounds((0, 0, 5, 5), 0.1)))
 

@@ -32,8 +32,8 @@ def straight_path(y0: float = 0.0, length: float = 10.0) -> tuple[np.ndarray, np
 
 
 def test_grid_lookup_is_exact_on_multilinear_functions_and_wraps_theta():
-    """h = a·x + b·y + c·cos-free θ term + d·v is multilinear on each cell: the interpolation
-    must reproduce it exactly inside the box, clamp outside it, and wrap θ."""
+    """h = a·x + b·y + d·v (constant along θ) is multilinear on each cell: the interpolation must
+    reproduce it exactly inside the box, clamp outside it, and wrap θ."""
     grid = StateGrid(lo=(-1.0, -2.0, -math.pi, 0.0), hi=(3.0, 2.0, math.pi, 1.0), shape=(9, 11, 8, 5),
                      periodic_dims=(2,))
     xs = [np.linspace(grid.lo[d], grid.hi[d], grid.shape[d]) for d in (0, 1, 3)]
@@ -52,6 +52,11 @@ def test_grid_lookup_is_exact_on_multilinear_functions_and_wraps_theta():
     th_last = grid.lo[2] + 7 * (2 * math.pi / 8)
     mid = th_last + 0.5 * (2 * math.pi / 8)
     np.testing.assert_allclose(grid_values_at(grid, per, np.array([[0.0, 0.0, mid, 0.5]])), [0.5], atol=1e-12)
+    # just below −π the wrapped index rounds to n: that is node 0 at weight 0, not an extrapolation
+    below = np.array([[0.0, 0.0, -math.pi - 1e-17, 0.5], [0.0, 0.0, -math.pi - 1e-9, 0.5]])
+    got = grid_values_at(grid, per, below)
+    assert np.all(got <= 1.0 + 1e-12) and np.all(got >= 0.0)
+    np.testing.assert_allclose(got, [1.0, 1.0], atol=1e-6)
 
 
 def test_grid_lookup_matches_the_barriers_own_interpolation():
@@ -140,7 +145,11 @@ def test_nothing_admissible_takes_the_least_violation():
     u, info = rp.choose(np.array([0.0, 0.0, 0.0, 0.0]), cKDTree(ring), path, s, 0)
     assert info["admissible"] == 0 and np.all(np.isfinite(u))
     assert np.all(u >= JACKAL.u_lo) and np.all(u <= JACKAL.u_hi)
-    assert u[0] == JACKAL.u_lo[0]  # staying put is the least violation
+    # recomputed here: every candidate's worst clearance; the chosen one's is the largest
+    traj = rp.rollouts(np.array([0.0, 0.0, 0.0, 0.0]))
+    worst = (np.min(np.linalg.norm(traj[:, :, None, :2] - ring[None, None], axis=3), axis=(1, 2)) - rp.radius)
+    c = int(np.flatnonzero(np.all(rp.inputs == u, axis=1))[0])
+    assert worst[c] >= worst.max() - 1e-9
 
 
 def test_config_and_argument_checks():
@@ -150,6 +159,17 @@ def test_config_and_argument_checks():
         PlannerConfig(rollout_hold_s=0.0)
     with pytest.raises(TypeError, match="local_planner"):
         PlannerConfig(local_planner="yes")
+    with pytest.raises(ValueError, match="rollout_path_window"):
+        PlannerConfig(rollout_path_window=1)
+    rp = planner()
+    path, s = straight_path()
+    with pytest.raises(ValueError, match="finite"):
+        rp.choose(np.array([0.0, np.nan, 0.0, 0.5]), None, path, s, 0)
+    with pytest.raises(ValueError, match="2 points"):
+        rp.choose(np.array([0.0, 0.0, 0.0, 0.5]), None, path[:1], s[:1], 0)
+    # the robot at the path's end: progress is read on the last segment, nothing raises
+    u, _ = rp.choose(np.array([10.0, 0.0, 0.0, 0.5]), None, path, s, len(path) - 1)
+    assert np.all(np.isfinite(u))
     env = gym.make("gpcbf_gym/SimpleNav-v0")
     with pytest.raises(TypeError, match="safety_filter"):
         PlannerPolicy(env, safety_filter=3)

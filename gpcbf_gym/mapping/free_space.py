@@ -5,24 +5,28 @@ the RBFs smooth back from obstacles thinner than that (docs/soundness.md, "Where
 a field of 0.15 m poles it certifies nothing closer than about 0.4 m to the truth. This bound is
 read from the beams directly.
 
-One scan, beams sorted by angle, Δθ between neighbours. Beam i is free up to
+One scan, beams sorted by angle. Beam i is free up to
 
     ρ_i = r_i − k·σ            (a return: its range less ``noise_sigmas`` range-noise stds)
-    ρ_i = R                    (no return within the sensor's range: free up to the cap)
+    ρ_i = min(range_max, carve_range)   (no return within the sensor's range_max)
 
-both capped at ``R = min(carve_range, min_obstacle_width / Δθ)``, the range within which an
-obstacle ``min_obstacle_width`` wide cannot pass between two neighbouring beams unseen. The
-sector between beams i and i+1 is then free up to ``min(ρ_i, ρ_{i+1}) · (1 − corner_share·Δθ)``:
-an obstacle inside it would have to fit between the two beams (narrower than
-``min_obstacle_width``), and a corner poking in across its arc without touching either beam
-reaches at most half the beam gap in (a right angle; ``corner_share`` 1 covers corners down to
-about 53°). A sector wider than 1.5 nominal beam gaps (dropped beams) is not free.
+and a beam marked without a return short of ``range_max`` is not free at all. The sector between
+beams i and i+1, Δθ_i apart, is then free up to ``min(ρ_i, ρ_{i+1}, R_i) · (1 − corner_share·Δθ_i)``
+with ``R_i = min(carve_range, min_obstacle_width / Δθ_i)``, the range within which an obstacle
+``min_obstacle_width`` wide cannot pass between the two beams unseen: an obstacle inside the
+sector would have to fit between them, and a corner poking in across its arc without touching
+either beam reaches at most half the beam gap in (a right angle; ``corner_share`` 1 covers
+corners down to about 53°). A sector wider than 1.5 median gaps (dropped beams, the blind side of
+a sensor with less than 360° of view) is not free.
 
 On a fine grid (``fine_resolution``, aligned with the output grid) a node is *carved* when its
 whole cell (the disk of half a cell diagonal around it) lies in the scan's free sectors; carved
-nodes accumulate over scans. A node within ``noise_sigmas``·σ (plus half a fine cell) of any
-return so far is never free: where a beam's noise carved past the surface, the hit it ended on
-marks it again. The bound is then
+nodes accumulate over scans. With ``hit_sigmas`` set, a node within that many σ (plus half a
+fine cell) of any return so far is never free; it is off by default, because the union of
+every scan's noisy returns reaches about 3σ in front of the surface and would cost that much of
+the bound everywhere, while a beam whose noise carries its free end past the surface carves at
+most the noise beyond k·σ into it, inside the two half-cell margins below at σ ≤ 0.1 m with
+k = 2 (the soundness sweep measures it). The bound is then
 
     ℓ_sdf(x) = min(EDT to the nearest non-free fine node − half a fine cell diagonal, distance_cap) − radius
 
@@ -30,9 +34,9 @@ on the output grid's nodes (which are fine nodes), negative where x is not carve
 monotone rule (Assumption 2) a node keeps ``max(new, old)`` once ``old ≥ monotone_floor``.
 
 What it assumes, stated: every obstacle is at least ``min_obstacle_width`` across where a beam
-could pass it, its corners are no sharper than about 53°, and the range noise stays within k·σ
-of the surface often enough that the returns around it mark it (k = 1 by default: the GP bound's
-near hit cap uses the same margin). The soundness sweep checks it against the exact geometry.
+could pass it, its corners are no sharper than about 53°, and the range noise beyond k·σ (k = 2)
+stays inside the grid's half-cell margins. The soundness sweep checks it against the exact
+geometry.
 """
 from __future__ import annotations
 
@@ -65,8 +69,9 @@ class FreeSpaceConfig:
     :param carve_range: beams are free at most this far (no return: up to here).
     :param min_obstacle_width: the assumed least width of an obstacle; beams carve only as far
         as two neighbours are closer together than this.
-    :param noise_sigmas: k: a return is free up to k range-noise stds short of it, and nodes
-        within k stds of a return are never free.
+    :param noise_sigmas: k: a return is free up to k range-noise stds short of it.
+    :param hit_sigmas: nodes within this many range-noise stds of any return are never free
+        (None, the default: no such marks; see the module docstring).
     :param corner_share: the share of the beam gap a sector stops short of its nearer beam.
     :param distance_cap: clearances saturate here.
     :param monotone: Assumption 2 (the safe set only grows).
@@ -150,22 +155,27 @@ class FreeSpaceMapper(Mapper):
         return bilinear(self.grid, self._sdf, points, -self.config.distance_cap - self.robot_radius)
 
     # --- one scan ------------------------------------------------------------------------------
-    def _sector_floors(self, ang: np.ndarray, r: np.ndarray, hit: np.ndarray, noise: float, n_nominal: int):
-        """Sorted beam angles and the free range of the sector after each beam (to the next)."""
+    def _sector_floors(self, ang: np.ndarray, r: np.ndarray, hit: np.ndarray, noise: float, range_max: float):
+        """Sorted beam angles, the free range of the sector after each beam (to the next), the
+        farthest of them, and the smallest gap between neighbouring beams."""
         c = self.config
         order = np.argsort(ang)
         ang, r, hit = ang[order], r[order], hit[order]
         gaps = np.diff(np.concatenate([ang, ang[:1] + 2.0 * math.pi]))
-        nominal = 2.0 * math.pi / max(n_nominal, 1)
-        reach = min(c.carve_range, c.min_obstacle_width / max(float(np.median(gaps)), 1e-9))
-        rho = np.where(hit, r - c.noise_sigmas * noise, reach)
-        rho = np.clip(rho, 0.0, reach)
+        # each sector only as far as an obstacle min_obstacle_width across cannot pass between its beams
+        reach = np.minimum(c.carve_range, c.min_obstacle_width / np.maximum(gaps, 1e-9))
+        # a return: free up to k noise stds short of it; none within range_max: free up to range_max;
+        # a beam marked without a return short of range_max (e.g. under a sensor's range_min): not free
+        no_return = r >= range_max - 1e-9
+        rho = np.where(hit, r - c.noise_sigmas * noise, np.where(no_return, min(range_max, c.carve_range), 0.0))
         near = np.minimum(rho, np.roll(rho, -1))
-        floor = near * (1.0 - c.corner_share * gaps)
-        floor[gaps > 1.5 * max(nominal, float(np.median(gaps)))] = 0.0  # dropped beams: not free
-        return ang, np.maximum(floor, 0.0), reach
+        floor = np.minimum(near, reach) * (1.0 - c.corner_share * gaps)
+        floor[gaps > 1.5 * float(np.median(gaps))] = 0.0  # beams dropped, or the blind side of the sensor
+        floor = np.maximum(floor, 0.0)
+        return ang, floor, float(floor.max()), float(max(gaps.min(), 1e-9))
 
-    def _carve(self, origin: np.ndarray, ang: np.ndarray, floor: np.ndarray, reach: float) -> tuple[int, int, int, int] | None:
+    def _carve(self, origin: np.ndarray, ang: np.ndarray, floor: np.ndarray, reach: float,
+               step: float) -> tuple[int, int, int, int] | None:
         """Mark the fine nodes whose cells lie in the scan's free sectors; the box of the newly
         marked ones (None: none)."""
         f = self.fine
@@ -189,8 +199,7 @@ class FreeSpaceMapper(Mapper):
         k = (np.searchsorted(ang, phi, side="right") - 1) % n
         # the sectors the node's cell touches: the angular half-width asin(h/dist) in beams
         half = np.arcsin(np.clip(h / np.maximum(dist, 1e-9), 0.0, 1.0))
-        step = 2.0 * math.pi / n
-        w = np.ceil(half / step).astype(int) + 1
+        w = np.ceil(half / step).astype(int) + 1  # step: the smallest gap, so no sector is skipped
         # sliding minima of the floors over windows of ±w sectors, for each w used
         lowest = np.full(dist.shape, np.inf)
         wide = w > _MAX_WINDOW
@@ -251,8 +260,9 @@ class FreeSpaceMapper(Mapper):
         ang = (ang + math.pi) % (2.0 * math.pi) - math.pi
         hits = origin[:2] + r[hit, None] * np.stack([np.cos(ang[hit]), np.sin(ang[hit])], -1)
         box = self._stamp_hits(hits, noise)
-        sorted_ang, floor, reach = self._sector_floors(ang, r, hit, noise, n)
-        box = union_box(box, self._carve(origin, sorted_ang, floor, reach))
+        rmax = float(scan.get("range_max", np.inf)) if isinstance(scan, dict) and scan.get("range_max") is not None else np.inf
+        sorted_ang, floor, reach, step = self._sector_floors(ang, r, hit, noise, rmax)
+        box = union_box(box, self._carve(origin, sorted_ang, floor, reach, step) if reach > 0 else None)
         if box is None:  # nothing newly carved or marked: the bound is as it was
             return MapUpdate(None, n, n - int(hit.sum()), self._n_hits, time.perf_counter() - t0)
         (o0, o1, p0, p1), new, cap = self._bound(box)
@@ -267,7 +277,7 @@ class FreeSpaceMapper(Mapper):
         return MapUpdate(dirty, n, n - int(hit.sum()), self._n_hits, time.perf_counter() - t0)
 
     def _bound(self, box: tuple[int, int, int, int]):
-        """The bound and the returns' cap on the output nodes that fine nodes changed in ``box``
+        """The bound and the returns' cap (with ``hit_sigmas``) on the output nodes that fine nodes changed in ``box``
         can reach (within the distance cap): ``((i0, i1, j0, j1) of those output nodes, bound, cap)``.
 
         The distance transforms run on that region padded by the cap again, framed by non-free

@@ -6,8 +6,10 @@ bound (the method ``gpcbf_fs``) is the GP-SDF mapper and a
 :class:`~gpcbf_gym.mapping.free_space.FreeSpaceMapper` joined so: the GP's bound where it reaches
 further, the beams' where the BHM smooths thin obstacles away.
 
-The primary mapper's capabilities are the union's: its pipelined and lazy updates are forwarded,
-and the secondary (cheap, synchronous) folds each scan in as it comes.
+The union maps every scan synchronously (no pipelining: reading the primary's map mid-update
+would complete it early). A lazy primary's ``fuse`` / ``refresh`` are forwarded (``supports_lazy``
+follows the primary's), and the secondary (cheap) folds each scan in as it comes; the maximum is
+rebuilt when the primary's map is.
 """
 from __future__ import annotations
 
@@ -25,12 +27,13 @@ __all__ = ["BoundUnion"]
 class BoundUnion(Mapper):
     """``ℓ_sdf = max(primary.sdf, secondary.sdf)`` on their common grid.
 
-    :param primary: the mapper whose capabilities the union forwards (e.g. the GP-SDF mapper).
-    :param secondary: a mapper updated synchronously with every scan.
+    :param primary: the mapper whose lazy updates the union forwards (e.g. the GP-SDF mapper).
+    :param secondary: a mapper updated with every scan (its own ``update``).
     :raises ValueError: the two grids differ.
     """
 
-    supports_pipelining = True
+    supports_pipelining = False
+    #: declared so that the lazy methods exist; each union reports its primary's (``__init__``)
     supports_lazy = True
 
     def __init__(self, primary: Mapper, secondary: Mapper) -> None:
@@ -38,15 +41,15 @@ class BoundUnion(Mapper):
             raise ValueError(f"BoundUnion: the mappers' grids differ ({primary.grid} and {secondary.grid})")
         self.primary, self.secondary = primary, secondary
         self.grid = primary.grid
+        self.supports_lazy = bool(primary.supports_lazy)
         self.robot_radius = getattr(primary, "robot_radius", getattr(secondary, "robot_radius", None))
         self.config = getattr(primary, "config", None)
-        self._held: Optional[tuple] = None  # a begun scan, for a primary that does not pipeline
-        self._box = None  # where the secondary changed since the union was last rebuilt
+        self._box = None  # where the secondary changed since the maximum was last rebuilt
         self._n_beams = 0
         self._sdf = np.maximum(primary.sdf, secondary.sdf)
 
     @property
-    def observed(self):  # noqa: D401 (the Mapper attribute)
+    def observed(self):
         """The nodes either mapper has observed (None when neither keeps track)."""
         a, b = self.primary.observed, self.secondary.observed
         if a is None or b is None:
@@ -54,20 +57,24 @@ class BoundUnion(Mapper):
         return a | b
 
     def reset(self) -> None:
+        """Both mappers forget every scan."""
         self.primary.reset()
         self.secondary.reset()
-        self._held, self._box = None, None
+        self._box = None
         self._sdf = np.maximum(self.primary.sdf, self.secondary.sdf)
 
     def follow_world(self, world) -> None:
+        """Both mappers take the env's new world."""
         self.primary.follow_world(world)
         self.secondary.follow_world(world)
 
     @property
     def sdf(self) -> np.ndarray:
+        """The larger of the two bounds, as of the last rebuild."""
         return self._sdf
 
     def query(self, points: np.ndarray) -> np.ndarray:
+        """The larger of the two mappers' bounds at ``points``."""
         return np.maximum(self.primary.query(points), self.secondary.query(points))
 
     # --- joining ---------------------------------------------------------------------------
@@ -91,6 +98,7 @@ class BoundUnion(Mapper):
                          + (time.perf_counter() - t0), upd.n_refit)
 
     def update(self, scan: dict, state: np.ndarray) -> MapUpdate:
+        """Fold ``scan`` into both mappers and rebuild the maximum."""
         t0 = time.perf_counter()
         self._second(scan, state)
         upd = self.primary.update(scan, state)
@@ -98,44 +106,24 @@ class BoundUnion(Mapper):
         return out if out is not None else MapUpdate(None, upd.n_beams, upd.n_dropped, upd.n_surface_points,
                                                      time.perf_counter() - t0, upd.n_refit)
 
-    # --- pipelined (forwarded) ---------------------------------------------------------------
-    def begin_update(self, scan: dict, state: np.ndarray) -> Optional[MapUpdate]:
-        t0 = time.perf_counter()
-        if not self.primary.supports_pipelining:
-            earlier = self.flush()
-            self._held = (scan, state)
-            return earlier
-        done = self.primary.begin_update(scan, state)
-        self._second(scan, state)
-        return self._joined(done, t0) if done is not None else None
-
-    def flush(self) -> Optional[MapUpdate]:
-        t0 = time.perf_counter()
-        if self._held is not None:
-            scan, state = self._held
-            self._held = None
-            return self.update(scan, state)
-        done = self.primary.flush() if self.primary.supports_pipelining else None
-        return self._joined(done, t0)
-
-    @property
-    def pending(self) -> bool:
-        return self._held is not None or (self.primary.supports_pipelining and self.primary.pending)
-
     # --- lazy (forwarded) ----------------------------------------------------------------------
     def fuse(self, scan: dict, state: np.ndarray) -> Optional[MapUpdate]:
+        """The primary fuses ``scan`` (its map not rebuilt), the secondary maps it."""
+        if not self.supports_lazy:
+            raise NotImplementedError(f"BoundUnion of a {type(self.primary).__name__} has no lazy map")
         t0 = time.perf_counter()
         self._second(scan, state)
-        if not self.primary.supports_lazy:
-            return self._joined(self.primary.update(scan, state), t0)
         done = self.primary.fuse(scan, state)
         return self._joined(done, t0) if done is not None else None
 
     def refresh(self) -> Optional[MapUpdate]:
+        """The primary rebuilds its map; the maximum is rebuilt with the secondary's."""
+        if not self.supports_lazy:
+            return None
         t0 = time.perf_counter()
-        done = self.primary.refresh() if self.primary.supports_lazy else None
-        return self._joined(done, t0)
+        return self._joined(self.primary.refresh(), t0)
 
     @property
     def stale(self) -> bool:
-        return self._box is not None or (self.primary.supports_lazy and self.primary.stale)
+        """Scans fused since the maximum was rebuilt."""
+        return self._box is not None or (self.supports_lazy and self.primary.stale)

@@ -29,7 +29,7 @@ rolls the unicycle forward under a fan of candidate inputs, each held and then b
 and takes the one that goes furthest along the path while keeping the robot disk
 ``rollout_clearance_min`` from the last scans' hits and, behind a filter (``safety_filter=``), the
 filter's own h above what the filter's decay condition ḣ ≥ −γh allows, so that it plans where
-the the filter lets it go. The tracker below gives the remaining path length (the stall check reads
+the filter lets it go. The tracker below gives the remaining path length (the stall check reads
 it), and drives alone with ``local_planner=False`` (the default, the policy ``planner``).
 
 Tracking: the robot heads for the path point ``lookahead`` m ahead of its nearest path point;
@@ -74,7 +74,7 @@ __all__ = ["PlannerConfig", "PlannerPolicy"]
 _MAY_BE_ZERO = ("block_margin", "clearance_weight", "unknown_cost", "rollout_clearance_min", "rollout_h_min",
                 "rollout_heading_ahead", "rollout_h_decay_share", "rollout_w_progress", "rollout_w_lateral", "rollout_w_heading",
                 "rollout_w_speed", "rollout_w_clearance", "rollout_w_h")
-_INTEGERS = ("hit_threshold", "seen_beam_stride", "replan_new_cells", "rollout_scans", "rollout_path_window")
+_INTEGERS = ("hit_threshold", "seen_beam_stride", "replan_new_cells", "rollout_scans")
 _BOOLS = ("replan_on_map_change", "local_planner")
 
 
@@ -210,8 +210,8 @@ class PlannerConfig:
             name, value = f"PlannerConfig.{f.name}", getattr(self, f.name)
             if f.name in _INTEGERS:
                 check_integer(name, value, 1)
-            elif f.name in ("rollout_accels", "rollout_omegas"):
-                check_integer(name, value, 2)  # both ends of the input box
+            elif f.name in ("rollout_accels", "rollout_omegas", "rollout_path_window"):
+                check_integer(name, value, 2)  # both ends of the input box; a segment of the path
             elif f.name in _BOOLS:
                 if not isinstance(value, (bool, np.bool_)):
                     raise TypeError(f"{name} must be a bool, got {value!r}")

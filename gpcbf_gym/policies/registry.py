@@ -131,13 +131,13 @@ def make_policy(policy: Optional[str], env: Any, safety_filter: Optional[Callabl
     :param policy: a name, a model path, or None (``pd``).
     :param env: the env as the method wrapped it (ignored by entries with ``needs_env=False``).
     :param safety_filter: a function returning the method's SafetyFilter (None: no filter), given
-        to entries with ``reads_filter`` unless ``config`` names one.
+        to entries with ``reads_filter``.
     :param config: the factory's keyword arguments (e.g. ``resolution=0.2`` for the planner).
     """
     entry, cfg = resolve_policy(policy)
     cfg = {**cfg, **config}
     if entry.reads_filter and safety_filter is not None:
-        cfg.setdefault("safety_filter", safety_filter)
+        cfg["safety_filter"] = safety_filter
     return entry(env if entry.needs_env else None, **cfg)
 
 

@@ -6,16 +6,18 @@ accelerations × ``n_omega`` turn rates across the input box), held for ``hold_s
 braking at full deceleration with the same turn rate until it stops (at most ``brake_s``). A
 rollout is admissible when the robot disk keeps ``clearance_min`` from every obstacle point
 along all of it, the braking tail included, and, with a filter's barrier, when h keeps above
-the filter's own decay bound h(now)·exp(−γt) while the input is held and in the safe set on the
-tail (which brakes to the barrier's speed floor): the filter would let the robot drive it. Among the admissible rollouts the best scores highest on
+the filter's own decay bound h(now)·exp(−γt) while the input is held and in the safe set on
+the tail (which brakes to the barrier's speed floor): the filter would let the robot drive
+it. Among the admissible rollouts the best scores highest on
 
     w_progress · (progress along the path) − w_lateral · (distance from the path)
     − w_heading · |heading error to the path ahead| + w_speed · v / v_max
     − w_clearance · clearance shortfall − w_h · h shortfall,
 
-all read at the end of the hold (shortfalls: below ``clearance_band`` / ``h_band``, over the
-whole rollout). When none is admissible the one that violates least is taken (the largest
-worst margin), so the robot turns away from what it is closest to; a filter then does the rest.
+the first four read at the end of the hold, the clearance shortfall (below ``clearance_band``)
+over the whole rollout and the h shortfall (below ``h_band``) over the hold. When none is
+admissible the one that violates least is taken (the largest worst margin), so the robot turns
+away from what it is closest to; a filter then does the rest.
 
 Pure numpy; :func:`grid_values_at` interpolates a barrier's value grid at many states at once.
 """
@@ -42,19 +44,22 @@ def grid_values_at(grid, values: np.ndarray, states: np.ndarray) -> np.ndarray:
     q = grid.fractional_index(flat)
     shape = np.asarray(grid.shape)
     out = np.zeros(len(flat))
-    i0 = np.floor(q).astype(np.int64)
+    i0 = np.floor(q)
     lower, upper, weight = [], [], []
     for d in range(grid.ndim):
         n = int(shape[d])
         if d in grid.periodic_dims:
-            a = np.mod(i0[:, d], n)
+            # the weight before the wrap: a q that rounds to n is node 0 at weight 0
+            w = q[:, d] - i0[:, d]
+            a = np.mod(i0[:, d].astype(np.int64), n)
             b = np.mod(a + 1, n)
         else:
-            a = np.clip(i0[:, d], 0, n - 2)
+            a = np.clip(i0[:, d].astype(np.int64), 0, n - 2)
             b = a + 1
+            w = np.clip(q[:, d] - a, 0.0, 1.0)
         lower.append(a)
         upper.append(b)
-        weight.append(q[:, d] - a)
+        weight.append(w)
     for corner in range(1 << grid.ndim):
         w = np.ones(len(flat))
         idx = []
@@ -140,6 +145,11 @@ class RolloutPlanner:
         :returns: the input and ``{"admissible": count, "clearance": worst, "h": worst or None}``.
         """
         c = self.config
+        state = np.asarray(state, dtype=float)
+        if state.shape[0] < 4 or not np.all(np.isfinite(state[:4])):
+            raise ValueError(f"RolloutPlanner.choose: the state must be 4 finite numbers [px, py, θ, v], got {state}")
+        if len(path) < 2:
+            raise ValueError(f"RolloutPlanner.choose: the path needs at least 2 points, got {len(path)}")
         traj = self.rollouts(state, v_floor)
         C, n, _ = traj.shape
         xy = traj[:, :, :2].reshape(-1, 2)
@@ -163,14 +173,9 @@ class RolloutPlanner:
             margin = np.minimum(margin, h[:, self.n_hold:].min(axis=1) - c.rollout_h_min + 1e-6)
         end = traj[:, self.n_hold - 1]
         # progress and lateral offset of the hold's end, projected on the path near the robot
-        lo = max(index - 1, 0)
-        hi = min(len(path), index + c.rollout_path_window)
-        seg_a, seg_b = path[lo:hi - 1], path[lo + 1:hi]
-        if len(seg_a) == 0:
-            seg_a, seg_b = path[-2:-1], path[-1:]
-            s_a = path_s[-2:-1]
-        else:
-            s_a = path_s[lo:hi - 1]
+        lo = min(max(index - 1, 0), len(path) - 2)
+        hi = max(min(len(path), index + c.rollout_path_window), lo + 2)
+        seg_a, seg_b, s_a = path[lo:hi - 1], path[lo + 1:hi], path_s[lo:hi - 1]
         ab = seg_b - seg_a
         L2 = np.maximum(np.sum(ab * ab, axis=1), 1e-12)
         rel = end[:, None, :2] - seg_a[None]
