@@ -34,6 +34,10 @@ def test_policy_registry_resolves_names_and_model_paths():
     assert isinstance(make_policy("pd", env), PDController)
     planner = make_policy("planner", env, resolution=0.4)
     assert isinstance(planner, PlannerPolicy) and planner.config.resolution == 0.4
+    # the rollout planner is the planner with its local planner; both are handed the method's filter
+    rollout = make_policy("rollout", env, safety_filter=lambda: None)
+    assert isinstance(rollout, PlannerPolicy) and rollout.config.local_planner and not planner.config.local_planner
+    assert POLICIES["rollout"].reads_filter and POLICIES["planner"].reads_filter and not POLICIES["pd"].reads_filter
     with pytest.raises(ValueError, match="policy name"):
         register_policy("a/b", lambda env: None)
     assert policy_label("pd") == "PD" and policy_label("runs/x/model.zip") == "model.zip"

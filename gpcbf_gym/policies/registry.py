@@ -197,14 +197,14 @@ register_policy("pd", _pd, label="PD", description="the paper's PD goal-sequence
 register_policy("planner", _planner, label="planner",
                 description="PlannerPolicy: D* Lite on an occupancy map of the scans, path tracking, stall recovery",
                 reads_filter=True)
-register_policy("rollout", _rollout, label="rollout planner", reads_filter=True,
-                description="PlannerPolicy with its local planner: rollouts along the D* Lite path, checked on the"
-                            " scans and scored on the filter's own h")
 register_policy("model", _model, label="model", needs_env=False,
                 description="a saved SB3 policy; given as --policy PATH.zip")
 register_policy("pretrained", _pretrained, label="pretrained", needs_env=False,
                 description="the PPO policy shipped with the package, trained behind GP-CBF on generated worlds"
                             " (--policy-config name=nav_ppo: the one trained without a filter)")
+register_policy("rollout", _rollout, label="rollout planner", reads_filter=True,
+                description="PlannerPolicy with its local planner: rollouts along the D* Lite path, checked on the"
+                            " scans and scored on the filter's own h")
 register_policy("random", _random, label="random",
                 description="uniform random actions from a seeded generator (a stress test of the filter)")
 register_policy("adversarial", _adversarial, label="adversarial",
