@@ -145,6 +145,7 @@ def test_monotone_dropped_beams_and_bad_input():
         FreeSpaceConfig(min_obstacle_width=0.0)
     with pytest.raises(ValueError, match="monotone_floor"):
         FreeSpaceConfig(monotone_floor=0.1)
+    assert FreeSpaceConfig(monotone_floor=-0.11).monotone_floor == -0.11  # a polygon footprint's floor
     with pytest.raises(TypeError, match="monotone"):
         FreeSpaceConfig(monotone="yes")
 
@@ -184,12 +185,14 @@ def test_the_union_is_the_larger_bound_and_reports_where_it_changed():
         BoundUnion(gp, FreeSpaceMapper(Grid2D.from_bounds((0, 0, 5, 5), 0.1)))
 
 
-@pytest.mark.parametrize("method", ["freespace", "gpcbf_fs"])
-def test_the_methods_certify_the_start_and_stop_short_of_a_wall(method):
-    """Full throttle at a pole row behind each method: certified start, no contact."""
+@pytest.mark.parametrize("method,footprint", [("freespace", "disk"), ("gpcbf_fs", "disk"), ("freespace", "jackal")])
+def test_the_methods_certify_the_start_and_stop_short_of_a_wall(method, footprint):
+    """Full throttle at a pole row behind each method (and the Jackal's box behind the free-space
+    bound, whose map the box reads below the disk's zero): certified start, no contact."""
     from gpcbf_gym.methods import get_method
 
-    env = get_method(method)(gym.make("gpcbf_gym/BARN-v0", world_index=60), map_resolution=0.2, n_theta=16)
+    env = get_method(method)(gym.make("gpcbf_gym/BARN-v0", world_index=60, footprint=footprint), map_resolution=0.2,
+                             n_theta=16)
     obs, info = env.reset(seed=0)
     assert info["safety_filter"]["start_certified"]
     for _ in range(int(12.0 / env.unwrapped.dt)):

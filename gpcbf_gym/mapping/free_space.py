@@ -103,9 +103,9 @@ class FreeSpaceConfig:
                 if not isinstance(v, (bool, np.bool_)):
                     raise TypeError(f"{name} must be a bool, got {v!r}")
             elif f.name == "monotone_floor":
-                check_number(name, v)
-                if v > 0:
-                    raise ValueError(f"{name} must be <= 0, got {v}")
+                x = float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else math.nan
+                if not (math.isfinite(x) and x <= 0.0):
+                    raise ValueError(f"{name} must be a finite number <= 0 m, got {v!r}")
             elif f.name == "hit_sigmas" and v is None:
                 continue
             elif f.name in ("noise_sigmas", "corner_share", "hit_sigmas"):
