@@ -110,6 +110,12 @@ def test_what_a_scan_does_not_show_is_not_free():
     m = FreeSpaceMapper(grid)
     m.update(synthetic_scan(r, ang), None)
     assert not certified_at(m, 7.5, 5.0) and certified_at(m, 5.0, 7.5)
+    # a repeated last beam (a near-duplicate angle) does not shrink the carving
+    m2 = FreeSpaceMapper(grid)
+    m2.update(synthetic_scan(np.append(np.full(n, 4.0), 4.0), np.append(ang, np.pi - 1e-7)), None)
+    m1 = FreeSpaceMapper(grid)
+    m1.update(synthetic_scan(np.full(n, 4.0), ang), None)
+    assert np.count_nonzero(m2.sdf >= 0) >= 0.95 * np.count_nonzero(m1.sdf >= 0)
     # a beam marked without a return short of range_max (e.g. under a sensor's range_min) is not free
     r = np.full(n, 4.0)
     scan = synthetic_scan(r, ang)
@@ -165,7 +171,7 @@ def test_the_union_is_the_larger_bound_and_reports_where_it_changed():
     assert upd.n_beams == a.n_beams
     p = grid.points()[10:20, 30]
     np.testing.assert_allclose(union.query(p), np.maximum(gp.query(p), fs.query(p)))
-    # lazy: fused scans are in neither map until the refresh, then the maximum is rebuilt
+    # lazy: a fused scan is not in the union's map until the refresh, then the maximum is rebuilt
     assert union.supports_lazy and not union.supports_pipelining and not union.stale
     for _ in range(8):
         obs, _, _, _, info = env.step(np.array([0.6, -0.1], dtype=np.float32))

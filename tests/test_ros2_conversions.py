@@ -49,6 +49,34 @@ def test_laserscan_roundtrip_through_cdr_matches_the_simulated_scan():
     assert back["stamp_ns"] == 1_234_567_890_123 and back["range_max"] == 4.0
 
 
+def test_unreadable_returns_are_not_free_space():
+    """REP 117: +inf (nothing within range) stays at range_max; NaN, −inf and readings under
+    range_min say nothing of what is there (an obstacle may be at the sensor): range 0, no return,
+    so no mapper takes the beam for free space."""
+    pytest.importorskip("rclpy")
+    from sensor_msgs.msg import LaserScan
+
+    from gpcbf_gym.grid2d import Grid2D
+    from gpcbf_gym.mapping.free_space import FreeSpaceMapper
+
+    msg = LaserScan()
+    msg.angle_min, msg.angle_increment, msg.range_min, msg.range_max = -np.pi, 2 * np.pi / 360, 0.1, 4.0
+    raw = np.full(360, 2.0, dtype=np.float32)
+    raw[0:10] = np.inf
+    raw[100:110] = np.nan
+    raw[175:185] = 0.05  # under range_min, straight ahead of the robot
+    raw[250:260] = -np.inf
+    msg.ranges = raw.tolist()
+    scan = scan_from_laserscan(msg, np.array([5.0, 5.0, 0.0]))
+    assert np.all(scan["ranges"][0:10] == 4.0) and not scan["hit"][0:10].any()
+    for sl in (slice(100, 110), slice(175, 185), slice(250, 260)):
+        assert np.all(scan["ranges"][sl] == 0.0) and not scan["hit"][sl].any()
+    m = FreeSpaceMapper(Grid2D.from_bounds((0.0, 0.0, 10.0, 10.0), 0.1))
+    m.update(scan, None)
+    assert float(m.query(np.array([6.2, 5.0]))) < 0.0  # ahead, where the too-close reading points
+    assert float(m.query(np.array([4.43, 5.57]))) >= 0.0  # at 135°, between returns at 2 m
+
+
 def test_rosbags_and_rclpy_deserialization_give_bit_identical_scans():
     """Replay reads with rosbags' typestore, the live backend with rclpy: the scans must agree exactly."""
     pytest.importorskip("rclpy")

@@ -47,7 +47,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 from scipy import ndimage
 
-from .._checks import check_number
+from .._checks import _as_float, check_number
 from ..grid2d import Grid2D
 from ..worlds.world import JACKAL_RADIUS
 from .base import Mapper, MapUpdate, bilinear, changed_box, parse_scan
@@ -103,7 +103,7 @@ class FreeSpaceConfig:
                 if not isinstance(v, (bool, np.bool_)):
                     raise TypeError(f"{name} must be a bool, got {v!r}")
             elif f.name == "monotone_floor":
-                x = float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else math.nan
+                x = math.nan if isinstance(v, (bool, np.bool_)) else _as_float(v)
                 if not (math.isfinite(x) and x <= 0.0):
                     raise ValueError(f"{name} must be a finite number <= 0 m, got {v!r}")
             elif f.name == "hit_sigmas" and v is None:
@@ -159,15 +159,27 @@ class FreeSpaceMapper(Mapper):
         """Sorted beam angles, the free range of the sector after each beam (to the next), the
         farthest of them, and the smallest gap between neighbouring beams."""
         c = self.config
+        # a return: free up to k noise stds short of it; none within range_max: free up to range_max
+        # (less the same margin: a return clipped to range_max reads as none); a beam marked without a
+        # return short of range_max (an unreadable one): not free
+        no_return = r >= range_max - 1e-9
+        rho = np.where(hit, r - c.noise_sigmas * noise,
+                       np.where(no_return, min(range_max - c.noise_sigmas * noise, c.carve_range), 0.0))
         order = np.argsort(ang)
-        ang, r, hit = ang[order], r[order], hit[order]
+        ang, rho = ang[order], rho[order]
+        # beams nearly on top of one another (a repeated last beam) are one, at the nearer range
         gaps = np.diff(np.concatenate([ang, ang[:1] + 2.0 * math.pi]))
+        close = gaps < 0.25 * float(np.median(gaps))
+        if close.any() and not close.all():
+            keep = np.ones(len(ang), bool)
+            for i in np.flatnonzero(close):
+                j = (i + 1) % len(ang)
+                rho[i] = min(rho[i], rho[j])
+                keep[j] = False
+            ang, rho = ang[keep], rho[keep]
+            gaps = np.diff(np.concatenate([ang, ang[:1] + 2.0 * math.pi]))
         # each sector only as far as an obstacle min_obstacle_width across cannot pass between its beams
         reach = np.minimum(c.carve_range, c.min_obstacle_width / np.maximum(gaps, 1e-9))
-        # a return: free up to k noise stds short of it; none within range_max: free up to range_max;
-        # a beam marked without a return short of range_max (e.g. under a sensor's range_min): not free
-        no_return = r >= range_max - 1e-9
-        rho = np.where(hit, r - c.noise_sigmas * noise, np.where(no_return, min(range_max, c.carve_range), 0.0))
         near = np.minimum(rho, np.roll(rho, -1))
         floor = np.minimum(near, reach) * (1.0 - c.corner_share * gaps)
         floor[gaps > 1.5 * float(np.median(gaps))] = 0.0  # beams dropped, or the blind side of the sensor

@@ -150,6 +150,8 @@ class RolloutPlanner:
             raise ValueError(f"RolloutPlanner.choose: the state must be 4 finite numbers [px, py, θ, v], got {state}")
         if len(path) < 2:
             raise ValueError(f"RolloutPlanner.choose: the path needs at least 2 points, got {len(path)}")
+        if not 0 <= int(index) < len(path):
+            raise ValueError(f"RolloutPlanner.choose: index {index} is not a point of the {len(path)}-point path")
         traj = self.rollouts(state, v_floor)
         C, n, _ = traj.shape
         xy = traj[:, :, :2].reshape(-1, 2)

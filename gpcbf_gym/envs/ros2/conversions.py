@@ -81,7 +81,8 @@ def scan_from_laserscan(
     :param range_cap: optional cap on the usable range, m (the scan's ``range_max`` otherwise).
     :param noise_std: the sensor's range noise σ, m, passed on to the mapper.
     :param laser_offset: the laser frame's pose (x, y, yaw) in the robot's base frame.
-    :returns: dict with ``ranges`` (beams without a return at ``range_max``), ``angles`` (laser
+    :returns: dict with ``ranges`` (beams without a return within ``range_max`` at ``range_max``,
+        unreadable ones at 0), ``angles`` (laser
         frame), ``points`` (N, 2) world frame, ``hit`` mask, ``origin`` (laser pose in the world),
         ``range_max``, ``noise_std``, ``stamp_ns``.
     """
@@ -98,7 +99,10 @@ def scan_from_laserscan(
     rmin = f32(msg.range_min)
     with np.errstate(invalid="ignore"):
         hit = np.isfinite(raw) & (raw >= rmin) & (raw < rmax)
-    ranges = np.where(hit, raw, rmax)
+        # nothing within range_max (+inf, or at or beyond it): at range_max; a reading that says
+        # nothing of what is there (NaN, −inf, under range_min: an obstacle may be at the sensor) at 0
+        no_return = np.isposinf(raw) | (np.isfinite(raw) & (raw >= rmax))
+    ranges = np.where(hit, raw, np.where(no_return, rmax, 0.0))
     origin = compose_pose(pose, laser_offset)
     world_angles = origin[2] + angles
     points = np.stack([origin[0] + ranges * np.cos(world_angles), origin[1] + ranges * np.sin(world_angles)], axis=-1)
