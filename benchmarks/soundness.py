@@ -147,18 +147,17 @@ MAPPERS = ("gp", "freespace", "union")
 
 def _mapper(kind: str, grid, cfg):
     """The mapper ``--mapper`` names on ``grid``, with the GP config ``cfg`` (its distance cap and
-    monotone floor for the free-space bound too)."""
+    monotone rule for the free-space bound too); ``union`` is the method ``gpcbf_fs``'s map."""
+    from gpcbf_gym.baselines.free_space import gp_free_space_mapper
     from gpcbf_gym.mapping import GPSDFMapper
     from gpcbf_gym.mapping.free_space import FreeSpaceConfig, FreeSpaceMapper
-    from gpcbf_gym.mapping.union import BoundUnion
 
-    fs = FreeSpaceConfig(distance_cap=cfg.distance_cap, monotone=cfg.monotone, monotone_floor=cfg.monotone_floor)
     if kind == "gp":
         return GPSDFMapper(grid, cfg)
     if kind == "freespace":
-        return FreeSpaceMapper(grid, fs)
+        return FreeSpaceMapper(grid, FreeSpaceConfig.alongside(cfg))
     if kind == "union":
-        return BoundUnion(GPSDFMapper(grid, cfg), FreeSpaceMapper(grid, fs))
+        return gp_free_space_mapper(None, grid, cfg)
     raise ValueError(f"--mapper must be one of {MAPPERS}, got {kind!r}")
 
 

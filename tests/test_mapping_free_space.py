@@ -99,6 +99,13 @@ def test_what_a_scan_does_not_show_is_not_free():
     m.update(synthetic_scan(np.full(n, 3.0), ang, range_max=3.0), None)
     assert certified_at(m, 6.5, 5.0) and not certified_at(m, 5.0 + 3.5, 5.0)
     assert float(m.query(np.array([5.0, 5.0]))) <= 3.0 - m.robot_radius
+    # no return within range: free up to range_max less the noise margin (a return clipped to
+    # range_max reads as none); radius 0, so a node is certified exactly when it is carved
+    edge = np.array([7.9, 5.0])  # 2.9 m out, along a beam
+    quiet, noisy = FreeSpaceMapper(grid, robot_radius=0.0), FreeSpaceMapper(grid, robot_radius=0.0)
+    quiet.update(synthetic_scan(np.full(n, 3.0), ang, range_max=3.0), None)
+    noisy.update(synthetic_scan(np.full(n, 3.0), ang, range_max=3.0, noise=0.05), None)
+    assert certified_at(quiet, *edge) and not certified_at(noisy, *edge)
     # a 240° field of view: the blind 120° behind the sensor is not free, the rest is
     fov = np.linspace(-2 * np.pi / 3, 2 * np.pi / 3, 241)
     m = FreeSpaceMapper(grid)

@@ -1,7 +1,8 @@
-"""The planner's local planner (``gpcbf_gym.policies.rollout``): its value-grid lookup against the
-barrier's own interpolation and an exactly representable function, its rollouts against the
-Jackal's RK4 step, its admissibility rules recomputed independently (the scan's clearance along
-the braking tail, the filter's decay bound ḣ ≥ −γh), and the policy behind a real filter."""
+"""The planner's local planner (``gpcbf_gym.policies.rollout``): the value-grid lookup it reads h
+with (``StateGrid.interpolate``) against the barrier's own interpolation and an exactly
+representable function, its rollouts against the Jackal's RK4 step, its admissibility rules
+recomputed independently (the scan's clearance along the braking tail, the filter's decay bound
+ḣ ≥ −γh), and the policy behind a real filter."""
 from __future__ import annotations
 
 import math
@@ -14,7 +15,7 @@ from scipy.spatial import cKDTree
 import gpcbf_gym  # noqa: F401  (registers the envs)
 from gpcbf_gym.dynamics import Jackal4D
 from gpcbf_gym.policies import PlannerConfig, PlannerPolicy
-from gpcbf_gym.policies.rollout import RolloutPlanner, grid_values_at
+from gpcbf_gym.policies.rollout import RolloutPlanner
 from gpcbf_gym.reachability.grid import StateGrid
 
 JACKAL = Jackal4D()
@@ -42,19 +43,19 @@ def test_grid_lookup_is_exact_on_multilinear_functions_and_wraps_theta():
     rng = np.random.default_rng(0)
     states = np.stack([rng.uniform(-1, 3, 200), rng.uniform(-2, 2, 200), rng.uniform(-10, 10, 200),
                        rng.uniform(0, 1, 200)], axis=1)
-    got = grid_values_at(grid, values, states)
+    got = grid.interpolate(values, states)
     np.testing.assert_allclose(got, 0.5 * states[:, 0] - 0.25 * states[:, 1] + 2.0 * states[:, 3], atol=1e-12)
     outside = np.array([[10.0, 0.0, 0.0, 0.5]])  # clamped to x = 3
-    np.testing.assert_allclose(grid_values_at(grid, values, outside), [1.5 + 1.0], atol=1e-12)
+    np.testing.assert_allclose(grid.interpolate(values, outside), [1.5 + 1.0], atol=1e-12)
     # a value that varies along θ: periodic wrap between the last node and the first
     per = np.zeros((9, 11, 8, 5))
     per[:, :, 0, :] = 1.0
     th_last = grid.lo[2] + 7 * (2 * math.pi / 8)
     mid = th_last + 0.5 * (2 * math.pi / 8)
-    np.testing.assert_allclose(grid_values_at(grid, per, np.array([[0.0, 0.0, mid, 0.5]])), [0.5], atol=1e-12)
+    np.testing.assert_allclose(grid.interpolate(per, np.array([[0.0, 0.0, mid, 0.5]])), [0.5], atol=1e-12)
     # just below −π the wrapped index rounds to n: that is node 0 at weight 0, not an extrapolation
     below = np.array([[0.0, 0.0, -math.pi - 1e-17, 0.5], [0.0, 0.0, -math.pi - 1e-9, 0.5]])
-    got = grid_values_at(grid, per, below)
+    got = grid.interpolate(per, below)
     assert np.all(got <= 1.0 + 1e-12) and np.all(got >= 0.0)
     np.testing.assert_allclose(got, [1.0, 1.0], atol=1e-6)
 
@@ -71,7 +72,7 @@ def test_grid_lookup_matches_the_barriers_own_interpolation():
     barrier.set_values(h)
     states = np.stack([rng.uniform(0, 4, 50), rng.uniform(0, 4, 50), rng.uniform(-4, 4, 50), rng.uniform(0, 1, 50)], axis=1)
     ref = np.array([barrier.value(s) for s in states])
-    np.testing.assert_allclose(grid_values_at(barrier.grid, barrier.values, states), ref, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(barrier.grid.interpolate(barrier.values, states), ref, rtol=1e-5, atol=1e-5)
 
 
 def test_rollouts_follow_the_jackals_rk4_step():

@@ -45,9 +45,7 @@ def gp_free_space_mapper(base_env: Any, grid: Any, mapper_config: Any) -> Any:
     from ..mapping.free_space import FreeSpaceConfig, FreeSpaceMapper
     from ..mapping.union import BoundUnion
 
-    fs = FreeSpaceConfig(distance_cap=mapper_config.distance_cap, monotone=mapper_config.monotone,
-                         monotone_floor=mapper_config.monotone_floor)
-    return BoundUnion(GPSDFMapper(grid, mapper_config), FreeSpaceMapper(grid, fs))
+    return BoundUnion(GPSDFMapper(grid, mapper_config), FreeSpaceMapper(grid, FreeSpaceConfig.alongside(mapper_config)))
 
 
 class FreeSpaceCBF(ConfiguredFilterWrapper):

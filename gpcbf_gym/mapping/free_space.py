@@ -90,6 +90,14 @@ class FreeSpaceConfig:
     monotone_floor: float = 0.0
 
     @classmethod
+    def alongside(cls, gp_config, **overrides) -> "FreeSpaceConfig":
+        """The defaults with a GP-SDF config's distance cap and monotone rule (its ``monotone``
+        and ``monotone_floor``), for a free-space mapper joined with that GP mapper or checked
+        on its trajectories."""
+        return cls(**{"distance_cap": gp_config.distance_cap, "monotone": gp_config.monotone,
+                      "monotone_floor": gp_config.monotone_floor, **overrides})
+
+    @classmethod
     def paper(cls, **overrides) -> "FreeSpaceConfig":
         """The defaults (the paper has no such bound; the name is the config sections' common
         constructor)."""

@@ -66,7 +66,7 @@ from ..grid2d import Grid2D
 from ..mapping.base import Mapper
 from ..mapping.occupancy import OccupancyConfig, OccupancyMapper
 from ..planning import DStarLitePlanner, nearest_reachable
-from .rollout import RolloutPlanner, grid_values_at
+from .rollout import RolloutPlanner
 from ..worlds.world import JACKAL_RADIUS
 
 __all__ = ["PlannerConfig", "PlannerPolicy"]
@@ -332,6 +332,7 @@ class PlannerPolicy:
         self._goal: Optional[np.ndarray] = None
         self._goal_cell: Optional[tuple[int, int]] = None
         self.path_xy: list[tuple[float, float]] = []
+        self._path_arr, self._s_arr = np.zeros((0, 2)), np.zeros(0)
         self._path_cells: list[tuple[int, int]] = []
         self._s: list[float] = []
         self._idx = 0
@@ -467,6 +468,7 @@ class PlannerPolicy:
         for a, b in zip(pts, pts[1:]):
             s.append(s[-1] + math.hypot(b[0] - a[0], b[1] - a[1]))
         self.path_xy, self._s, self._idx = pts, s, 0
+        self._path_arr, self._s_arr = np.asarray(pts, dtype=float).reshape(-1, 2), np.asarray(s, dtype=float)
 
     def _path_blocked(self) -> bool:
         if not self._path_cells:
@@ -591,7 +593,7 @@ class PlannerPolicy:
             v_floor = max(float(b.v_min), 0.0)
         except NotImplementedError:
             v_floor = 0.0
-        return (lambda states: grid_values_at(grid, values, states)), v_floor, float(f.config.gamma)
+        return (lambda states: grid.interpolate(values, states)), v_floor, float(f.config.gamma)
 
     # --- the call ------------------------------------------------------------------------------
     def control(self, info: dict) -> np.ndarray:
@@ -636,7 +638,7 @@ class PlannerPolicy:
             self._note_scan(info.get("scan"))
             h_of, v_floor, gamma = self._h_of()
             u, self.last_rollout = self._local.choose(
-                state, self._tree, np.asarray(self.path_xy), np.asarray(self._s), self._idx, h_of=h_of,
+                state, self._tree, self._path_arr, self._s_arr, self._idx, h_of=h_of,
                 v_floor=v_floor, gamma=gamma, v_cap=max(cfg.v_turn, v_floor) if careful else math.inf)
         self.status = "tracking" if self.path_xy else "no_path"
         self._check_stall(xy, float(state[2]), t, remaining)

@@ -19,7 +19,8 @@ over the whole rollout and the h shortfall (below ``h_band``) over the hold. Whe
 admissible the one that violates least is taken (the largest worst margin), so the robot turns
 away from what it is closest to; a filter then does the rest.
 
-Pure numpy; :func:`grid_values_at` interpolates a barrier's value grid at many states at once.
+Pure numpy; the filter's h comes from its value grid, read at every rollout state at once
+(:meth:`~gpcbf_gym.reachability.grid.StateGrid.interpolate`).
 """
 from __future__ import annotations
 
@@ -29,49 +30,7 @@ from typing import Optional
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["RolloutPlanner", "grid_values_at"]
-
-
-def grid_values_at(grid, values: np.ndarray, states: np.ndarray) -> np.ndarray:
-    """Multilinear interpolation of ``values`` (on ``grid``, a
-    :class:`~gpcbf_gym.reachability.grid.StateGrid`) at ``states`` (..., ndim): periodic axes
-    wrapped, the others clamped to the box, the same rule as the barrier's own lookup.
-
-    :returns: an array of ``states.shape[:-1]``.
-    """
-    states = np.asarray(states, dtype=float)
-    flat = states.reshape(-1, states.shape[-1])
-    q = grid.fractional_index(flat)
-    shape = np.asarray(grid.shape)
-    out = np.zeros(len(flat))
-    i0 = np.floor(q)
-    lower, upper, weight = [], [], []
-    for d in range(grid.ndim):
-        n = int(shape[d])
-        if d in grid.periodic_dims:
-            # the weight before the wrap: a q that rounds to n is node 0 at weight 0
-            w = q[:, d] - i0[:, d]
-            a = np.mod(i0[:, d].astype(np.int64), n)
-            b = np.mod(a + 1, n)
-        else:
-            a = np.clip(i0[:, d].astype(np.int64), 0, n - 2)
-            b = a + 1
-            w = np.clip(q[:, d] - a, 0.0, 1.0)
-        lower.append(a)
-        upper.append(b)
-        weight.append(w)
-    for corner in range(1 << grid.ndim):
-        w = np.ones(len(flat))
-        idx = []
-        for d in range(grid.ndim):
-            if corner >> d & 1:
-                w = w * weight[d]
-                idx.append(upper[d])
-            else:
-                w = w * (1.0 - weight[d])
-                idx.append(lower[d])
-        out += w * values[tuple(idx)]
-    return out.reshape(states.shape[:-1])
+__all__ = ["RolloutPlanner"]
 
 
 class RolloutPlanner:

@@ -105,6 +105,42 @@ class StateGrid:
             hj.sets.Box(np.asarray(self.lo), np.asarray(self.hi)), self.shape, periodic_dims=self.periodic_dims
         )
 
+    def interpolate(self, values: np.ndarray, states: np.ndarray) -> np.ndarray:
+        """Multilinear interpolation of nodal ``values`` (shape :attr:`shape`) at ``states``
+        (..., ndim): periodic axes wrapped, the others clamped to the box, the rule of the
+        barrier's own lookup, for many states at once.
+
+        :returns: an array of ``states.shape[:-1]``.
+        """
+        states = np.asarray(states, dtype=float)
+        flat = states.reshape(-1, states.shape[-1])
+        q = self.fractional_index(flat)
+        i0 = np.floor(q)
+        lower, upper, weight = [], [], []
+        for d, n in enumerate(self.shape):
+            if d in self.periodic_dims:
+                # the weight before the wrap: a q that rounds to n is node 0 at weight 0
+                w = q[:, d] - i0[:, d]
+                a = np.mod(i0[:, d].astype(np.int64), n)
+                b = np.mod(a + 1, n)
+            else:
+                a = np.clip(i0[:, d].astype(np.int64), 0, n - 2)
+                b = a + 1
+                w = np.clip(q[:, d] - a, 0.0, 1.0)
+            lower.append(a)
+            upper.append(b)
+            weight.append(w)
+        out = np.zeros(len(flat))
+        for corner in range(1 << self.ndim):
+            w = np.ones(len(flat))
+            idx = []
+            for d in range(self.ndim):
+                high = corner >> d & 1
+                w = w * (weight[d] if high else 1.0 - weight[d])
+                idx.append(upper[d] if high else lower[d])
+            out += w * values[tuple(idx)]
+        return out.reshape(states.shape[:-1])
+
     def fractional_index(self, state: np.ndarray) -> np.ndarray:
         """Continuous node index of ``state`` (..., ndim); periodic axes wrapped, others clamped."""
         state = np.asarray(state, dtype=float)

@@ -432,8 +432,8 @@ def filter_barrier(env: gym.Env) -> Optional[Barrier]:
 
     :param env: an env, filtered or not, possibly wrapped further.
     """
-    wrapper = find_filter_wrapper(env)
-    return None if wrapper is None else wrapper.barrier
+    f = active_filter(env)
+    return None if f is None else f.barrier
 
 
 def active_filter(env: gym.Env) -> Optional[SafetyFilter]:
