@@ -63,6 +63,8 @@ class RefinedBarrier(Barrier):
     supports_region_convergence = True
     #: values on the state grid ``grid``; v_min from the refine config
     has_value_grid = True
+    #: refine(frontier=True) / refine_async(frontier=True): the frontier's tiles beside the window
+    supports_frontier = True
 
     def __init__(
         self,
@@ -142,8 +144,17 @@ class RefinedBarrier(Barrier):
         self.dirty: Optional[tuple[float, float, float, float]] = None
         self._version = 0  # bumped by every change of the host mirror (see value_and_grad)
         self._block = None  # (node indices, version, the 4^n block of h they address)
-        self._pending = None  # a dispatched, unpublished refine update (see refine_async)
+        self._pending = None  # dispatched, unpublished refine windows (see refine_async)
         self._tiles = None  # the region convergence's kernels by window shape (see _tile_kernels)
+        # The frontier: window-sized tiles of the grid, refined in turn beside the robot's window
+        # while ℓ changed in or near them and h there has not settled since (frontier_windows).
+        wx, wy = window
+        nx, ny = self.grid.shape[:2]
+        self._frontier_tiles = list(dict.fromkeys(self._kernel_window.origin(i, j)
+                                                  for i in range(0, nx, wx) for j in range(0, ny, wy)))
+        self._frontier_stale = [False] * len(self._frontier_tiles)
+        self._frontier_next = 0  # where the round-robin over stale tiles resumes
+        self._frontier_deltas: list = []  # (tile, max |Δh| of its last substep) not yet read
         # Plain Python per-axis constants for the 40 Hz lookup (scalar indexing of numpy arrays
         # costs more than the arithmetic there).
         ndim = self.grid.ndim
@@ -171,6 +182,9 @@ class RefinedBarrier(Barrier):
             self._version += 1
             self._block = None
             self._pending = None
+            self._frontier_stale = [False] * len(self._frontier_tiles)
+            self._frontier_next = 0
+            self._frontier_deltas = []
 
     # --- the constraint and the value -----------------------------------------------------
     def set_constraint(self, l_sdf_2d: np.ndarray,
@@ -208,6 +222,7 @@ class RefinedBarrier(Barrier):
                 pad = self._reach + float(sum(self.grid2d.spacing))
                 dirty = (dirty[0] - pad, dirty[1] - pad, dirty[2] + pad, dirty[3] + pad)
             if dirty is not None:
+                self._mark_frontier(dirty)
                 self.dirty = dirty if self.dirty is None else (
                     min(self.dirty[0], dirty[0]), min(self.dirty[1], dirty[1]),
                     max(self.dirty[2], dirty[2]), max(self.dirty[3], dirty[3]))
@@ -259,6 +274,7 @@ class RefinedBarrier(Barrier):
             self._version += 1
             self._block = None
             self._pending = None
+            self._frontier_deltas = []  # they measured a superseded h
 
     @property
     def v_min(self) -> float:
@@ -275,7 +291,7 @@ class RefinedBarrier(Barrier):
 
     # --- refinement ----------------------------------------------------------------------
     def refine(self, n_steps: Optional[int] = None, horizon: Optional[float] = None,
-               center: Optional[Sequence[float]] = None, full: bool = False) -> float:
+               center: Optional[Sequence[float]] = None, full: bool = False, frontier: bool = False) -> float:
         """Apply eq. (18) against the newest ℓ, warm-started from the current h.
 
         Where: ``full=True`` the whole grid; else a ``window_m`` square centred on ``center``
@@ -284,8 +300,11 @@ class RefinedBarrier(Barrier):
 
         :param n_steps: substeps of size Δ (default ``config.substeps_per_update``; 0: nothing).
         :param horizon: alternatively, seconds of backward time (CFL steps, then the remainder).
+        :param frontier: with ``center`` (a scheduled update), also refine up to
+            ``config.frontier_windows`` stale tiles of the frontier, the same substeps each.
         :returns: max |h^k − h^(k−1)| of the last substep over the refined region (0.0 when no
-            substep ran; NaN propagates, it is not hidden by the max).
+            substep ran; NaN propagates, it is not hidden by the max); the frontier's tiles are
+            not part of it.
         """
         self._require_constraint()
         self.publish()
@@ -308,9 +327,21 @@ class RefinedBarrier(Barrier):
                     delta = d
             if window is not None:
                 self._write_back(kernel, i0, j0, window)
+        if frontier and center is not None and not full:
+            kernel = self._kernel_window
+            for t in self._frontier_pick():
+                ti, tj = self._frontier_tiles[t]
+                window, d = None, None
+                for dt, n in schedule:
+                    if n >= 1:
+                        self._h, window, d = kernel(self._h, self._l_dev, ti, tj, dt, n, self._l_state)
+                if window is not None:
+                    self._write_back(kernel, ti, tj, window)
+                    self._frontier_deltas.append((t, d))
+            self._settle_frontier()
         return delta
 
-    def refine_async(self, center: Sequence[float], n_steps: Optional[int] = None) -> None:
+    def refine_async(self, center: Sequence[float], n_steps: Optional[int] = None, frontier: bool = False) -> None:
         """Dispatch one scheduled refine update (the window around ``center``) without waiting.
 
         JAX runs the kernel in the background. The device h moves on at once (a later refine
@@ -318,6 +349,10 @@ class RefinedBarrier(Barrier):
         :meth:`publish`, which waits for the kernel and writes the window back. At most one
         update is pending: the next ``refine_async`` (or any synchronous refine) publishes the
         previous one first.
+
+        :param center: the robot's state. :param n_steps: as for :meth:`refine`.
+        :param frontier: also dispatch up to ``config.frontier_windows`` stale frontier tiles,
+            published with the window.
         """
         self._require_constraint()
         self.publish()
@@ -327,7 +362,13 @@ class RefinedBarrier(Barrier):
         if n == 0:
             return
         self._h, _, _ = kernel(self._h, self._l_dev, i0, j0, self.dt, n, self._l_state, lean=True)
-        self._pending = (kernel, i0, j0)
+        pending = [(kernel, i0, j0)]  # clamped origins (from _origins and the tiles)
+        for t in (self._frontier_pick() if frontier else ()):
+            ti, tj = self._frontier_tiles[t]
+            self._h, _, d = kernel(self._h, self._l_dev, ti, tj, self.dt, n, self._l_state, window=False)
+            pending.append((kernel, ti, tj))
+            self._frontier_deltas.append((t, d))
+        self._pending = pending
 
     def publish(self) -> bool:
         """Make the pending :meth:`refine_async` update visible to lookups (blocks until it is
@@ -335,12 +376,66 @@ class RefinedBarrier(Barrier):
         pending, self._pending = self._pending, None
         if pending is None:
             return False
-        kernel, i0, j0 = pending  # the clamped origin (from _origins)
         # Nothing has touched the device h since the dispatch (every other writer publishes
-        # first), so its window is the update's. np.asarray of a CPU array is a view, not a
+        # first), so its windows are the update's. np.asarray of a CPU array is a view, not a
         # copy; it is dropped before the next kernel call donates h.
-        self._write_back(kernel, i0, j0, np.asarray(self._h)[i0:i0 + kernel.window[0], j0:j0 + kernel.window[1]])
+        h = np.asarray(self._h)
+        for kernel, i0, j0 in pending:
+            self._write_back(kernel, i0, j0, h[i0:i0 + kernel.window[0], j0:j0 + kernel.window[1]])
+        del h
+        self._settle_frontier()
         return True
+
+    # --- the frontier ------------------------------------------------------------------------
+    @property
+    def frontier_stale_tiles(self) -> int:
+        """How many frontier tiles wait to be refined (0: h has settled beyond the window)."""
+        return sum(self._frontier_stale)
+
+    def _mark_frontier(self, box: tuple[float, float, float, float]) -> None:
+        """Mark stale the frontier tiles within half a window of ``box`` (m), where ℓ changed:
+        h may now grow there and in the tiles it drains into."""
+        if not self.config.frontier_windows or len(self._frontier_tiles) < 2:
+            return
+        grow = 0.5 * self.config.window_m
+        i0, j0 = self.grid2d.index_of(np.array([box[0] - grow, box[1] - grow]))
+        i1, j1 = self.grid2d.index_of(np.array([box[2] + grow, box[3] + grow]))
+        wx, wy = self._kernel_window.window
+        for t, (a, b) in enumerate(self._frontier_tiles):
+            if a <= i1 and a + wx - 1 >= i0 and b <= j1 and b + wy - 1 >= j0:
+                self._frontier_stale[t] = True
+
+    def _frontier_pick(self) -> list[int]:
+        """Up to ``frontier_windows`` stale tiles, in turn. (A tile that is the robot's window
+        is refined twice in that update; only its own refine says whether it has settled.)"""
+        k, n = self.config.frontier_windows, len(self._frontier_tiles)
+        picked: list[int] = []
+        if not k or n < 2:
+            return picked
+        for step in range(n):
+            t = (self._frontier_next + step) % n
+            if self._frontier_stale[t]:
+                picked.append(t)
+                if len(picked) == k:
+                    break
+        if picked:
+            self._frontier_next = (picked[-1] + 1) % n
+        return picked
+
+    def _settle_frontier(self) -> None:
+        """Read the refined tiles' max |Δh|: a tile that moved less than ``convergence_eps``
+        has settled; one that moved more stays stale and makes its neighbours stale (h it
+        raised at its edge lets theirs grow)."""
+        deltas, self._frontier_deltas = self._frontier_deltas, []
+        wx, wy = self._kernel_window.window
+        for t, d in deltas:
+            if float(d) < self.config.convergence_eps:  # NaN: not settled
+                self._frontier_stale[t] = False
+                continue
+            a, b = self._frontier_tiles[t]
+            for u, (c, e) in enumerate(self._frontier_tiles):
+                if c <= a + wx and c + wx >= a and e <= b + wy and e + wy >= b:
+                    self._frontier_stale[u] = True
 
     @property
     def pending(self) -> bool:
@@ -357,6 +452,9 @@ class RefinedBarrier(Barrier):
         """
         if self._l_dev is not None:
             self._kernel_window.warm_up(self._l_dev, self._l_state, lean=lean)
+            if lean and self.config.frontier_windows and len(self._frontier_tiles) > 1:
+                # refine_async's frontier tiles: the variant with max |Δh| and no window copy
+                self._kernel_window.warm_up(self._l_dev, self._l_state, lean=False, window=False)
 
     def converge(self, eps: Optional[float] = None, max_iterations: Optional[int] = None,
                  center: Optional[Sequence[float]] = None, full: bool = True) -> tuple[int, bool]:
@@ -376,6 +474,8 @@ class RefinedBarrier(Barrier):
             if delta < eps:
                 if center is None:
                     self.dirty = None
+                    if full:  # every tile has settled
+                        self._frontier_stale = [False] * len(self._frontier_tiles)
                 return steps, True
         return steps, False
 

@@ -276,10 +276,12 @@ class SafetyFilter(UpdateCounters):
         use_async = self.schedule.async_refine if pipelined is None else pipelined
         with self._model_lock:
             t0 = time.perf_counter()
+            # the frontier: tiles beyond the robot's window where the map grew (RefineConfig)
+            more = {"frontier": True} if getattr(self.barrier, "supports_frontier", False) else {}
             if use_async and self.barrier.supports_async_refine:
-                self.barrier.refine_async(center=np.asarray(state))
+                self.barrier.refine_async(center=np.asarray(state), **more)
             else:
-                self.barrier.refine(center=np.asarray(state))
+                self.barrier.refine(center=np.asarray(state), **more)
             self.refine_time_s += time.perf_counter() - t0
             self.refine_updates += 1
             self._safe_fraction = float(self.barrier.safe_fraction())

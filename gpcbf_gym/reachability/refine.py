@@ -63,6 +63,11 @@ class RefineConfig:
     :param convergence_eps: converged when max |h^k − h^(k−1)| over one substep is below this.
     :param max_iterations: substep cap for :meth:`RefinedBarrier.converge`.
     :param window_m: side length (m) of the square (px, py) window refined per update.
+    :param frontier_windows: windows refined per scheduled update besides the robot's, taken in
+        turn from the grid's window-sized tiles where ℓ changed and h has not settled since
+        (0: the robot's window only). h grows into new free space only where it is refined, so
+        with the robot's window alone the certified set stops at that window's edge, however far
+        the map has grown beyond it.
     :param clearance_margin: m subtracted from ℓ_sdf before it constrains h: what the grid and
         the control period cannot resolve (:func:`gpcbf_gym.filters.margin.clearance_margin`;
         the env builders derive it, the bare engine keeps none).
@@ -77,10 +82,12 @@ class RefineConfig:
     convergence_eps: float = 1e-4
     max_iterations: int = 3000
     window_m: float = 8.0
+    frontier_windows: int = 1
     clearance_margin: float = 0.0
 
     def __post_init__(self) -> None:
-        for name, lo in (("n_theta", 4), ("n_v", 2), ("substeps_per_update", 1), ("max_iterations", 1)):
+        for name, lo in (("n_theta", 4), ("n_v", 2), ("substeps_per_update", 1), ("max_iterations", 1),
+                         ("frontier_windows", 0)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo:
                 raise ValueError(f"{name} must be an integer >= {lo}, got {value!r}")
