@@ -147,8 +147,8 @@ MAPPERS = ("gp", "freespace", "union")
 
 def _mapper(kind: str, grid, cfg):
     """The mapper ``--mapper`` names on ``grid``, with the GP config ``cfg`` (its distance cap and
-    monotone rule for the free-space bound too); ``union`` is the method ``gpcbf_fs``'s map."""
-    from gpcbf_gym.baselines.free_space import gp_free_space_mapper
+    monotone rule for the free-space bound too); ``union`` is the method ``gpcbf``'s map."""
+    from gpcbf_gym.mapping.union import gp_free_space_mapper
     from gpcbf_gym.mapping import GPSDFMapper
     from gpcbf_gym.mapping.free_space import FreeSpaceConfig, FreeSpaceMapper
 

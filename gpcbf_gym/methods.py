@@ -324,7 +324,7 @@ def _filter_builder(name: str, part_module: Optional[str] = None, **part_names: 
 
 
 _build_composed = _filter_builder("GPCBF")
-_build_gpcbf = _filter_builder("GPCBF", "gpcbf_gym.filters.config", mapper_keys="sound_gp_sdf_keys")
+_build_gpcbf_sound = _filter_builder("GPCBFSound", "gpcbf_gym.filters.config", mapper_keys="sound_gp_sdf_keys")
 
 # The paper's Table I (section V) and Table II (GP-CBF, Warehouse, first 7 goals).
 register_method(
@@ -353,15 +353,15 @@ register_method(
     build_filter=_filter_builder("ISDF", "gpcbf_gym.baselines.isdf", make_mapper="isdf_mapper",
                                   mapper_keys="isdf_keys"))
 def _gpcbf_paper(env: gym.Env, config: Any = None, **flat: Any) -> gym.Env:
-    """GP-CBF with the paper's map bound (eq. 15 as published): the method of its tables. The
-    bound's keys (:data:`~gpcbf_gym.mapping.gp_sdf_config.PAPER_BOUND`) lie below the flat keys;
-    a whole ``config=`` is used as it is."""
+    """GP-CBF with the paper's map bound (eq. 15 as published), the GP-SDF bound alone: the
+    method of its tables. The bound's keys (:data:`~gpcbf_gym.mapping.gp_sdf_config.PAPER_BOUND`)
+    lie below the flat keys; a whole ``config=`` is used as it is."""
     from .mapping.gp_sdf_config import PAPER_BOUND
-    from .wrappers import GPCBF
+    from .wrappers import GPCBFSound
 
     if config is not None:
-        return GPCBF(env, config=config, **flat)
-    return GPCBF(env, **{**PAPER_BOUND, **flat})
+        return GPCBFSound(env, config=config, **flat)
+    return GPCBFSound(env, **{**PAPER_BOUND, **flat})
 
 
 def _build_gpcbf_paper(base: Any, config: Any) -> Any:
@@ -371,7 +371,7 @@ def _build_gpcbf_paper(base: Any, config: Any) -> Any:
 
 
 # The paper's GP-CBF, with the paper's rows of Tables I and II; the default GP-CBF differs from it
-# only in the map's bound (GPSDFConfig.sound(): docs/soundness.md).
+# in the map's bound: GPSDFConfig.sound() joined with the free-space bound (docs/soundness.md).
 register_method(
     "gpcbf_paper", _gpcbf_paper, label="GP-CBF (paper's bound)", color="#d62728", maps=True,
     paper_table1={"SimpleNav": (5, 5, 165, 63), "Warehouse": (9, 9, 1780, 422)},
@@ -379,18 +379,19 @@ register_method(
                   (8.0, 0.01): (0, 7, 48, 10), (8.0, 0.05): (0, 7, 47, 7)},
     build_filter=_build_gpcbf_paper)
 register_method(
-    "gpcbf", _wrapper("gpcbf_gym.wrappers", "GPCBF", "GP-CBF (GP-SDF mapper with the sound bound → refineCBF → OSQP QP)."),
-    label="GP-CBF (ours)", color="#8c564b", maps=True, build_filter=_build_gpcbf)
+    "gpcbf", _wrapper("gpcbf_gym.wrappers", "GPCBF",
+                      "GP-CBF (the GP-SDF mapper's sound bound joined with the free-space bound → refineCBF → OSQP QP)."),
+    label="GP-CBF (ours)", color="#8c564b", maps=True,
+    build_filter=_filter_builder("GPCBF", "gpcbf_gym.wrappers.filter_wrapper", make_mapper="_gp_free_space_mapper",
+                                  mapper_keys="sound_gp_sdf_keys"))
+register_method(
+    "gpcbf_sound", _wrapper("gpcbf_gym.wrappers", "GPCBFSound",
+                            "GP-CBF on the GP-SDF mapper's sound bound alone (no free-space bound)."),
+    label="GP-CBF, GP-SDF bound only", color="#bcbd22", maps=True, build_filter=_build_gpcbf_sound)
 register_method(
     "freespace", _wrapper("gpcbf_gym.baselines.free_space", "FreeSpaceCBF",
                           "Free-space CBF: the beams' free-space bound → refineCBF → QP."),
     label="Free-space CBF", color="#17becf", maps=True,
     build_filter=_filter_builder("FreeSpaceCBF", "gpcbf_gym.baselines.free_space", make_mapper="free_space_mapper",
                                   mapper_keys="free_space_keys"))
-register_method(
-    "gpcbf_fs", _wrapper("gpcbf_gym.baselines.free_space", "GPCBFFreeSpace",
-                         "GP-CBF with the larger of its GP-SDF bound and the free-space bound."),
-    label="GP-CBF + free-space bound", color="#bcbd22", maps=True,
-    build_filter=_filter_builder("GPCBFFreeSpace", "gpcbf_gym.baselines.free_space", make_mapper="gp_free_space_mapper",
-                                  mapper_keys="sound_gp_sdf_keys"))
 register_method("none", no_filter, label="PD only (no filter)", color="#7f7f7f")

@@ -198,7 +198,7 @@ def test_the_union_is_the_larger_bound_and_reports_where_it_changed():
         BoundUnion(gp, FreeSpaceMapper(Grid2D.from_bounds((0, 0, 5, 5), 0.1)))
 
 
-@pytest.mark.parametrize("method,footprint", [("freespace", "disk"), ("gpcbf_fs", "disk"), ("freespace", "jackal")])
+@pytest.mark.parametrize("method,footprint", [("freespace", "disk"), ("gpcbf", "disk"), ("freespace", "jackal")])
 def test_the_methods_certify_the_start_and_stop_short_of_a_wall(method, footprint):
     """Full throttle at a pole row behind each method (and the Jackal's box behind the free-space
     bound, whose map the box reads below the disk's zero): certified start, no contact."""

@@ -165,26 +165,33 @@ def test_a_replay_is_an_episode_of_the_loop_over_the_bags_odometry(tmp_path):
             env.step(np.zeros(2, np.float32))
 
 
-@pytest.mark.parametrize("name, preset", [("gpcbf", "sound"), ("gpcbf_paper", "paper")])
-def test_gpcbf_has_the_sound_bound_and_gpcbf_paper_the_papers(name, preset):
-    """``GPCBF(env)`` and the method ``gpcbf`` map with GPSDFConfig.sound(); ``gpcbf_paper`` with the
-    paper's bound, and it carries the paper's rows. A caller's key still wins over the preset, in
-    the wrapper and in the replay builder alike."""
-    from gpcbf_gym.mapping import GPSDFConfig
-    from gpcbf_gym.wrappers import GPCBF
+@pytest.mark.parametrize("name, preset", [("gpcbf", "sound"), ("gpcbf_sound", "sound"), ("gpcbf_paper", "paper")])
+def test_gpcbf_has_the_sound_bounds_and_gpcbf_paper_the_papers(name, preset):
+    """``GPCBF(env)`` and the method ``gpcbf`` map with GPSDFConfig.sound() joined with the
+    free-space bound; ``gpcbf_sound`` with the GP-SDF bound alone, ``gpcbf_paper`` with the
+    paper's, and it carries the paper's rows. A caller's key still wins over the preset, in the
+    wrapper and in the replay builder alike."""
+    from gpcbf_gym.mapping import GPSDFConfig, GPSDFMapper
+    from gpcbf_gym.mapping.free_space import FreeSpaceMapper
+    from gpcbf_gym.mapping.union import BoundUnion
+    from gpcbf_gym.wrappers import GPCBF, GPCBFSound
 
     coarse = {"map_resolution": 0.5, "n_theta": 8, "n_v": 3}
     want = getattr(GPSDFConfig, preset)()
     envs = [methods.get_method(name)(gym.make("gpcbf_gym/SimpleNav-v0"), **coarse)]
-    if name == "gpcbf":
-        envs.append(GPCBF(gym.make("gpcbf_gym/SimpleNav-v0"), **coarse))
+    envs += {"gpcbf": [GPCBF(gym.make("gpcbf_gym/SimpleNav-v0"), **coarse)],
+             "gpcbf_sound": [GPCBFSound(gym.make("gpcbf_gym/SimpleNav-v0"), **coarse)]}.get(name, [])
+    base = gym.make("gpcbf_gym/SimpleNav-v0").unwrapped
+    built = methods.get_method(name).build_filter(base, {**coarse, "occlusion_margin": 0.5})
+    for mapper in [env.safety_filter.mapper for env in envs] + [built.mapper]:
+        if name == "gpcbf":
+            assert isinstance(mapper, BoundUnion) and isinstance(mapper.secondary, FreeSpaceMapper)
+            mapper = mapper.primary
+        assert type(mapper) is GPSDFMapper
     for env in envs:
         cfg = env.safety_filter.mapper.config
         assert (cfg.hit_cap, cfg.occlusion_margin, cfg.occlusion_margin_per_m) == \
             (want.hit_cap, want.occlusion_margin, want.occlusion_margin_per_m)
         env.close()
-    base = gym.make("gpcbf_gym/SimpleNav-v0").unwrapped
-    sf = methods.get_method(name).build_filter(base, {**coarse, "occlusion_margin": 0.5})
-    assert sf.mapper.config.occlusion_margin == 0.5 and sf.mapper.config.hit_cap == want.hit_cap
+    assert built.mapper.config.occlusion_margin == 0.5 and built.mapper.config.hit_cap == want.hit_cap
     assert (name in methods.paper_methods()) == (name == "gpcbf_paper")
-    assert "gpcbf_sound" not in methods.METHODS

@@ -1,15 +1,15 @@
-"""Filters on the free-space bound (:class:`~gpcbf_gym.mapping.free_space.FreeSpaceMapper`):
-``FreeSpaceCBF`` (that bound alone → refineCBF → QP) and ``GPCBFFreeSpace`` (GP-CBF with the
-larger of its GP-SDF bound and the free-space bound, :class:`~gpcbf_gym.mapping.union.BoundUnion`).
-Both are one composition of the same parts as GP-CBF; only the mapper differs."""
+"""The free-space bound alone (:class:`~gpcbf_gym.mapping.free_space.FreeSpaceMapper`):
+``FreeSpaceCBF`` (that bound → refineCBF → QP), the composition of GP-CBF with only the mapper
+changed. GP-CBF itself joins this bound with its GP-SDF bound
+(:func:`~gpcbf_gym.mapping.union.gp_free_space_mapper`)."""
 from __future__ import annotations
 
 from typing import Any
 
-from ..filters.config import sound_gp_sdf_keys, take_fields
+from ..filters.config import take_fields
 from ..wrappers.filter_wrapper import ConfiguredFilterWrapper
 
-__all__ = ["FreeSpaceCBF", "GPCBFFreeSpace", "free_space_keys", "free_space_mapper", "gp_free_space_mapper"]
+__all__ = ["FreeSpaceCBF", "free_space_keys", "free_space_mapper"]
 
 
 def free_space_keys(flat: dict) -> Any:
@@ -34,20 +34,6 @@ def free_space_mapper(base_env: Any, grid: Any, mapper_config: Any) -> Any:
     return FreeSpaceMapper(grid, mapper_config)
 
 
-def gp_free_space_mapper(base_env: Any, grid: Any, mapper_config: Any) -> Any:
-    """The GP-SDF mapper (``mapper_config``, a ``GPSDFConfig``) joined with a free-space mapper
-    of the same distance cap and monotone floor.
-
-    :param base_env: the env (unused). :param grid: the map grid.
-    :param mapper_config: the GP-SDF mapper's config.
-    """
-    from ..mapping import GPSDFMapper
-    from ..mapping.free_space import FreeSpaceConfig, FreeSpaceMapper
-    from ..mapping.union import BoundUnion
-
-    return BoundUnion(GPSDFMapper(grid, mapper_config), FreeSpaceMapper(grid, FreeSpaceConfig.alongside(mapper_config)))
-
-
 class FreeSpaceCBF(ConfiguredFilterWrapper):
     """``FreeSpaceCBF(env, **config)``: FreeSpaceMapper → RefinedBarrier → CBF-QP.
 
@@ -58,10 +44,3 @@ class FreeSpaceCBF(ConfiguredFilterWrapper):
     """
 
     _parts = {"make_mapper": free_space_mapper, "mapper_keys": free_space_keys}
-
-
-class GPCBFFreeSpace(ConfiguredFilterWrapper):
-    """``GPCBFFreeSpace(env, **config)``: GP-CBF whose map is the larger of the GP-SDF bound
-    (``GPSDFConfig.sound()``) and the free-space bound. Config keys as ``GPCBF``'s."""
-
-    _parts = {"make_mapper": gp_free_space_mapper, "mapper_keys": sound_gp_sdf_keys}

@@ -1,8 +1,8 @@
 """The larger of two lower bounds: :class:`BoundUnion`.
 
 Two mappers on one grid, each with ``ℓ_sdf`` a lower bound on the robot disk's clearance: their
-maximum is one too, and it only grows where both do (Assumption 2). GP-CBF with the free-space
-bound (the method ``gpcbf_fs``) is the GP-SDF mapper and a
+maximum is one too, and it only grows where both do (Assumption 2). GP-CBF's map (the method
+``gpcbf``, :func:`gp_free_space_mapper`) is the GP-SDF mapper and a
 :class:`~gpcbf_gym.mapping.free_space.FreeSpaceMapper` joined so: the GP's bound where it reaches
 further, the beams' where the BHM smooths thin obstacles away.
 
@@ -21,7 +21,7 @@ import numpy as np
 from .base import Mapper, MapUpdate, changed_box
 from .cells import union_box
 
-__all__ = ["BoundUnion"]
+__all__ = ["BoundUnion", "gp_free_space_mapper"]
 
 
 class BoundUnion(Mapper):
@@ -127,3 +127,16 @@ class BoundUnion(Mapper):
     def stale(self) -> bool:
         """Scans fused since the maximum was rebuilt."""
         return self._box is not None or (self.supports_lazy and self.primary.stale)
+
+
+def gp_free_space_mapper(base_env, grid, mapper_config) -> BoundUnion:
+    """GP-CBF's mapper: the GP-SDF mapper (``mapper_config``, a ``GPSDFConfig``) joined with a
+    free-space mapper of the same distance cap and monotone rule (``FreeSpaceConfig.alongside``).
+
+    :param base_env: the env (unused; the part signature of ``build_gpcbf_filter``).
+    :param grid: the map grid. :param mapper_config: the GP-SDF mapper's config.
+    """
+    from .free_space import FreeSpaceConfig, FreeSpaceMapper
+    from .gp_sdf import GPSDFMapper
+
+    return BoundUnion(GPSDFMapper(grid, mapper_config), FreeSpaceMapper(grid, FreeSpaceConfig.alongside(mapper_config)))

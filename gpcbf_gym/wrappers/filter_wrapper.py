@@ -392,15 +392,26 @@ class ConfiguredFilterWrapper(SafetyFilterWrapper):
         return build_gpcbf_filter(base_env, config, name=type(self).__name__, **self._parts)
 
 
+def _gp_free_space_mapper(base_env: Any, grid: Any, mapper_config: Any) -> Any:
+    """:func:`gpcbf_gym.mapping.union.gp_free_space_mapper`, imported on use."""
+    from ..mapping.union import gp_free_space_mapper
+
+    return gp_free_space_mapper(base_env, grid, mapper_config)
+
+
 class GPCBF(ConfiguredFilterWrapper):
     """The GP-CBF safety filter as a wrapper: ``GPCBF(env, **config)`` or
     ``GPCBF(env, config=GPCBFConfig.from_flat(env.unwrapped, {...}))``.
 
-    The paper's composition and numbers, with the map's bound of ``GPSDFConfig.sound()``
-    (:data:`~gpcbf_gym.mapping.gp_sdf_config.SOUND_OVERRIDES`): on generated worlds nobody tuned,
-    the paper's bound certified nodes that over-estimate the exact clearance, this one none
-    (``docs/soundness.md``). ``GPCBF(env, **PAPER_BOUND)`` (the method ``gpcbf_paper``) is the
-    paper's bound, for its tables.
+    The paper's composition (map → refineCBF → QP) with two sound lower bounds on the map,
+    joined (:class:`~gpcbf_gym.mapping.union.BoundUnion`): the GP-SDF bound of
+    ``GPSDFConfig.sound()`` (:data:`~gpcbf_gym.mapping.gp_sdf_config.SOUND_OVERRIDES`; on
+    generated worlds nobody tuned, the paper's bound certified nodes that over-estimate the exact
+    clearance, this one none) and the free-space bound of the space the beams crossed
+    (:class:`~gpcbf_gym.mapping.free_space.FreeSpaceMapper`), which certifies around obstacles
+    thinner than the GP's lattice (``docs/soundness.md``). :class:`GPCBFSound` is the GP-SDF bound
+    alone; ``GPCBFSound(env, **PAPER_BOUND)`` (the method ``gpcbf_paper``) the paper's bound, for
+    its tables.
 
     Config keys are the fields of ``RefineConfig``, ``GPSDFConfig``, ``FilterConfig`` and
     ``SchedulerConfig`` (e.g. ``gamma=0.2``, ``map_hz=10``, ``refine_hz=3``, ``n_theta=24``,
@@ -409,6 +420,14 @@ class GPCBF(ConfiguredFilterWrapper):
     the period) are set unless given as keys: ``sample_dt=None`` is the continuous-time row alone,
     ``clearance_margin=0`` no margin (:meth:`~gpcbf_gym.filters.config.GPCBFConfig.from_flat`).
     """
+
+    _parts = {"make_mapper": _gp_free_space_mapper, "mapper_keys": sound_gp_sdf_keys}
+
+
+class GPCBFSound(ConfiguredFilterWrapper):
+    """GP-CBF on the GP-SDF bound alone (``GPSDFConfig.sound()``), without the free-space bound:
+    ``GPCBFSound(env, **config)``, config keys as :class:`GPCBF`'s. Its GP-SDF mapper pipelines
+    (``async_map``); the joined map of ``GPCBF`` maps each scan at once."""
 
     _parts = {"mapper_keys": sound_gp_sdf_keys}
 
