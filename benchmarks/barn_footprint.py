@@ -39,6 +39,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default="runs/barn_footprint")
     ap.add_argument("--resume", action="store_true", help="keep the journals' episodes, run only the rest")
+    ap.add_argument("--config", action="append", default=[], metavar="KEY=VALUE",
+                    help="a method setting, passed to bench --config (repeatable)")
     ap.add_argument("--markdown", default=None, help="also write the table and the lists here")
     ap.add_argument("--no-run", action="store_true", help="only summarise the journals in --out")
     a = ap.parse_args(argv)
@@ -56,6 +58,8 @@ def main(argv=None) -> dict:
                      "--out", str(out), "--no-progress", "--no-plots"]
             if fp != "disk":
                 argv_ += ["--footprint", fp]
+            for kv in a.config:
+                argv_ += ["--config", kv]
             if a.resume:
                 argv_.append("--resume")
             commands.append("gpcbf-gym " + " ".join(argv_))

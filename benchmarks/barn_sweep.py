@@ -45,6 +45,8 @@ def sweep(method: str, args: argparse.Namespace) -> dict:
             "--out", str(out), "--no-progress", "--no-plots"]
     if args.max_time is not None:
         argv += ["--max-time", str(args.max_time)]
+    for kv in args.config:
+        argv += ["--config", kv]
     if args.resume:
         argv.append("--resume")
     t0 = time.perf_counter()
@@ -85,6 +87,8 @@ def main() -> None:
     ap.add_argument("--max-time", type=float, default=None, help="sim seconds per episode (None: BARN's own)")
     ap.add_argument("--out", default=os.path.join("runs", "barn_sweep"))
     ap.add_argument("--resume", action="store_true", help="keep the episodes the journals have")
+    ap.add_argument("--config", action="append", default=[], metavar="KEY=VALUE",
+                    help="a method setting, passed to bench --config (repeatable)")
     args = ap.parse_args()
     runs = [sweep(m, args) for m in args.methods]
     for r in runs:

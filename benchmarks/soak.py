@@ -11,7 +11,8 @@ memory after the first ``--settle`` simulated seconds (target: within 10 %), and
 simulated second of the last third of the windows with the first third's (target: flat within the
 run's noise, judged as a ratio ≤ 1.2).
 
-    python benchmarks/soak.py [--laps 3] [--policy pd|planner] [--resolution 0.1] [--plot docs/soak.png]
+    python benchmarks/soak.py [--laps 3] [--policy pd|planner] [--resolution 0.1] [--method gpcbf]
+        [--config KEY=VALUE ...] [--plot docs/soak.png]
 
 Prints one JSON object as its last line.
 """
@@ -34,7 +35,8 @@ import gpcbf_gym  # noqa: E402,F401  (registers the envs)
 from gpcbf_gym.cli.bench import ENV_PRESETS  # noqa: E402
 from gpcbf_gym.policies import make_policy  # noqa: E402
 from gpcbf_gym.worlds import get_world  # noqa: E402
-from gpcbf_gym.wrappers import GPCBF  # noqa: E402
+from gpcbf_gym.cli._common import parse_config  # noqa: E402
+from gpcbf_gym.methods import get_method  # noqa: E402
 
 MEMORY_TOLERANCE = 0.10
 SLOWDOWN_TOLERANCE = 1.2
@@ -50,11 +52,11 @@ def rss_mib() -> float:
 
 
 def run(laps: int, policy: str, resolution: float, seed: int, window: float, settle: float,
-        max_time: float) -> dict:
+        max_time: float, method: str = "gpcbf", config: dict | None = None) -> dict:
     world = get_world("warehouse")
     world = replace(world, goals=tuple(world.goals) * laps)
     base = gym.make("gpcbf_gym/Nav-v0", world=world, max_episode_steps=int(round(max_time * 40)))
-    env = GPCBF(base, map_resolution=resolution, **ENV_PRESETS["Warehouse"])
+    env = get_method(method)(base, map_resolution=resolution, **{**ENV_PRESETS["Warehouse"], **(config or {})})
     controller = make_policy(policy, env)
     t_start = time.perf_counter()
     obs, info = env.reset(seed=seed)
@@ -163,11 +165,14 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--max-time", type=float, default=7200.0, help="time budget, simulated s")
     ap.add_argument("--plot", nargs="?", const="docs/soak.png", default=None)
     ap.add_argument("--out", default=None, help="also write the JSON here")
+    ap.add_argument("--method", default="gpcbf", help="a registered filter method (gpcbf, gpcbf_sound, oracle, …)")
+    ap.add_argument("--config", action="append", default=[], metavar="KEY=VALUE", help="a method setting (repeatable)")
     args = ap.parse_args(argv)
     if args.laps < 1 or args.window <= 0 or args.max_time <= 0:
         ap.error("--laps must be ≥ 1 and --window, --max-time positive")
     res = {"benchmark": "soak", "command": "python benchmarks/soak.py " + " ".join(argv or sys.argv[1:]),
-           **run(args.laps, args.policy, args.resolution, args.seed, args.window, args.settle, args.max_time)}
+           **run(args.laps, args.policy, args.resolution, args.seed, args.window, args.settle, args.max_time,
+                 args.method, parse_config(args.config, [args.method])[args.method])}
     if args.plot:
         plot(res, args.plot)
     for s in res["samples"]:
