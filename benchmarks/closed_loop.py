@@ -51,7 +51,8 @@ def run(env_id: str, seconds: float, resolution: float, seed: int, map_hz: float
     # the loop's split: the filter's counters after reset (which maps the first scan, compiles,
     # and converges) are taken out
     map0, refine0 = sf.map_time_s, sf.refine_time_s
-    builds0 = getattr(sf.mapper, "n_builds", 0)  # maps built (GP-SDF steps 3-5): lazy_map skips the unread
+    gp = getattr(sf.mapper, "primary", sf.mapper)  # the GP-SDF mapper (GP-CBF joins it with the free-space bound)
+    builds0 = getattr(gp, "n_builds", 0)  # maps built (GP-SDF steps 3-5): lazy_map skips the unread
     filt = 0.0
     t0 = time.perf_counter()
     steps = 0
@@ -83,7 +84,7 @@ def run(env_id: str, seconds: float, resolution: float, seed: int, map_hz: float
         "filter_s": filt,
         "env_and_rest_s": wall - map_s - refine_s - filt,
         "map_updates": sf.map_updates,
-        "full_map_updates": getattr(sf.mapper, "n_builds", 0) - builds0,
+        "full_map_updates": getattr(gp, "n_builds", 0) - builds0,
         "refine_updates": sf.refine_updates,
         "goals_reached": int(info["goals_reached"]),
         "goals_total": int(info["goals_total"]),

@@ -62,7 +62,7 @@ def run(env_id: str, seconds: float, resolution: float, seed: int, lazy_map: boo
     config["async_map"] = False  # each part's own time (see the module docstring)
     env = GPCBF(base, map_resolution=resolution, **config)
     sf = env.safety_filter
-    mapper = sf.mapper
+    mapper = getattr(sf.mapper, "primary", sf.mapper)  # the GP-SDF mapper (GP-CBF joins it with the free-space bound)
     dispatch = mapper._dispatch
     gp = [0.0, 0]
 

@@ -112,7 +112,8 @@ def test_every_part_of_the_package_declares_its_capabilities():
     for eager in (OccupancyMapper, ISDFMapper, GroundTruthMapper):
         assert issubclass(eager, Mapper) and not eager.supports_pipelining and not eager.supports_lazy
     assert RefinedBarrier.reads_map_at_refine and RefinedBarrier.supports_async_refine
-    assert RefinedBarrier.supports_region_convergence
+    assert RefinedBarrier.supports_region_convergence and RefinedBarrier.supports_frontier
+    assert not (Barrier.supports_frontier or SDFBarrier.supports_frontier)
     assert issubclass(SDFBarrier, Barrier)
     assert not (SDFBarrier.reads_map_at_refine or SDFBarrier.supports_async_refine or SDFBarrier.supports_region_convergence)
 

@@ -15,7 +15,7 @@ from gpcbf_gym.baselines import PDController
 from gpcbf_gym.policies import AdversarialPolicy, RandomPolicy
 from gpcbf_gym.mapping import GPSDFMapper
 from gpcbf_gym.mapping.gp_sdf_config import PAPER_BOUND
-from gpcbf_gym.wrappers import GPCBF
+from gpcbf_gym.wrappers import GPCBF, GPCBFSound
 
 FAST = dict(map_resolution=0.2, n_theta=16)
 EPISODE_S = 12.0
@@ -25,6 +25,14 @@ def make(**kw):
     cfg = dict(FAST)
     cfg.update(kw)
     return GPCBF(gym.make("gpcbf_gym/SimpleNav-v0"), **cfg)
+
+
+def make_gp(**kw):
+    """GP-CBF on the GP-SDF bound alone: the GP-SDF mapper's pipelined and lazy paths, which the
+    joined map of ``GPCBF`` does not take (it maps each scan at once)."""
+    cfg = dict(FAST)
+    cfg.update(kw)
+    return GPCBFSound(gym.make("gpcbf_gym/SimpleNav-v0"), **cfg)
 
 
 def rollout(env, policy, seed, seconds=EPISODE_S):
@@ -159,7 +167,7 @@ def test_map_update_reaches_the_barrier_at_the_next_map_tick():
     of tick k − 1, as built by an independent mapper fed the same scans one by one; with
     async_map=False it is the map of tick k's scan."""
     for lag in (True, False):
-        env = make(async_map=lag, lazy_map=False)  # every scan's map built (see the lazy test)
+        env = make_gp(async_map=lag, lazy_map=False)  # every scan's map built (see the lazy test)
         sf = env.safety_filter
         obs, info = env.reset(seed=3)
         m = sf.mapper
@@ -185,7 +193,7 @@ def _lazy_episode(steps, seed=3, replay=False, **config):
     """A PD episode logging, per map call, whether the scan was fused only or mapped fully, and,
     per refine, the number of map calls so far and the ℓ it read. ``replay``: also the map an
     independent mapper builds after each fully mapped scan, replaying the same calls."""
-    env = make(**config)
+    env = make_gp(**config)
     sf = env.safety_filter
     obs, info = env.reset(seed=seed)
     m = sf.mapper
@@ -250,7 +258,7 @@ def test_lazy_map_changes_nothing_where_every_map_is_read_or_calls_are_irregular
     scheduler driven at irregular times (a bag replay's scan stamps) maps every scan."""
     runs = []
     for lazy in (True, False):
-        env = make(map_hz=2.0, lazy_map=lazy)
+        env = make_gp(map_hz=2.0, lazy_map=lazy)
         obs, info = env.reset(seed=1)
         pd = PDController(env)
         traj = []
@@ -262,7 +270,7 @@ def test_lazy_map_changes_nothing_where_every_map_is_read_or_calls_are_irregular
     np.testing.assert_array_equal(runs[0][0], runs[1][0])
     np.testing.assert_array_equal(runs[0][1], runs[1][1])
 
-    env = make()
+    env = make_gp()
     sf = env.safety_filter
     obs, info = env.reset(seed=0)
     fused = []
@@ -281,7 +289,7 @@ def _scan_reads(lazy, drop=(), none_at=(), async_map=True):
     """Drive the filter's scheduler by hand at 10 Hz scan times (as a bag replay does), leaving
     out the scans ``drop`` (a late call) and passing no scan at ``none_at``; returns, for each
     refine, the index of the scan its ℓ was built from (0: the reset's)."""
-    env = make(lazy_map=lazy, async_map=async_map)
+    env = make_gp(lazy_map=lazy, async_map=async_map)
     sf, base = env.safety_filter, env.unwrapped
     m = sf.mapper
     obs, info = env.reset(seed=3)
@@ -343,7 +351,7 @@ def test_reading_the_map_does_not_change_the_episode():
     runs = []
     for read in (False, True):
         for lazy in (True, False):
-            env = make(lazy_map=lazy)
+            env = make_gp(lazy_map=lazy)
             sf = env.safety_filter
             obs, info = env.reset(seed=2)
             pd = PDController(env)

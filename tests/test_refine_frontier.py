@@ -100,3 +100,26 @@ def test_a_full_convergence_settles_the_frontier_and_reset_forgets_it():
 def test_frontier_windows_must_be_a_count(bad):
     with pytest.raises(ValueError, match="frontier_windows"):
         RefineConfig(frontier_windows=bad)
+
+
+def test_a_map_change_before_publication_keeps_its_tiles_stale():
+    """refine_async measures a tile against the ℓ of its dispatch; a newer ℓ near the tile (the map
+    ticks between refine ticks) must keep it stale however little that refine moved it."""
+    b = _barrier()
+    for _ in range(400):  # settle every tile on this map
+        b.refine(center=ROBOT, frontier=True)
+    assert b.frontier_stale_tiles == 0
+    nudged = _corridor(11.0)
+    nudged[8, -1] -= 1e-6  # a change no refine can see: the far tile is stale, and settles at once
+    b.set_constraint(nudged)
+    far = [t for t, flag in enumerate(b._frontier_stale) if flag]
+    assert far
+    b.refine_async(center=ROBOT, frontier=True)  # dispatches the far tile against this ℓ
+    b.set_constraint(_corridor(11.6))  # the corridor grows there before that refine is published
+    b.publish()
+    assert all(b._frontier_stale[t] for t in far)
+    # refines dispatched after the change settle the tiles again
+    for _ in range(400):
+        b.refine_async(center=ROBOT, frontier=True)
+    b.publish()
+    assert b.frontier_stale_tiles == 0

@@ -24,6 +24,7 @@ _CAPABILITIES = {
     "supports_async_refine": ("refine_async", "publish", "pending"),
     "supports_region_convergence": ("converge_region",),
     "has_value_grid": ("values", "v_min"),
+    "supports_frontier": ("refine", "refine_async"),
 }
 
 
@@ -48,6 +49,9 @@ class Barrier(abc.ABC):
       and publishes at once.
     * ``supports_region_convergence``: :meth:`converge_region` converges on a (px, py) box only,
       for the first convergence on a large map. The default converges everywhere.
+    * ``supports_frontier``: :meth:`refine` and :meth:`refine_async` take ``frontier=True`` (a
+      scheduled update also refines where the map grew beyond the robot's window); the filter
+      passes it to a barrier that declares it.
     * ``has_value_grid``: h is stored on a grid, and the pictures, the start check and the
       certified-set counts read it there: :attr:`values` (the array), :attr:`grid2d` (the map
       grid whose (px, py) nodes it uses), :attr:`grid` (the :class:`StateGrid` ``values`` lie
@@ -64,6 +68,7 @@ class Barrier(abc.ABC):
     supports_async_refine: ClassVar[bool] = False
     supports_region_convergence: ClassVar[bool] = False
     has_value_grid: ClassVar[bool] = False
+    supports_frontier: ClassVar[bool] = False
     #: (has_value_grid) the state grid ``values`` lie on; None: they lie on ``grid2d``
     grid: Optional["StateGrid"] = None
     #: (has_value_grid) the map grid ℓ_sdf arrives on

@@ -154,7 +154,8 @@ class RefinedBarrier(Barrier):
                                                   for i in range(0, nx, wx) for j in range(0, ny, wy)))
         self._frontier_stale = [False] * len(self._frontier_tiles)
         self._frontier_next = 0  # where the round-robin over stale tiles resumes
-        self._frontier_deltas: list = []  # (tile, max |Δh| of its last substep) not yet read
+        self._frontier_deltas: list = []  # (tile, its mark count, max |Δh| of its last substep) not yet read
+        self._frontier_marks = [0] * len(self._frontier_tiles)  # times ℓ changed near each tile
         # Plain Python per-axis constants for the 40 Hz lookup (scalar indexing of numpy arrays
         # costs more than the arithmetic there).
         ndim = self.grid.ndim
@@ -185,6 +186,7 @@ class RefinedBarrier(Barrier):
             self._frontier_stale = [False] * len(self._frontier_tiles)
             self._frontier_next = 0
             self._frontier_deltas = []
+            self._frontier_marks = [0] * len(self._frontier_tiles)
 
     # --- the constraint and the value -----------------------------------------------------
     def set_constraint(self, l_sdf_2d: np.ndarray,
@@ -337,7 +339,7 @@ class RefinedBarrier(Barrier):
                         self._h, window, d = kernel(self._h, self._l_dev, ti, tj, dt, n, self._l_state)
                 if window is not None:
                     self._write_back(kernel, ti, tj, window)
-                    self._frontier_deltas.append((t, d))
+                    self._frontier_deltas.append((t, self._frontier_marks[t], d))
             self._settle_frontier()
         return delta
 
@@ -367,7 +369,7 @@ class RefinedBarrier(Barrier):
             ti, tj = self._frontier_tiles[t]
             self._h, _, d = kernel(self._h, self._l_dev, ti, tj, self.dt, n, self._l_state, window=False)
             pending.append((kernel, ti, tj))
-            self._frontier_deltas.append((t, d))
+            self._frontier_deltas.append((t, self._frontier_marks[t], d))
         self._pending = pending
 
     def publish(self) -> bool:
@@ -404,6 +406,7 @@ class RefinedBarrier(Barrier):
         for t, (a, b) in enumerate(self._frontier_tiles):
             if a <= i1 and a + wx - 1 >= i0 and b <= j1 and b + wy - 1 >= j0:
                 self._frontier_stale[t] = True
+                self._frontier_marks[t] += 1
 
     def _frontier_pick(self) -> list[int]:
         """Up to ``frontier_windows`` stale tiles, in turn. (A tile that is the robot's window
@@ -424,13 +427,15 @@ class RefinedBarrier(Barrier):
 
     def _settle_frontier(self) -> None:
         """Read the refined tiles' max |Δh|: a tile that moved less than ``convergence_eps``
-        has settled; one that moved more stays stale and makes its neighbours stale (h it
-        raised at its edge lets theirs grow)."""
+        has settled, unless ℓ changed near it since its refine was dispatched (that refine
+        measured the older ℓ); one that moved more stays stale and makes its neighbours stale
+        (h it raised at its edge lets theirs grow)."""
         deltas, self._frontier_deltas = self._frontier_deltas, []
         wx, wy = self._kernel_window.window
-        for t, d in deltas:
+        for t, marks, d in deltas:
             if float(d) < self.config.convergence_eps:  # NaN: not settled
-                self._frontier_stale[t] = False
+                if marks == self._frontier_marks[t]:
+                    self._frontier_stale[t] = False
                 continue
             a, b = self._frontier_tiles[t]
             for u, (c, e) in enumerate(self._frontier_tiles):

@@ -277,7 +277,7 @@ class SafetyFilter(UpdateCounters):
         with self._model_lock:
             t0 = time.perf_counter()
             # the frontier: tiles beyond the robot's window where the map grew (RefineConfig)
-            more = {"frontier": True} if getattr(self.barrier, "supports_frontier", False) else {}
+            more = {"frontier": True} if self.barrier.supports_frontier else {}
             if use_async and self.barrier.supports_async_refine:
                 self.barrier.refine_async(center=np.asarray(state), **more)
             else:
