@@ -178,7 +178,7 @@ def register_mapper(name: str, mapper: type, *, config: Optional[type] = None, l
 
 
 def register_barrier(name: str, barrier: type, *, label: Optional[str] = None, color: Optional[str] = None) -> Method:
-    """Register method ``name``: the GP-SDF mapper (the default GP-CBF's bound) → ``barrier`` →
+    """Register method ``name``: the GP-SDF mapper (its sound bound, as in ``gpcbf_sound``) → ``barrier`` →
     CBF-QP, GP-CBF with another value function.
 
     It takes GP-CBF's keys; the ``RefineConfig`` ones reach the barrier as its config. It maps

@@ -56,8 +56,9 @@ def _cache_dir() -> Optional[Path]:
 def _reference_key(world, grid2d, dynamics, config) -> str:
     # The world's repr lists every obstacle, so two worlds with the same name but different
     # geometry (a loaded file edited in place) never share a reference.
-    text = repr((world, grid2d.lo, grid2d.hi, tuple(grid2d.shape), type(dynamics).__name__,
-                 repr(dynamics), dataclasses.astuple(config)))
+    # (the frontier only schedules a refine: a converged h does not depend on it)
+    refine = tuple(getattr(config, f.name) for f in dataclasses.fields(config) if f.name != "frontier_windows")
+    text = repr((world, grid2d.lo, grid2d.hi, tuple(grid2d.shape), type(dynamics).__name__, repr(dynamics), refine))
     return hashlib.sha1(text.encode()).hexdigest()[:16]
 
 

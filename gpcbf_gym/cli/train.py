@@ -39,6 +39,8 @@ def add_train_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--n-envs", type=int, default=d.n_envs, help="vectorized sub-envs, each with its own filter")
     p.add_argument("--vec-env", default=d.vec_env, choices=["dummy", "subproc"], help="SB3 vector env: in-process or one process per sub-env")
     p.add_argument("--no-filter", action="store_true", help="train without the GP-CBF safety filter (the unsafe reference)")
+    p.add_argument("--filter-method", default=d.filter_method,
+                   help="the registered filter method to train behind (gpcbf: the default GP-CBF; gpcbf_sound, oracle, ...)")
     p.add_argument("--filter-config", type=_json_dict, default=None,
                    help=f"GPCBF config keys as JSON, added to (and overriding) the training preset {json.dumps(FAST_FILTER_CONFIG)}; "
                         "e.g. '{\"map_resolution\": 0.1}'")
@@ -78,7 +80,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     """The ``TrainConfig`` the parsed options describe."""
     return TrainConfig(
         env=args.env, world=args.world, algo=args.algo, total_timesteps=args.total_timesteps, n_envs=args.n_envs,
-        vec_env=args.vec_env, filtered=not args.no_filter,
+        vec_env=args.vec_env, filtered=not args.no_filter, filter_method=args.filter_method,
         filter_config={**FAST_FILTER_CONFIG, **(args.filter_config or {})},
         intervention_penalty=args.intervention_penalty, max_episode_steps=args.max_episode_steps,
         lidar_beams=args.lidar_beams, env_kwargs=args.env_kwargs, seed=args.seed, out=args.out,

@@ -17,10 +17,10 @@ from .._checks import check_integer, check_number
 __all__ = ["GPSDFConfig", "SOUND_OVERRIDES", "PAPER_BOUND"]
 
 #: The settings :meth:`GPSDFConfig.sound` changes from the paper's (docs/soundness.md): the near
-#: hit cap and occlusion-shadow trimming with a margin that grows with range. ``GPCBF(env)`` uses
-#: them by default.
+#: hit cap and occlusion-shadow trimming with a margin that grows with range. ``GPCBF(env)`` (joined
+#: with the free-space bound) and ``GPCBFSound(env)`` use them by default.
 SOUND_OVERRIDES: dict = {"hit_cap": "near", "occlusion_margin": 0.3, "occlusion_margin_per_m": 0.04}
-#: The paper's values of those settings: ``GPCBF(env, **PAPER_BOUND)``, the method ``gpcbf_paper``,
+#: The paper's values of those settings: ``GPCBFSound(env, **PAPER_BOUND)``, the method ``gpcbf_paper``,
 #: is the paper's bound (eq. 15 as published), for its Tables I and II.
 PAPER_BOUND: dict = {"hit_cap": "far", "occlusion_margin": 0.0, "occlusion_margin_per_m": 0.0}
 
@@ -160,7 +160,7 @@ class GPSDFConfig:
         """The paper's numbers with the bound tightened where generated worlds showed it
         over-estimating (docs/soundness.md): the near hit cap and occlusion-shadow trimming
         with a margin that grows with range (:data:`SOUND_OVERRIDES`). It certifies less free
-        space; it is what ``GPCBF(env)`` and the method ``gpcbf`` use."""
+        space; it is the GP-SDF bound of ``GPCBF(env)`` and the methods ``gpcbf`` and ``gpcbf_sound``."""
         return replace(cls(), **{**SOUND_OVERRIDES, **overrides})
 
     @property

@@ -327,17 +327,20 @@ class FilteredPolicy:
     :param env: the env (or wrapper) whose ``unwrapped`` gives the world, dynamics and action map.
     :param safety_filter: a ready :class:`~gpcbf_gym.filters.SafetyFilter`; default: the
         GP-CBF composition built with ``config``, as ``gpcbf_gym.wrappers.GPCBF`` builds it (keys
-        as for it, the map's bound ``GPSDFConfig.sound()`` unless they set another).
+        as for it; the map is ``GPSDFConfig.sound()``, unless they set another GP-SDF bound,
+        joined with the free-space bound).
     """
 
     def __init__(self, policy: Any, env: gym.Env, safety_filter: Any = None, **config: Any) -> None:
         from ..envs.base import check_robot_env
         from ..filters.compose import build_gpcbf_filter
         from ..filters.config import sound_gp_sdf_keys
+        from ..mapping.union import gp_free_space_mapper
 
         self.policy = policy if isinstance(policy, PolicyController) else load_policy(policy)
         self.base = check_robot_env(env.unwrapped, "FilteredPolicy")
-        self.safety_filter = safety_filter if safety_filter is not None else build_gpcbf_filter(self.base, config, mapper_keys=sound_gp_sdf_keys)
+        self.safety_filter = safety_filter if safety_filter is not None else build_gpcbf_filter(
+            self.base, config, make_mapper=gp_free_space_mapper, mapper_keys=sound_gp_sdf_keys)
         self.last_info: Optional[dict] = None
         self._t_last: Optional[float] = None
         self.interventions = 0

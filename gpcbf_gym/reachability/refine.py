@@ -100,7 +100,8 @@ class RefineConfig:
 
     @classmethod
     def paper(cls) -> "RefineConfig":
-        """The defaults used for the paper's experiments (see the README for why these values)."""
+        """The defaults at the paper's resolution (see the README for why these values), with this
+        package's refine frontier; ``frontier_windows=0`` refines the robot's window alone."""
         return cls()
 
 

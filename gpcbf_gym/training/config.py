@@ -22,7 +22,7 @@ BUFFER_ACTIONS: tuple[str, ...] = ("policy", "executed")
 #: (``TrainConfig.lidar_beams``): benchmarks/train_throughput.py measures what a filtered step
 #: costs and where. Slower updates only make the filter more conservative: the GP-SDF bound
 #: treats unseen space as unsafe and the safe set only grows between updates. The map's bound is
-#: :data:`SOUND_OVERRIDES` (docs/soundness.md), not the paper's: a policy in training probes the
+#: :data:`SOUND_OVERRIDES` (docs/soundness.md) (joined with the free-space bound in ``gpcbf``), not the paper's: a policy in training probes the
 #: filter for thousands of episodes, and behind the paper's bound a PPO run on RandomNav makes a
 #: collision 0.3 mm deep (docs/results.md, "How training is set up").
 FAST_FILTER_CONFIG: dict[str, Any] = {"map_resolution": 0.2, "n_theta": 16, "map_hz": 5.0, "refine_hz": 2.0,
@@ -41,7 +41,9 @@ class TrainConfig:
     :param n_envs: sub-envs of the vector env, each with its own filter.
     :param vec_env: ``"dummy"`` (in-process, the default on a 2-core machine) or ``"subproc"``.
     :param filtered: put the GP-CBF filter in front of the policy.
-    :param filter_config: ``GPCBF`` config keys (default :data:`FAST_FILTER_CONFIG`).
+    :param filter_method: the registered filter method behind which it trains and is evaluated
+        (``gpcbf``, the default GP-CBF; ``gpcbf_sound`` on the GP-SDF bound alone, ...).
+    :param filter_config: that method's config keys (default :data:`FAST_FILTER_CONFIG`).
     :param intervention_penalty: subtract this × ‖a_nom − a_safe‖₂ (normalised units) from
         each step's reward; 0 disables it.
     :param max_episode_steps: truncate training episodes after this many steps (40 per s).
@@ -82,6 +84,7 @@ class TrainConfig:
     n_envs: int = 2
     vec_env: str = "dummy"
     filtered: bool = True
+    filter_method: str = "gpcbf"
     filter_config: dict = field(default_factory=lambda: dict(FAST_FILTER_CONFIG))
     intervention_penalty: float = 0.0
     max_episode_steps: int = 1000
@@ -136,6 +139,11 @@ class TrainConfig:
             from .callbacks import DifficultyCurriculum
 
             DifficultyCurriculum(**self.curriculum)
+        from ..methods import METHODS
+
+        if self.filter_method not in METHODS or self.filter_method == "none":
+            raise ValueError(f"filter_method must be a registered filter method, got {self.filter_method!r}"
+                             f" (one of {', '.join(m for m in METHODS if m != 'none')})")
         self.eval_conditions = tuple(self.eval_conditions)
         bad = set(self.eval_conditions) - {"filtered", "unfiltered"}
         if bad:

@@ -64,9 +64,9 @@ def make_training_env(config: TrainConfig, rank: int = 0, filtered: Optional[boo
     env = gym.make(config.env_id(), max_episode_steps=config.max_episode_steps, **config.make_kwargs())
     use_filter = config.filtered if filtered is None else filtered
     if use_filter:
-        from ..wrappers import GPCBF
+        from ..methods import get_method
 
-        env = GPCBF(env, **config.filter_config)
+        env = get_method(config.filter_method)(env, **config.filter_config)
         if config.intervention_penalty > 0:
             env = InterventionPenalty(env, config.intervention_penalty)
     task = config.task_config()

@@ -20,7 +20,7 @@ def evaluate_policy_episodes(
 
     :param policy: anything :func:`~gpcbf_gym.policies.load_policy` accepts.
     :param config: the run's settings (env, LiDAR beams, filter config).
-    :param filtered: behind the GP-CBF filter (``method="gpcbf"``) or alone (``"none"``).
+    :param filtered: behind the training's filter (``config.filter_method``) or alone (``"none"``).
     :param episodes: number of episodes (seeds ``seed``, ``seed + 1`` …).
     :param max_time: simulated s per episode (default ``config.eval_max_time``).
     """
@@ -33,7 +33,7 @@ def evaluate_policy_episodes(
     for k in range(episodes):
         env = make_env(config.env, config.world, **{k2: v for k2, v in config.make_kwargs().items() if k2 != "world"})
         rec, _ = run_episode(
-            env, method="gpcbf" if filtered else "none", seed=seed + k, max_time=max_time or config.eval_max_time,
+            env, method=config.filter_method if filtered else "none", seed=seed + k, max_time=max_time or config.eval_max_time,
             progress=False, method_kwargs=dict(config.filter_config) if filtered else {}, controller=controller,
         )
         env.close()

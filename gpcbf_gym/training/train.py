@@ -112,6 +112,7 @@ def train(config: TrainConfig) -> dict[str, Any]:
         "world": config.world,
         "env_kwargs": config.make_kwargs(),
         "filtered": config.filtered,
+        "filter_method": config.filter_method,
         "filter_config": config.filter_config,
         "observation_shape": list(venv.observation_space.shape),
         "observation": "task" if task is not None else "env",
