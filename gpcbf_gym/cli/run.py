@@ -77,9 +77,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         video = VideoRecorder(Path(args.video), every=args.video_every)  # fails fast on .mp4 without ffmpeg
     kwargs: dict[str, Any] = {}
     metadata = getattr(controller, "metadata", None) or {}
-    if args.method == metadata.get("filter_method", "gpcbf") and metadata.get("filtered"):
-        # a learned policy runs behind the map and grid settings it was trained behind (the keys
-        # of its filter method; a policy file that does not name one trained behind gpcbf's keys)
+    if metadata.get("filtered") and args.method in {"gpcbf", "gpcbf_sound", metadata.get("filter_method")}:
+        # a learned policy runs behind the map and grid settings it was trained behind: the keys of
+        # its filter method, which every GP-CBF takes (a file that names none trained behind GP-CBF)
         kwargs.update(metadata.get("filter_config") or {})
     if args.method != "none" and args.map_resolution:
         kwargs["map_resolution"] = args.map_resolution
