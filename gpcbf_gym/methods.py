@@ -382,7 +382,7 @@ register_method(
     "gpcbf", _wrapper("gpcbf_gym.wrappers", "GPCBF",
                       "GP-CBF (the GP-SDF mapper's sound bound joined with the free-space bound → refineCBF → OSQP QP)."),
     label="GP-CBF (ours)", color="#8c564b", maps=True,
-    build_filter=_filter_builder("GPCBF", "gpcbf_gym.wrappers.filter_wrapper", make_mapper="_gp_free_space_mapper",
+    build_filter=_filter_builder("GPCBF", "gpcbf_gym.filters.config", make_mapper="gp_free_space_mapper",
                                   mapper_keys="sound_gp_sdf_keys"))
 register_method(
     "gpcbf_sound", _wrapper("gpcbf_gym.wrappers", "GPCBFSound",

@@ -402,6 +402,10 @@ class RefinedBarrier(Barrier):
         grow = 0.5 * self.config.window_m
         i0, j0 = self.grid2d.index_of(np.array([box[0] - grow, box[1] - grow]))
         i1, j1 = self.grid2d.index_of(np.array([box[2] + grow, box[3] + grow]))
+        self._mark_tiles(int(i0), int(i1), int(j0), int(j1))
+
+    def _mark_tiles(self, i0: int, i1: int, j0: int, j1: int) -> None:
+        """Mark stale (and count a mark on) every tile that overlaps the nodes [i0, i1] × [j0, j1]."""
         wx, wy = self._kernel_window.window
         for t, (a, b) in enumerate(self._frontier_tiles):
             if a <= i1 and a + wx - 1 >= i0 and b <= j1 and b + wy - 1 >= j0:
@@ -438,9 +442,7 @@ class RefinedBarrier(Barrier):
                     self._frontier_stale[t] = False
                 continue
             a, b = self._frontier_tiles[t]
-            for u, (c, e) in enumerate(self._frontier_tiles):
-                if c <= a + wx and c + wx >= a and e <= b + wy and e + wy >= b:
-                    self._frontier_stale[u] = True
+            self._mark_tiles(a - 1, a + wx, b - 1, b + wy)  # the tile and its neighbours
 
     @property
     def pending(self) -> bool:

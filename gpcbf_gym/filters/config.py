@@ -36,8 +36,8 @@ if TYPE_CHECKING:
     from ..envs.base import RobotEnv
     from ..reachability import RefineConfig
 
-__all__ = ["GridConfig", "GPCBFConfig", "MapperKeys", "gp_sdf_keys", "sound_gp_sdf_keys", "take_fields", "check_footprint",
-           "map_resolution", "refine_keys", "env_map_bounds", "GRID_KEY"]
+__all__ = ["GridConfig", "GPCBFConfig", "MapperKeys", "gp_sdf_keys", "sound_gp_sdf_keys", "gp_free_space_mapper",
+           "GPCBF_PARTS", "take_fields", "check_footprint", "map_resolution", "refine_keys", "env_map_bounds", "GRID_KEY"]
 
 #: The flat key of the map grid's spacing, m.
 GRID_KEY = "map_resolution"
@@ -88,6 +88,21 @@ def sound_gp_sdf_keys(flat: dict) -> Any:
     from ..mapping.gp_sdf_config import GPSDFConfig
 
     return take_fields(GPSDFConfig, flat, flat.pop("gp_config", None) or GPSDFConfig.sound())
+
+
+def gp_free_space_mapper(base_env: Any, grid: Any, mapper_config: Any) -> Any:
+    """GP-CBF's mapper, :func:`gpcbf_gym.mapping.union.gp_free_space_mapper` (imported on use).
+
+    :param base_env: the env. :param grid: the map grid. :param mapper_config: its ``GPSDFConfig``.
+    """
+    from ..mapping.union import gp_free_space_mapper as joined
+
+    return joined(base_env, grid, mapper_config)
+
+
+#: The parts of ``build_gpcbf_filter`` that make GP-CBF (``wrappers.GPCBF``, the method ``gpcbf``,
+#: ``FilteredPolicy``): the GP-SDF bound of ``GPSDFConfig.sound()`` joined with the free-space bound.
+GPCBF_PARTS: dict = {"make_mapper": gp_free_space_mapper, "mapper_keys": sound_gp_sdf_keys}
 
 
 def map_resolution(flat: Mapping[str, Any], refine: Optional[RefineConfig] = None) -> float:

@@ -334,13 +334,11 @@ class FilteredPolicy:
     def __init__(self, policy: Any, env: gym.Env, safety_filter: Any = None, **config: Any) -> None:
         from ..envs.base import check_robot_env
         from ..filters.compose import build_gpcbf_filter
-        from ..filters.config import sound_gp_sdf_keys
-        from ..mapping.union import gp_free_space_mapper
+        from ..filters.config import GPCBF_PARTS
 
         self.policy = policy if isinstance(policy, PolicyController) else load_policy(policy)
         self.base = check_robot_env(env.unwrapped, "FilteredPolicy")
-        self.safety_filter = safety_filter if safety_filter is not None else build_gpcbf_filter(
-            self.base, config, make_mapper=gp_free_space_mapper, mapper_keys=sound_gp_sdf_keys)
+        self.safety_filter = safety_filter if safety_filter is not None else build_gpcbf_filter(self.base, config, **GPCBF_PARTS)
         self.last_info: Optional[dict] = None
         self._t_last: Optional[float] = None
         self.interventions = 0

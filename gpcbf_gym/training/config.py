@@ -22,9 +22,10 @@ BUFFER_ACTIONS: tuple[str, ...] = ("policy", "executed")
 #: (``TrainConfig.lidar_beams``): benchmarks/train_throughput.py measures what a filtered step
 #: costs and where. Slower updates only make the filter more conservative: the GP-SDF bound
 #: treats unseen space as unsafe and the safe set only grows between updates. The map's bound is
-#: :data:`SOUND_OVERRIDES` (docs/soundness.md) (joined with the free-space bound in ``gpcbf``), not the paper's: a policy in training probes the
-#: filter for thousands of episodes, and behind the paper's bound a PPO run on RandomNav makes a
-#: collision 0.3 mm deep (docs/results.md, "How training is set up").
+#: :data:`SOUND_OVERRIDES` (docs/soundness.md; ``gpcbf`` joins it with the free-space bound), not
+#: the paper's: a policy in training probes the filter for thousands of episodes, and behind the
+#: paper's bound a PPO run on RandomNav makes a collision 0.3 mm deep (docs/results.md, "How
+#: training is set up").
 FAST_FILTER_CONFIG: dict[str, Any] = {"map_resolution": 0.2, "n_theta": 16, "map_hz": 5.0, "refine_hz": 2.0,
                                       **SOUND_OVERRIDES}
 

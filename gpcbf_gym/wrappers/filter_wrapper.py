@@ -49,7 +49,7 @@ import numpy as np
 from ..barriers.base import Barrier
 from ..dynamics import ControlAffineDynamics
 from ..filters.compose import build_gpcbf_filter, env_map_bounds
-from ..filters.config import sound_gp_sdf_keys
+from ..filters.config import GPCBF_PARTS, sound_gp_sdf_keys
 from ..filters.safety_filter import SafetyFilter
 from ..filters.scheduler import ThreadedScheduler
 
@@ -392,13 +392,6 @@ class ConfiguredFilterWrapper(SafetyFilterWrapper):
         return build_gpcbf_filter(base_env, config, name=type(self).__name__, **self._parts)
 
 
-def _gp_free_space_mapper(base_env: Any, grid: Any, mapper_config: Any) -> Any:
-    """:func:`gpcbf_gym.mapping.union.gp_free_space_mapper`, imported on use."""
-    from ..mapping.union import gp_free_space_mapper
-
-    return gp_free_space_mapper(base_env, grid, mapper_config)
-
-
 class GPCBF(ConfiguredFilterWrapper):
     """The GP-CBF safety filter as a wrapper: ``GPCBF(env, **config)`` or
     ``GPCBF(env, config=GPCBFConfig.from_flat(env.unwrapped, {...}))``.
@@ -421,7 +414,7 @@ class GPCBF(ConfiguredFilterWrapper):
     ``clearance_margin=0`` no margin (:meth:`~gpcbf_gym.filters.config.GPCBFConfig.from_flat`).
     """
 
-    _parts = {"make_mapper": _gp_free_space_mapper, "mapper_keys": sound_gp_sdf_keys}
+    _parts = GPCBF_PARTS
 
 
 class GPCBFSound(ConfiguredFilterWrapper):
