@@ -10,7 +10,8 @@ export PYTHONPATH=$PWD
 COMMON=(--env RandomNav --env-kwargs '{"kind": ["forest", "rooms"], "difficulty": 0.0}' --task '{}'
         --n-envs 4 --total-timesteps "$STEPS" --seed 0 --eval-max-time 90 --eval-seed 10000
         --algo-kwargs '{"n_steps": 512, "batch_size": 256, "n_epochs": 5}' --checkpoint-freq 25000 --no-tensorboard
-        --filter-method gpcbf_sound --filter-config '{"frontier_windows": 0}')  # the filter of the documented runs
+        --filter-method gpcbf_sound --filter-config '{"frontier_windows": 0}'  # the filter of the documented runs
+        --max-episode-steps 1000)                                                   # and their 25 s episodes
 
 # 1. PPO behind GP-CBF, buffer storing the policy's action, evaluated with and without the filter
 python train.py "${COMMON[@]}" --buffer-action policy --eval-episodes 100 --out "$RUNS/ppo_gpcbf_policy"

@@ -29,6 +29,16 @@ def _json_dict(text: str) -> dict[str, Any]:
     return value
 
 
+def _json_list(text: str) -> list[Any]:
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise argparse.ArgumentTypeError(f"not valid JSON: {e}") from e
+    if not isinstance(value, list):
+        raise argparse.ArgumentTypeError(f"expected a JSON list, got {text!r}")
+    return value
+
+
 def add_train_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """Add the training options (one per ``TrainConfig`` field) to ``p``."""
     d = TrainConfig()
@@ -46,9 +56,14 @@ def add_train_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         "e.g. '{\"map_resolution\": 0.1}'")
     p.add_argument("--intervention-penalty", type=float, default=d.intervention_penalty,
                    help="reward -= this x ||a_nom - a_safe|| on every filtered step")
-    p.add_argument("--max-episode-steps", type=int, default=d.max_episode_steps, help="training episode length, steps at 40 Hz")
+    p.add_argument("--max-episode-steps", type=int, default=d.max_episode_steps,
+                   help="cap on a training episode, env steps at 40 Hz (default: the horizon the task and env define)")
     p.add_argument("--lidar-beams", type=int, default=d.lidar_beams, help="LiDAR beams per scan (the policy's observation has 7 + beams entries)")
     p.add_argument("--env-kwargs", type=_json_dict, default={}, help="further gym.make kwargs as JSON")
+    p.add_argument("--mix", type=_json_list, default=None,
+                   help='train on several env families, sub-env i on entry i mod N, as JSON: '
+                        '\'[{"env": "RandomNav", "env_kwargs": {"kind": ["forest", "rooms"]}}, {"env": "BARN", '
+                        '"env_kwargs": {"world_indices": "train"}}]\' (needs --task)')
     p.add_argument("--seed", type=int, default=d.seed, help="seed of the algorithm and of the sub-envs' resets")
     p.add_argument("--out", default=d.out, help="run directory: model.zip, logs, checkpoints, eval.json")
     p.add_argument("--checkpoint-freq", type=int, default=d.checkpoint_freq, help="env steps between checkpoints (0: none)")
@@ -83,7 +98,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         vec_env=args.vec_env, filtered=not args.no_filter, filter_method=args.filter_method,
         filter_config={**FAST_FILTER_CONFIG, **(args.filter_config or {})},
         intervention_penalty=args.intervention_penalty, max_episode_steps=args.max_episode_steps,
-        lidar_beams=args.lidar_beams, env_kwargs=args.env_kwargs, seed=args.seed, out=args.out,
+        lidar_beams=args.lidar_beams, env_kwargs=args.env_kwargs, mix=args.mix, seed=args.seed, out=args.out,
         checkpoint_freq=args.checkpoint_freq, eval_episodes=args.eval_episodes, eval_max_time=args.eval_max_time,
         algo_kwargs=args.algo_kwargs, net_arch=tuple(args.net_arch), torch_threads=args.torch_threads,
         tensorboard=not args.no_tensorboard, verbose=args.verbose, task=args.task, buffer_action=args.buffer_action,
@@ -98,7 +113,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
     require("gpcbf-gym train", "train", "torch", "stable_baselines3")  # before any work: one line, exit 2
     config = config_from_args(args)  # bad values: ValueError/TypeError, one line via run_command
-    print(f"training {config.algo.upper()} on {config.env_id()} for {config.total_timesteps} steps "
+    envs = config.env_id() if config.mix is None else " + ".join(dict.fromkeys(config.env_id(i) for i in range(len(config.mix))))
+    print(f"training {config.algo.upper()} on {envs} for {config.total_timesteps} steps "
           f"({'with' if config.filtered else 'WITHOUT'} the GP-CBF filter) -> {config.out}", flush=True)
     summary = train(config)
     tr = summary["training"]

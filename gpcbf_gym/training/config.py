@@ -12,6 +12,9 @@ from ..mapping.gp_sdf_config import SOUND_OVERRIDES
 
 __all__ = ["BUFFER_ACTIONS", "FAST_FILTER_CONFIG", "TrainConfig"]
 
+#: the keys of a ``TrainConfig.mix`` entry
+_MIX_KEYS = frozenset({"env", "env_kwargs", "world", "filter_config"})
+
 #: What the learner's buffer stores behind the filter (``TrainConfig.buffer_action``). It lives
 #: here, not in :mod:`.safe_rl`, so a config is checked without importing torch.
 BUFFER_ACTIONS: tuple[str, ...] = ("policy", "executed")
@@ -47,10 +50,17 @@ class TrainConfig:
     :param filter_config: that method's config keys (default :data:`FAST_FILTER_CONFIG`).
     :param intervention_penalty: subtract this × ‖a_nom − a_safe‖₂ (normalised units) from
         each step's reward; 0 disables it.
-    :param max_episode_steps: truncate training episodes after this many steps (40 per s).
+    :param max_episode_steps: truncate training episodes after this many env steps (40 per s);
+        None: the horizon the task defines (the task's ``max_episode_s`` and ``goal_timeout_s``,
+        within the env's own registered limit).
     :param lidar_beams: LiDAR beams (the observation is 7 + beams long); 90 (4° apart) for
         speed: the filter's mapping cost grows with the beams.
     :param env_kwargs: further ``gym.make`` kwargs.
+    :param mix: train on several env families at once: a list of ``{"env": …, "env_kwargs": {…},
+        "world": …, "filter_config": {…}}`` entries (all but ``env`` or ``world`` optional; the
+        dicts are added to the run's ``env_kwargs`` and ``filter_config``), sub-env ``i`` on entry
+        ``i mod len(mix)``; None: every sub-env on ``env``. It needs a ``task`` (the task
+        observation is the same on every world) and at least one sub-env per entry.
     :param seed: seeds SB3 (torch, action sampling) and sub-env ``i`` with ``seed + i``.
     :param out: run directory (model, logs, checkpoints, eval.json).
     :param checkpoint_freq: save a checkpoint every this many total env steps (0: never).
@@ -88,9 +98,10 @@ class TrainConfig:
     filter_method: str = "gpcbf"
     filter_config: dict = field(default_factory=lambda: dict(FAST_FILTER_CONFIG))
     intervention_penalty: float = 0.0
-    max_episode_steps: int = 1000
+    max_episode_steps: Optional[int] = None
     lidar_beams: int = 90
     env_kwargs: dict = field(default_factory=dict)
+    mix: Optional[list] = None
     seed: int = 0
     out: str = "runs/train"
     checkpoint_freq: int = 10_000
@@ -115,8 +126,9 @@ class TrainConfig:
         if self.algo.lower() not in ALGORITHMS:
             raise ValueError(f"unknown algo {self.algo!r}; available: {', '.join(sorted(ALGORITHMS))}")
         self.algo = self.algo.lower()
-        if self.total_timesteps < 1 or self.n_envs < 1 or self.max_episode_steps < 1:
+        if self.total_timesteps < 1 or self.n_envs < 1 or (self.max_episode_steps is not None and self.max_episode_steps < 1):
             raise ValueError("total_timesteps, n_envs and max_episode_steps must be >= 1")
+        self._check_mix()
         if self.vec_env not in ("dummy", "subproc"):
             raise ValueError(f"vec_env must be 'dummy' or 'subproc', got {self.vec_env!r}")
         if self.intervention_penalty < 0 or not math.isfinite(self.intervention_penalty):
@@ -150,21 +162,52 @@ class TrainConfig:
         if bad:
             raise ValueError(f"eval_conditions must be 'filtered' and/or 'unfiltered', got {sorted(bad)}")
 
+    def _check_mix(self) -> None:
+        if self.mix is None:
+            return
+        if not isinstance(self.mix, (list, tuple)) or not self.mix:
+            raise ValueError(f"mix must be a non-empty list of {{'env': ..., 'env_kwargs': {{...}}}} entries, got {self.mix!r}")
+        self.mix = [dict(e) if isinstance(e, dict) else e for e in self.mix]
+        for k, e in enumerate(self.mix):
+            if not isinstance(e, dict):
+                raise TypeError(f"mix[{k}] must be a dict with 'env' (and optional 'env_kwargs', 'world'), got {e!r}")
+            unknown = set(e) - _MIX_KEYS
+            if unknown:
+                raise ValueError(f"mix[{k}] has unknown key(s) {sorted(unknown)}; known: {', '.join(sorted(_MIX_KEYS))}")
+            if "env" not in e and "world" not in e:
+                raise ValueError(f"mix[{k}] names no env (or world): {e!r}")
+            for key in ("env_kwargs", "filter_config"):
+                if not isinstance(e.get(key, {}), dict):
+                    raise TypeError(f"mix[{k}][{key!r}] must be a dict, got {e[key]!r}")
+        if self.task is None:
+            raise ValueError("mix needs a task (--task '{}'): the env's raw observation differs between env families")
+        if self.n_envs < len(self.mix):
+            raise ValueError(f"mix has {len(self.mix)} entries but n_envs is {self.n_envs}: every entry needs a sub-env")
+
+    def family(self, rank: int = 0) -> dict[str, Any]:
+        """What sub-env ``rank`` is made of: ``{"env": id, "world": …, "kwargs": gym.make kwargs,
+        "filter_config": the filter's config keys}``."""
+        from ..envs.make import resolve_env_id
+
+        entry = {} if self.mix is None else self.mix[rank % len(self.mix)]
+        env = entry.get("env", self.env if self.mix is None else "gpcbf_gym/Nav-v0")
+        world = entry.get("world", self.world if self.mix is None else None)
+        kw = {"lidar_beams": int(self.lidar_beams), **self.env_kwargs, **entry.get("env_kwargs", {})}
+        if world is not None:
+            kw["world"] = world
+        return {"env": "gpcbf_gym/Nav-v0" if world is not None else resolve_env_id(env), "world": world, "kwargs": kw,
+                "filter_config": {**self.filter_config, **entry.get("filter_config", {})}}
+
     def task_config(self):
         """The :class:`~gpcbf_gym.policies.nav_task.NavTaskConfig` (None: the raw env task)."""
         from ..policies.nav_task import NavTaskConfig
 
         return None if self.task is None else NavTaskConfig.from_dict(dict(self.task))
 
-    def env_id(self) -> str:
-        """The registered id that will be made."""
-        from ..envs.make import resolve_env_id
+    def env_id(self, rank: int = 0) -> str:
+        """The registered id that sub-env ``rank`` makes."""
+        return self.family(rank)["env"]
 
-        return "gpcbf_gym/Nav-v0" if self.world is not None else resolve_env_id(self.env)
-
-    def make_kwargs(self) -> dict[str, Any]:
-        """``gym.make`` kwargs (world and LiDAR beams included)."""
-        kw = {"lidar_beams": int(self.lidar_beams), **self.env_kwargs}
-        if self.world is not None:
-            kw["world"] = self.world
-        return kw
+    def make_kwargs(self, rank: int = 0) -> dict[str, Any]:
+        """Sub-env ``rank``'s ``gym.make`` kwargs (world and LiDAR beams included)."""
+        return self.family(rank)["kwargs"]

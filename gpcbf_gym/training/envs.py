@@ -48,6 +48,8 @@ class InterventionPenalty(gym.Wrapper):
 def make_training_env(config: TrainConfig, rank: int = 0, filtered: Optional[bool] = None, monitor_dir: Optional[str] = None) -> gym.Env:
     """One training sub-env: ``gym.make`` (with ``max_episode_steps``) → GPCBF → penalty → NavTask → Monitor.
 
+    Sub-env ``rank`` is made from ``config.family(rank)`` (its ``mix`` entry, if any).
+
     With a task, the task's reward replaces the env's, and the intervention penalty of each
     substep (``info["intervention_penalty"]``) is subtracted from it.
 
@@ -61,12 +63,13 @@ def make_training_env(config: TrainConfig, rank: int = 0, filtered: Optional[boo
     from .. import registration  # noqa: F401  (registers the envs in a fresh subprocess)
     from stable_baselines3.common.monitor import Monitor
 
-    env = gym.make(config.env_id(), max_episode_steps=config.max_episode_steps, **config.make_kwargs())
+    fam = config.family(rank)
+    env = gym.make(fam["env"], max_episode_steps=config.max_episode_steps, **fam["kwargs"])
     use_filter = config.filtered if filtered is None else filtered
     if use_filter:
         from ..methods import get_method
 
-        env = get_method(config.filter_method)(env, **config.filter_config)
+        env = get_method(config.filter_method)(env, **fam["filter_config"])
         if config.intervention_penalty > 0:
             env = InterventionPenalty(env, config.intervention_penalty)
     task = config.task_config()

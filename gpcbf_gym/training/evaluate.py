@@ -16,7 +16,8 @@ def evaluate_policy_episodes(
     seed: int = 10_000,
     max_time: Optional[float] = None,
 ) -> list[dict[str, Any]]:
-    """Episode records (``gpcbf_gym.episode.run_episode``) of ``policy`` on the run's env.
+    """Episode records (``gpcbf_gym.episode.run_episode``) of ``policy`` on the run's env (with a
+    ``mix``, its first entry's).
 
     :param policy: anything :func:`~gpcbf_gym.policies.load_policy` accepts.
     :param config: the run's settings (env, LiDAR beams, filter config).
@@ -31,10 +32,11 @@ def evaluate_policy_episodes(
     controller = load_policy(policy)
     records = []
     for k in range(episodes):
-        env = make_env(config.env, config.world, **{k2: v for k2, v in config.make_kwargs().items() if k2 != "world"})
+        fam = config.family(0)
+        env = make_env(fam["env"], fam["world"], **{k2: v for k2, v in fam["kwargs"].items() if k2 != "world"})
         rec, _ = run_episode(
             env, method=config.filter_method if filtered else "none", seed=seed + k, max_time=max_time or config.eval_max_time,
-            progress=False, method_kwargs=dict(config.filter_config) if filtered else {}, controller=controller,
+            progress=False, method_kwargs=dict(fam["filter_config"]) if filtered else {}, controller=controller,
         )
         env.close()
         rec["method"] = "policy+gpcbf" if filtered else "policy"

@@ -111,6 +111,8 @@ def train(config: TrainConfig) -> dict[str, Any]:
         "env": config.env_id(),
         "world": config.world,
         "env_kwargs": config.make_kwargs(),
+        "mix": None if config.mix is None else [config.family(i) for i in range(len(config.mix))],
+        "max_episode_steps": config.max_episode_steps,
         "filtered": config.filtered,
         "filter_method": config.filter_method,
         "filter_config": config.filter_config,

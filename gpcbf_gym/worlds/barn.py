@@ -54,6 +54,8 @@ __all__ = [
     "BARN_CYLINDER_RADIUS_M",
     "BARN_BOUNDS",
     "BARN_OPTIMAL_SPEED",
+    "BARN_TEST_INDICES",
+    "BARN_TRAIN_INDICES",
     "BarnResult",
     "barn_world",
     "barn_path_length",
@@ -66,6 +68,11 @@ __all__ = [
 
 #: Worlds 0–299 (the challenge's indices 300–359 are DynaBARN, moving obstacles: not here).
 BARN_WORLD_COUNT: int = 300
+#: The challenge's own local test set: every 6th world (0, 6, …, 294). A policy that is tested
+#: there never trains there (``parse_barn_indices("test")``).
+BARN_TEST_INDICES: tuple[int, ...] = tuple(range(0, BARN_WORLD_COUNT, 6))
+#: The other 250 worlds, the ones to train on (``parse_barn_indices("train")``).
+BARN_TRAIN_INDICES: tuple[int, ...] = tuple(i for i in range(BARN_WORLD_COUNT) if i % 6)
 #: Start pose (x, y, θ): heading +y.
 BARN_START: tuple[float, float, float] = (-2.25, 3.0, math.pi / 2)
 #: The goal, 10 m ahead of the start.
@@ -263,7 +270,8 @@ _RANGE = re.compile(r"(\d+)(?:-(\d+)(?::(\d+))?)?")
 def parse_barn_indices(text: str) -> list[int]:
     """BARN world indices from text: ``"all"`` (0–299), ``"5"``, ``"0,30,60"``, a range ``"0-299"``
     (both ends included) or a strided range ``"0-299:6"`` (0, 6, …, 294: the challenge's every-6th
-    local test set), or a comma-separated mix. Returns them sorted, each once.
+    local test set), or a comma-separated mix; ``"test"`` is that test set (:data:`BARN_TEST_INDICES`)
+    and ``"train"`` the other 250 worlds (:data:`BARN_TRAIN_INDICES`). Returns them sorted, each once.
 
     :param text: the indices.
     :raises ValueError: malformed text or an index outside 0–299 (one line, naming the bad part).
@@ -271,14 +279,15 @@ def parse_barn_indices(text: str) -> list[int]:
     """
     if not isinstance(text, str):
         raise TypeError(f"BARN indices must be a string such as 'all', '5', '0,30,60' or '0-299:6', got {text!r}")
-    if text.strip().lower() == "all":
-        return list(range(BARN_WORLD_COUNT))
+    named = {"all": range(BARN_WORLD_COUNT), "test": BARN_TEST_INDICES, "train": BARN_TRAIN_INDICES}
+    if text.strip().lower() in named:
+        return list(named[text.strip().lower()])
     last = BARN_WORLD_COUNT - 1
     out: set[int] = set()
     for part in text.split(","):
         m = _RANGE.fullmatch(part.strip())
         if m is None:
-            raise ValueError(f"BARN indices {text!r}: cannot read {part.strip()!r}; write 'all', an index (5), a list "
+            raise ValueError(f"BARN indices {text!r}: cannot read {part.strip()!r}; write 'all', 'train', 'test', an index (5), a list "
                              f"(0,30,60), a range (0-{last}) or a strided range (0-{last}:6)")
         lo = int(m.group(1))
         hi = int(m.group(2)) if m.group(2) is not None else lo
