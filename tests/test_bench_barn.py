@@ -89,9 +89,9 @@ def test_a_short_barn_run_records_the_barn_fields():
     assert rec["barn_time_s"] == pytest.approx(2.0) and rec["barn_score"] == rec["barn_score_k4"] == 0.0
     assert rec["path_length_m"] == barn_path_length(30) and rec["barn_widest_radius_m"] == barn_widest_radius(30)
     assert rec["filter_steps"] == 0 and rec["distance_m"] > 0.2 and rec["collisions"] == 0
-    # on another env the recorder adds nothing
+    # on another env the recorder adds only the filter's step count (none here: no filter)
     other = run_spec(EpisodeSpec(method="none", env="SimpleNav", max_time=0.25, reference=False))
-    assert not any(k.startswith("barn_") or k == "filter_steps" for k in other)
+    assert not any(k.startswith("barn_") for k in other) and other["filter_steps"] == 0
 
 
 def test_the_recorder_reads_the_last_barn_info_and_counts_filter_steps():
@@ -110,9 +110,11 @@ def test_the_recorder_reads_the_last_barn_info_and_counts_filter_steps():
     assert out["barn_score"] == pytest.approx(0.4) and out["barn_score_k4"] == pytest.approx(0.25)
     rec.step(None, {"barn": barn(collided=True, t=16.0)}, 4, True)
     assert rec.fields(None, {}, 4)["barn_outcome"] == "collision"
-    empty = BarnRecorder()
+    empty = BarnRecorder()  # another env: only the filter's steps
     empty.reset(None, {})
-    assert empty.fields(None, {}, 0) == {}
+    empty.step(None, {"safety_filter": {"fallback": False}}, 1, False)
+    empty.step(None, {}, 2, True)
+    assert empty.fields(None, {}, 2) == {"filter_steps": 1}
 
 
 # --- the table -----------------------------------------------------------------------------------

@@ -294,7 +294,7 @@ class GoalRecorder(Recorder):
 class BarnRecorder(Recorder):
     """The BARN challenge's record of an episode on ``gpcbf_gym/BARN-v0``, read from the env's
     ``info["barn"]`` (:class:`gpcbf_gym.envs.barn.BarnEnv`) at the last step; on any other env
-    (no ``info["barn"]``) it adds nothing.
+    (no ``info["barn"]``) it adds ``filter_steps`` alone.
 
     - ``barn_index``: the world; ``barn_widest_radius_m``: its narrowest passage
       (:func:`gpcbf_gym.worlds.barn.barn_widest_radius`);
@@ -325,7 +325,7 @@ class BarnRecorder(Recorder):
 
         barn = self.barn
         if barn is None:
-            return {}
+            return {"filter_steps": self.filter_steps}
         index = int(barn["world_index"])
         outcome = "success" if barn["success"] else "collision" if barn["collided"] else "timeout"
         return {

@@ -31,7 +31,7 @@ from ..policies import DEFAULT_POLICY, policy_label
 
 __all__ = ["PAPER_TABLE1", "PAPER_TABLE2", "paper_table1", "mean_std", "stats", "success", "oracle_ratios",
            "aggregate", "table1_markdown", "table2_markdown", "goal_table_markdown", "BARN_SPARE_BINS", "barn_spare_bin",
-           "barn_summary", "barn_table_markdown"]
+           "barn_summary", "barn_table_markdown", "policy_summary", "policy_table_markdown"]
 
 def __getattr__(name: str) -> Any:
     # The paper's numbers and the labels live in the method registry (gpcbf_gym.methods); these
@@ -487,3 +487,46 @@ def barn_table_markdown(records: Sequence[dict[str, Any]]) -> str:
               " every episode (< 0: contact)."]
     lines += _failed_runs(records, lambda r: f"BARN world {r.get('spec', {}).get('env_kwargs', {}).get('world_index', '?')}")
     return "\n".join(lines).rstrip() + "\n"
+
+
+def policy_summary(records: Sequence[dict[str, Any]], by: Sequence[str] = ("suite", "policy")) -> list[dict[str, Any]]:
+    """One row per ``by`` group (in first-seen order) of what the episodes' nominal policy did:
+    goals reached of the goals there were, episodes with every goal, episodes with a collision,
+    and the filter's QP fallbacks and interventions per 1,000 steps it ran (None without a filter).
+
+    :param records: episode records (``goals_reached``, ``goals_total``, ``collisions``,
+        ``fallbacks``, ``interventions``, ``filter_steps``; errored runs are skipped).
+    :param by: the record keys that make a group.
+    """
+    groups: dict[tuple, list[dict]] = {}
+    for r in _ok(records):
+        groups.setdefault(tuple(r.get(k) for k in by), []).append(r)
+    rows = []
+    for key, rs in groups.items():
+        steps = sum(int(r.get("filter_steps") or 0) for r in rs)
+        per_k = (lambda n: 1000.0 * n / steps) if steps else (lambda n: None)
+        reached, total = sum(int(r["goals_reached"]) for r in rs), sum(int(r["goals_total"]) for r in rs)
+        fallbacks = sum(int(r.get("fallbacks") or 0) for r in rs)
+        interventions = sum(int(r.get("interventions") or 0) for r in rs)
+        rows.append({**dict(zip(by, key)), "episodes": len(rs), "goals_reached": reached, "goals_total": total,
+                     "goal_share": reached / total if total else None, "all_goals": sum(success(r) for r in rs),
+                     "collision_episodes": sum(int(r.get("collisions", 0)) > 0 for r in rs),
+                     "filter_steps": steps, "fallbacks": fallbacks, "fallbacks_per_1000": per_k(fallbacks),
+                     "interventions": interventions, "interventions_per_1000": per_k(interventions)})
+    return rows
+
+
+def policy_table_markdown(rows: Sequence[dict[str, Any]], label: str = "suite") -> str:
+    """:func:`policy_summary`'s rows as a Markdown table (``label``: the first column's key)."""
+    def per_k(v: Optional[float]) -> str:
+        return "–" if v is None else f"{v:.1f}"
+
+    lines = [f"| {label.replace('_', ' ').capitalize()} | Policy | Episodes | Goals reached | Every goal | Episodes with a collision "
+             "| Fallbacks / 1,000 filter steps | Interventions / 1,000 filter steps |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        share = "–" if r["goal_share"] is None else f"{100.0 * r['goal_share']:.1f} %"
+        lines.append(f"| {r.get(label)} | {r.get('policy')} | {r['episodes']} | {share} ({r['goals_reached']}/{r['goals_total']}) "
+                     f"| {r['all_goals']}/{r['episodes']} | {r['collision_episodes']} | {per_k(r['fallbacks_per_1000'])} ({r['fallbacks']}) "
+                     f"| {per_k(r['interventions_per_1000'])} |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,119 @@
+"""Learned policies on world families they did not train on, behind the default filter.
+
+Every policy drives behind the same filter (``--method``, default ``gpcbf``, the default GP-CBF at
+its default settings) through three suites, each one ``gpcbf-gym bench`` call with a journal
+(``OUT/<suite>/journal.jsonl``, so ``--resume`` loses nothing on a stop):
+
+* ``held_out_kind``: generated worlds of the kinds left out of training (``--generated``, e.g.
+  ``warehouse:10``: world seeds 100000 and up, the bench's, several goals each);
+* ``barn_test``: the BARN worlds held out of training (``--barn``, default ``test``: every 6th
+  index, the challenge's own local test set), under the challenge's rules;
+* ``built_in``: the built-in worlds (``--envs``, default SimpleNav, SimpleNavHW and Warehouse).
+
+Policies are ``LABEL=MODEL.zip`` (a saved policy with its ``.json`` sidecar, copied to
+``OUT/policies/LABEL.zip`` so the records name it) or a registered name (``planner``). The table
+(``OUT/generalization.md``) gives per suite and policy the goals reached, episodes with every goal
+and with a collision, and the QP fallbacks and interventions per 1,000 filter steps; the last line
+printed is one JSON object.
+
+    python benchmarks/generalization.py --policies "PPO=runs/ppo/model.zip" planner \\
+        [--held-out warehouse:10] [--barn test] [--envs SimpleNav SimpleNavHW Warehouse] \\
+        [--max-time-built-in 300] [--workers 2] [--out runs/generalization] [--resume]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import re
+import shutil
+import time
+from pathlib import Path
+
+SUITES = ("held_out_kind", "barn_test", "built_in")
+
+
+def _policy(item: str, out: Path) -> tuple[str, str]:
+    """``LABEL=PATH`` → (label, the copy bench runs); a registered name → (name, name)."""
+    label, sep, path = item.rpartition("=")
+    if not sep:
+        if item.endswith(".zip"):
+            label, path = Path(item).stem, item
+        else:
+            return item, item
+    src = Path(path)
+    if not src.is_file():
+        raise SystemExit(f"generalization.py: no policy file {src}")
+    slug = re.sub(r"[^A-Za-z0-9_.-]+", "_", label).strip("_") or src.stem
+    dst = out / "policies" / f"{slug}.zip"
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(src, dst)
+    if src.with_suffix(".json").is_file():
+        shutil.copyfile(src.with_suffix(".json"), dst.with_suffix(".json"))
+    return label, str(dst)
+
+
+def _records(journal: Path) -> list[dict]:
+    if not journal.exists():
+        return []
+    recs = [json.loads(line) for line in journal.read_text().splitlines() if line.strip()]
+    recs = [r.get("record", r) for r in recs]
+    return [r for r in recs if isinstance(r, dict) and "error" not in r]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--policies", nargs="+", required=True, help="LABEL=MODEL.zip or a registered policy name")
+    ap.add_argument("--method", default="gpcbf", help="the filter every policy drives behind")
+    ap.add_argument("--held-out", nargs="*", default=["warehouse:10"], help="--generated items of the held-out kinds")
+    ap.add_argument("--barn", default="test", help="BARN indices (default: the held-out test set, every 6th)")
+    ap.add_argument("--envs", nargs="*", default=["SimpleNav", "SimpleNavHW", "Warehouse"])
+    ap.add_argument("--max-time-built-in", type=float, default=300.0, help="simulated s per built-in episode")
+    ap.add_argument("--suites", nargs="+", default=list(SUITES), choices=SUITES)
+    ap.add_argument("--config", action="append", default=[], help="KEY=VALUE for the filter (bench --config)")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", default="runs/generalization")
+    ap.add_argument("--resume", action="store_true")
+    a = ap.parse_args()
+
+    from gpcbf_gym.bench.tables import policy_summary, policy_table_markdown
+    from gpcbf_gym.cli import main as cli
+
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    policies = [_policy(p, out) for p in a.policies]
+    label_of = {path: label for label, path in policies}
+    suite_args = {"held_out_kind": ["--generated", *a.held_out] if a.held_out else None,
+                  "barn_test": ["--barn", a.barn] if a.barn else None,
+                  "built_in": ["--envs", *a.envs, "--max-time", str(a.max_time_built_in)] if a.envs else None}
+    walls, records = {}, []
+    for suite in a.suites:
+        if suite_args[suite] is None:
+            continue
+        argv = ["bench", *suite_args[suite], "--methods", *[f"{a.method}@{path}" for _, path in policies],
+                "--workers", str(a.workers), "--out", str(out / suite), "--no-progress", "--no-plots"]
+        for kv in a.config:
+            argv += ["--config", kv]
+        if a.resume:
+            argv.append("--resume")
+        t0 = time.perf_counter()
+        rc = cli(argv)
+        walls[suite] = time.perf_counter() - t0
+        if rc not in (0, None):
+            raise SystemExit(f"generalization.py: gpcbf-gym {' '.join(argv)} exited with {rc}")
+        wanted = set(label_of)
+        for r in _records(out / suite / "journal.jsonl"):
+            if r.get("method") == a.method and r.get("policy") in wanted:
+                records.append({**r, "suite": suite, "policy": label_of[r["policy"]]})
+    rows = policy_summary(records, by=("suite", "policy"))
+    table = policy_table_markdown(rows)
+    (out / "generalization.md").write_text(table)
+    print(table)
+    print(json.dumps({"benchmark": "generalization", "machine": platform.processor() or platform.machine(),
+                      "method": a.method, "policies": {label: path for label, path in policies},
+                      "suites": {s: suite_args[s] for s in a.suites}, "wall_s": walls,
+                      "rows": rows}, default=str))
+
+
+if __name__ == "__main__":
+    main()
