@@ -70,6 +70,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.footprint is not None:
         env_kwargs["footprint"] = args.footprint
     env = make_env(args.env, args.world, **env_kwargs)
+    if controller is not None and hasattr(controller, "bind"):
+        controller.bind(env)  # a policy that follows a planner's path plans on this env's bounds
     video = None
     if getattr(args, "video", None):
         from ..bench.plots import VideoRecorder

@@ -172,11 +172,13 @@ class PolicyController:
     :param model: the SB3 model behind ``fn``, if any.
     :param algo: its algorithm name, if any.
     :param metadata: the training sidecar (env, env kwargs, filter config), if any.
+    :param bind: ``bind(env)``, what :meth:`bind` runs (None: nothing to bind).
     """
 
     def __init__(self, fn: Callable[[np.ndarray], Any], model: Any = None, algo: Optional[str] = None,
-                 metadata: Optional[dict] = None) -> None:
+                 metadata: Optional[dict] = None, bind: Optional[Callable[[Any], None]] = None) -> None:
         self.fn = fn
+        self._bind = bind
         self._takes_info = _positional_arity(fn) >= 2
         self.model = model
         self.algo = algo
@@ -196,6 +198,13 @@ class PolicyController:
         if space is None or space.shape is None or len(space.shape) != 1:
             return self.metadata.get("env_kwargs", {}).get("lidar_beams")
         return int(space.shape[0]) - 7
+
+    def bind(self, env: Any) -> "PolicyController":
+        """Attach the env the policy drives (a policy that follows a planner's path builds that
+        planner for it; for the others nothing happens); returns the controller."""
+        if self._bind is not None:
+            self._bind(env)
+        return self
 
     def __call__(self, obs: np.ndarray, info: Optional[dict] = None) -> np.ndarray:
         out = self.fn(obs, info) if self._takes_info else self.fn(obs)
@@ -232,6 +241,7 @@ def load_policy(
     algo: Optional[str] = None,
     deterministic: bool = True,
     device: str = "cpu",
+    env: Any = None,
 ) -> PolicyController:
     """A saved SB3 policy or any callable ``obs -> action`` as a :class:`PolicyController`.
 
@@ -240,6 +250,9 @@ def load_policy(
     :param algo: ``"ppo"``, ``"sac"``, … (default: from the sidecar JSON or the zip).
     :param deterministic: use the policy's mean action (SB3 ``predict(deterministic=True)``).
     :param device: torch device for the model.
+    :param env: the env the policy will drive (a wrapper of it is fine): a task model that
+        observes a :class:`~gpcbf_gym.policies.nav_task.PathGuide`'s path (``guide``) builds its
+        planner for it; other policies ignore it.
     A model trained on the :class:`~gpcbf_gym.policies.nav_task.NavTask` observation (``"task"`` in
     its ``model.json``) is rebuilt from the sidecar: the controller computes the task observation
     (sector count, range and goal normalisation, filter features) from each call's ``info`` and
@@ -251,7 +264,7 @@ def load_policy(
         model, or (at call time) an observation of another shape.
     """
     if isinstance(path_or_callable, PolicyController):
-        return path_or_callable
+        return path_or_callable if env is None else path_or_callable.bind(env)
     if callable(path_or_callable) and not isinstance(path_or_callable, (str, Path)):
         return PolicyController(path_or_callable)
     path = Path(path_or_callable)
@@ -268,7 +281,7 @@ def load_policy(
         raise ValueError(f"cannot load {path} as a {name.upper()} model: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else e!r}") from None
     shape = tuple(model.observation_space.shape or ())
     if meta.get("task") is not None:
-        return _task_controller(model, name, meta, shape, path, deterministic)
+        return _task_controller(model, name, meta, shape, path, deterministic, env)
 
     def act(obs: np.ndarray) -> np.ndarray:
         o = np.asarray(obs, dtype=np.float32)
@@ -281,16 +294,22 @@ def load_policy(
     return PolicyController(act, model=model, algo=name, metadata=meta)
 
 
-def _task_controller(model: Any, name: str, meta: dict, shape: tuple, path: Path, deterministic: bool) -> PolicyController:
+def _task_controller(model: Any, name: str, meta: dict, shape: tuple, path: Path, deterministic: bool,
+                     env: Any = None) -> PolicyController:
     """A controller that rebuilds the NavTask observation from ``info`` and holds each action
     for the task's ``action_repeat`` env steps (a new episode is told by ``sim_time`` going back)."""
-    from .nav_task import NavTaskConfig, NavTaskObserver
+    from .nav_task import NavTaskConfig, NavTaskObserver, PathGuide
 
     task = NavTaskConfig.from_dict(meta["task"])
     if shape != (task.obs_dim,):
         raise ValueError(f"{path.with_suffix('.json')} describes a task observation of {task.obs_dim} entries "
                          f"but the model takes shape {shape}: the files do not belong together")
     observer = NavTaskObserver(task)
+    guide: dict[str, Any] = {"guide": None}
+
+    def bind(env: Any) -> None:
+        if task.guide:
+            guide["guide"] = PathGuide(env)
     state: dict[str, Any] = {"t": None, "count": 0, "prev": np.zeros(2, np.float32), "a": np.zeros(2, np.float32)}
 
     def act(obs: np.ndarray, info: Optional[dict]) -> np.ndarray:
@@ -304,14 +323,23 @@ def _task_controller(model: Any, name: str, meta: dict, shape: tuple, path: Path
             sf = info.get("safety_filter")
             if task.filter_features and sf is None:
                 raise ValueError(f"policy {path} was trained with the filter's h as an observation: run it behind the GP-CBF filter")
-            o = observer(info, state["prev"], sf)
+            waypoint = None
+            if task.guide:
+                if guide["guide"] is None:
+                    raise ValueError(f"policy {path} observes a planner's path on its own map of the scans: load it "
+                                     "with load_policy(path, env=env), or call controller.bind(env), for the env it drives")
+                waypoint = guide["guide"](info)[0]  # it tells a new episode from info itself
+            o = observer(info, state["prev"], sf, waypoint)
             a, _ = model.predict(o, deterministic=deterministic)
             state["a"] = np.clip(np.asarray(a, np.float32).reshape(2), -1.0, 1.0)
             state["prev"] = state["a"]
         state["count"] += 1
         return state["a"]
 
-    return PolicyController(act, model=model, algo=name, metadata=meta)
+    controller = PolicyController(act, model=model, algo=name, metadata=meta, bind=bind)
+    if env is not None:
+        controller.bind(env)
+    return controller
 
 
 class FilteredPolicy:
@@ -336,7 +364,7 @@ class FilteredPolicy:
         from ..filters.compose import build_gpcbf_filter
         from ..filters.config import GPCBF_PARTS
 
-        self.policy = policy if isinstance(policy, PolicyController) else load_policy(policy)
+        self.policy = policy if isinstance(policy, PolicyController) else load_policy(policy, env=env)
         self.base = check_robot_env(env.unwrapped, "FilteredPolicy")
         self.safety_filter = safety_filter if safety_filter is not None else build_gpcbf_filter(self.base, config, **GPCBF_PARTS)
         self.last_info: Optional[dict] = None

@@ -19,13 +19,21 @@ same function drives a policy on any world file, any beam count and the ROS 2 ba
 | 2                  | the previous (policy) action                                        |
 | 2 (``filter_features``) | the filter's ``h`` at the state (clipped to ±1) and its last   |
 |                    | correction ‖a_nom − a_safe‖ / 2√2                                   |
+| 3 (``guide``)      | the path point a :class:`PathGuide` heads for: distance (over       |
+|                    | ``goal_clip``), cos and sin of its bearing                          |
+
+With ``guide``, a :class:`PathGuide` (``PlannerPolicy``'s occupancy map of the scans and its D* Lite
+path to the goal, nothing of the true world) gives the point ``lookahead`` m on along its path, and
+with ``progress="path"`` the reward's progress is the decrease of that path's remaining length
+instead of the straight-line distance (a maze's goal behind a wall is reached by going away from it).
 
 Action repeat: each policy action is held for ``action_repeat`` env steps (40 Hz → 10 Hz at 4).
 Behind a filter every substep is still filtered; ``info["task"]["action_executed"]`` is the mean
 executed action over the substeps (what ``--buffer-action executed`` stores).
 
 Reward per policy step (summed over its substeps): ``progress_weight`` × decrease of the distance
-to the current goal (m) + ``goal_bonus`` per goal reached − ``collision_penalty`` per substep in
+to the current goal (m; with ``progress="path"`` the guide's remaining path, once per policy step,
+at most ``PATH_PROGRESS_CAP_M`` either way, so a replan's jump is not a reward) + ``goal_bonus`` per goal reached − ``collision_penalty`` per substep in
 collision − ``time_penalty`` (− an ``InterventionPenalty`` wrapper's ``info["intervention_penalty"]``
 per substep, when one sits under the task). Costs: ``info["cost"]`` becomes the substeps' summed cost and
 ``info["task"]["collisions"]`` the number of substeps in collision, so per-step collision counts
@@ -44,7 +52,41 @@ from typing import Any, Optional
 import gymnasium as gym
 import numpy as np
 
-__all__ = ["NavTaskConfig", "NavTaskObserver", "NavTask", "step_collisions"]
+__all__ = ["NavTaskConfig", "NavTaskObserver", "NavTask", "PathGuide", "PATH_PROGRESS_CAP_M", "step_collisions"]
+
+#: what the progress reward measures (``NavTaskConfig.progress``)
+PROGRESS_MEASURES: tuple[str, ...] = ("goal", "path")
+#: the most path progress one policy step is credited with, either way, m: a replan can change
+#: the remaining path by metres at once, while the robot covers 0.1 m in a policy step of 4 env
+#: steps at 1 m/s
+PATH_PROGRESS_CAP_M: float = 0.5
+
+
+class PathGuide:
+    """The path a planner would follow, from the scans alone: ``PlannerPolicy``'s occupancy map
+    and D* Lite path to the current goal (its action is not used).
+
+    ``guide(info)`` updates the map and the plan from an env ``info`` (the NavEnv / ROS 2
+    contract) and returns ``(point, remaining)``: the path point ``lookahead`` m on (the goal
+    while there is no path) and the remaining path length (inf: no path). A new episode or world
+    is told from ``info`` as the planner tells it.
+
+    :param env: the env (or a wrapper of it): its dynamics and world bounds size the planner.
+    :param config: ``PlannerConfig`` keys.
+    """
+
+    def __init__(self, env: gym.Env, **config: Any) -> None:
+        from .planner import PlannerPolicy
+
+        self.planner = PlannerPolicy(env, **config)
+
+    def reset(self) -> None:
+        """Forget the map and the path."""
+        self.planner.reset()
+
+    def __call__(self, info: dict) -> tuple[tuple[float, float], float]:
+        self.planner.control(info)
+        return self.planner.lookahead_xy, self.planner.remaining_path_m
 
 
 @dataclass(frozen=True)
@@ -62,6 +104,9 @@ class NavTaskConfig:
     :param time_penalty: penalty per policy step.
     :param max_episode_s: truncate after this much simulated time, s.
     :param goal_timeout_s: truncate after this long without a goal, s (0 disables).
+    :param guide: observe the :class:`PathGuide`'s path point (3 more entries).
+    :param progress: ``"goal"`` (the straight-line distance) or ``"path"`` (the guide's remaining
+        path; needs ``guide``) is what the progress reward measures.
     """
 
     sectors: int = 32
@@ -75,8 +120,16 @@ class NavTaskConfig:
     time_penalty: float = 0.002
     max_episode_s: float = 90.0
     goal_timeout_s: float = 30.0
+    guide: bool = False
+    progress: str = "goal"
 
     def __post_init__(self) -> None:
+        if not isinstance(self.guide, (bool, np.bool_)):
+            raise TypeError(f"guide must be a bool, got {self.guide!r}")
+        if self.progress not in PROGRESS_MEASURES:
+            raise ValueError(f"progress must be one of {PROGRESS_MEASURES}, got {self.progress!r}")
+        if self.progress == "path" and not self.guide:
+            raise ValueError("progress='path' measures the guide's path: set guide=True")
         for name in ("sectors", "action_repeat"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
@@ -93,7 +146,7 @@ class NavTaskConfig:
     @property
     def obs_dim(self) -> int:
         """Length of the task observation."""
-        return self.sectors + 6 + (2 if self.filter_features else 0)
+        return self.sectors + 6 + (2 if self.filter_features else 0) + (3 if self.guide else 0)
 
     def to_dict(self) -> dict[str, Any]:
         """The fields as a JSON-ready dict."""
@@ -134,12 +187,14 @@ class NavTaskObserver:
         np.minimum.at(out, idx, ranges)
         return out / c.range_clip
 
-    def __call__(self, info: dict, prev_action: np.ndarray, filter_info: Optional[dict] = None) -> np.ndarray:
+    def __call__(self, info: dict, prev_action: np.ndarray, filter_info: Optional[dict] = None,
+                 waypoint: Optional[tuple[float, float]] = None) -> np.ndarray:
         """The observation vector (float32, in [−1, 1]).
 
         :param info: an env info with ``state``, ``scan`` and ``goal``.
         :param prev_action: the previous policy action (zeros at reset).
         :param filter_info: ``info["safety_filter"]`` (needed with ``filter_features``).
+        :param waypoint: the :class:`PathGuide`'s path point (needed with ``guide``).
         """
         c = self.config
         px, py, th, v = np.asarray(info["state"], dtype=float)
@@ -157,6 +212,12 @@ class NavTaskObserver:
             if "action_nom" in filter_info:
                 corr = float(np.linalg.norm(np.asarray(filter_info["action_nom"], float) - np.asarray(filter_info["action_safe"], float)))
             parts.append([float(np.clip(h, -1.0, 1.0)), corr / (2.0 * math.sqrt(2.0))])
+        if c.guide:
+            if waypoint is None:
+                raise KeyError("guide needs the PathGuide's waypoint")
+            w = np.asarray(waypoint, dtype=float) - (px, py)
+            wb = math.atan2(w[1], w[0]) - th
+            parts.append([min(float(np.hypot(*w)), c.goal_clip) / c.goal_clip, math.cos(wb), math.sin(wb)])
         return np.clip(np.concatenate([np.ravel(p) for p in parts]), -1.0, 1.0).astype(np.float32)
 
 
@@ -181,6 +242,9 @@ class NavTask(gym.Wrapper):
         self.observation_space = self.observer.space
         self.dt = float(check_robot_env(env.unwrapped, "NavTask").dt)
         self._prev = np.zeros(2, dtype=np.float32)
+        self.guide = PathGuide(env) if config.guide else None
+        self._waypoint: Optional[tuple[float, float]] = None
+        self._remaining = math.inf
 
     def set_difficulty(self, difficulty: float | tuple[float, float]) -> None:
         """Set a RandomNavEnv's ``difficulty`` (a number or a ``(lo, hi)`` range) for the next resets."""
@@ -195,10 +259,24 @@ class NavTask(gym.Wrapper):
         base.difficulty_range = (lo, hi)
 
     def _observe(self, info: dict) -> np.ndarray:
-        return self.observer(info, self._prev, info.get("safety_filter"))
+        return self.observer(info, self._prev, info.get("safety_filter"), self._waypoint)
+
+    def _follow(self, info: dict) -> float:
+        """Update the guide (when there is one); the change of its remaining path, m."""
+        if self.guide is None:
+            return 0.0
+        before = self._remaining
+        self._waypoint, self._remaining = self.guide(info)
+        if not (math.isfinite(before) and math.isfinite(self._remaining)):
+            return 0.0
+        return float(np.clip(before - self._remaining, -PATH_PROGRESS_CAP_M, PATH_PROGRESS_CAP_M))
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
         obs, info = self.env.reset(seed=seed, options=options)
+        if self.guide is not None:
+            self.guide.reset()
+            self._remaining = math.inf
+            self._follow(info)
         self._prev = np.zeros(2, dtype=np.float32)
         self._steps = 0
         self._since_goal = 0.0
@@ -218,6 +296,8 @@ class NavTask(gym.Wrapper):
         collisions = interventions = substeps = 0
         executed = np.zeros(2)
         terminated = truncated = False
+        goals_before = self._goals
+        by_path = c.progress == "path"
         info: dict = {}
         for _ in range(c.action_repeat):
             _, r, terminated, truncated, info = self.env.step(a)
@@ -235,7 +315,8 @@ class NavTask(gym.Wrapper):
                 self._goals = goals
                 self._since_goal = 0.0
             else:
-                reward += c.progress_weight * (self._dist - dist)
+                if not by_path:
+                    reward += c.progress_weight * (self._dist - dist)
                 self._since_goal += self.dt
             self._dist = dist
             if info.get("collision", False):
@@ -248,6 +329,12 @@ class NavTask(gym.Wrapper):
         if not terminated and (t >= c.max_episode_s - 1e-9 or (c.goal_timeout_s > 0 and self._since_goal >= c.goal_timeout_s)):
             truncated = True
         self._prev = a
+        if self.guide is not None:
+            if self._goals != goals_before:
+                self._remaining = math.inf  # a new goal: its path's length is not progress
+            moved = self._follow(info)
+            if by_path:
+                reward += c.progress_weight * moved
         info["cost"] = cost
         info["collision"] = collisions > 0
         info["task"] = {"env_reward": env_reward, "collisions": collisions, "interventions": interventions,

@@ -354,6 +354,9 @@ class PlannerPolicy:
         self._scan_seen: Any = None
         self._tree: Optional[cKDTree] = None
         self.last_rollout: Optional[dict] = None
+        #: the path point the tracker heads for (``lookahead`` m on along the path; the goal
+        #: without a path), set by every :meth:`control`
+        self.lookahead_xy: Optional[tuple[float, float]] = None
         self.status = "idle"
 
     def _detect_new_episode(self, t: float, reached: int, x: float, y: float) -> None:
@@ -487,6 +490,7 @@ class PlannerPolicy:
         px, py, th, v = (float(s) for s in state[:4])
         pts, s = self.path_xy, self._s
         if len(pts) < 2:
+            self.lookahead_xy = (float(self._goal[0]), float(self._goal[1])) if len(pts) == 0 else tuple(pts[-1])
             a = max(-cfg.k_v * v, float(self._u_lo[0]))
             return np.array([a, 0.0]), (math.hypot(self._goal[0] - px, self._goal[1] - py) if len(pts) == 0 else 0.0)
         # nearest path point, searched forward from the last one (monotone progress)
@@ -502,6 +506,7 @@ class PlannerPolicy:
         tx, ty = pts[k]
         if math.hypot(tx - px, ty - py) < 1e-6:
             tx, ty = pts[-1]
+        self.lookahead_xy = (float(tx), float(ty))
         err = math.atan2(ty - py, tx - px) - th
         err = (err + math.pi) % (2.0 * math.pi) - math.pi
         # the turn ahead: bearing of the path point ``preview`` m on, relative to the heading

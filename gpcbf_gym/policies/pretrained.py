@@ -47,13 +47,15 @@ def pretrained_metadata(name: str = PRETRAINED_POLICIES[0]) -> dict[str, Any]:
     return json.loads(pretrained_path(name).with_suffix(".json").read_text())
 
 
-def load_pretrained(name: str = PRETRAINED_POLICIES[0], deterministic: bool = True) -> PolicyController:
+def load_pretrained(name: str = PRETRAINED_POLICIES[0], deterministic: bool = True, env: Any = None) -> PolicyController:
     """The shipped policy as a controller: ``action = controller(obs, info)``.
 
     :param name: a name in :data:`PRETRAINED_POLICIES`.
     :param deterministic: the policy's mean action.
+    :param env: the env it will drive (a policy that follows a planner's path needs it; see
+        :func:`~gpcbf_gym.policies.load_policy`).
     """
-    return load_policy(pretrained_path(name), deterministic=deterministic)
+    return load_policy(pretrained_path(name), deterministic=deterministic, env=env)
 
 
 def pretrained_policy(env: gym.Env, name: str = PRETRAINED_POLICIES[0]) -> PolicyController:
@@ -69,7 +71,7 @@ def pretrained_policy(env: gym.Env, name: str = PRETRAINED_POLICIES[0]) -> Polic
     from ..envs.base import check_robot_env
 
     check_robot_env(env.unwrapped, "the pretrained policy")
-    return load_pretrained(name)
+    return load_pretrained(name, env=env)
 
 
 def evaluation_summary(records: list[dict[str, Any]]) -> dict[str, Any]:

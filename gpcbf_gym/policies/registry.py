@@ -129,7 +129,7 @@ def make_policy(policy: Optional[str], env: Any, safety_filter: Optional[Callabl
     """The controller of ``--policy VALUE`` for ``env`` (see :func:`resolve_policy`).
 
     :param policy: a name, a model path, or None (``pd``).
-    :param env: the env as the method wrapped it (ignored by entries with ``needs_env=False``).
+    :param env: the env as the method wrapped it (entries with ``needs_env=False`` also take None).
     :param safety_filter: a function returning the method's SafetyFilter (None: no filter), given
         to entries with ``reads_filter``.
     :param config: the factory's keyword arguments (e.g. ``resolution=0.2`` for the planner).
@@ -138,7 +138,7 @@ def make_policy(policy: Optional[str], env: Any, safety_filter: Optional[Callabl
     cfg = {**cfg, **config}
     if entry.reads_filter and safety_filter is not None:
         cfg["safety_filter"] = safety_filter
-    return entry(env if entry.needs_env else None, **cfg)
+    return entry(env, **cfg)
 
 
 def policy_label(policy: Optional[str]) -> str:
@@ -172,7 +172,7 @@ def _rollout(env: Any, **config: Any) -> Controller:
 def _model(env: Any, path: str, **config: Any) -> Controller:
     from .learned import load_policy
 
-    return load_policy(path, **config)
+    return load_policy(path, env=env, **config)
 
 
 def _random(env: Any, seed: int = 0, **config: Any) -> Controller:
@@ -190,7 +190,7 @@ def _adversarial(env: Any, **config: Any) -> Controller:
 def _pretrained(env: Any, **config: Any) -> Controller:
     from .pretrained import load_pretrained
 
-    return load_pretrained(**config)  # name=..., default the first shipped policy
+    return load_pretrained(env=env, **config)  # name=..., default the first shipped policy
 
 
 register_policy("pd", _pd, label="PD", description="the paper's PD goal-sequence controller (default)")
