@@ -260,3 +260,10 @@ def test_fixed_world_env_keeps_its_world():
     w = env.unwrapped.world
     env.reset(seed=1)
     assert env.unwrapped.world is w
+
+
+def test_a_door_as_wide_as_its_wall_allows_draws_a_world():
+    # rooms' door span was hi − lo − 0.6 − width = −1e-16 by rounding here, and uniform(a, b < a) raised;
+    # a RandomNav training run drew this world
+    w = generate_world("rooms", seed=1892592741, difficulty=0.5107065055436453)
+    assert w.obstacles and w.name == "rooms-s1892592741-d0.51"

@@ -327,7 +327,9 @@ def rooms(cfg: WorldGenConfig, rng: np.random.Generator) -> Layout:
 
     def door(lo: float, hi: float) -> tuple[float, float]:
         width = min(rng.uniform(g, g + 0.6), hi - lo - 0.6)
-        c = rng.uniform(lo + 0.3 + width / 2, hi - 0.3 - width / 2)
+        a = lo + 0.3 + width / 2
+        # a door as wide as the wall allows leaves a span that rounding can make −1e-16
+        c = rng.uniform(a, max(a, hi - 0.3 - width / 2))
         return c - width / 2, c + width / 2
 
     for k in range(1, nx):  # vertical wall lines
@@ -482,7 +484,8 @@ def warehouse(cfg: WorldGenConfig, rng: np.random.Generator) -> Layout:
             pieces = [(y0, y0 + length)]
             if length > 2 * 1.5 + g and rng.random() < 0.4 * (1.0 - dens):  # a pass-through
                 gap = rng.uniform(g, g + 0.5)
-                c = rng.uniform(y0 + 1.5 + gap / 2, y0 + length - 1.5 - gap / 2)
+                a = y0 + 1.5 + gap / 2  # a shelf shorter than 3 m + gap keeps 1.5 m before it
+                c = rng.uniform(a, max(a, y0 + length - 1.5 - gap / 2))
                 pieces = [(y0, c - gap / 2), (c + gap / 2, y0 + length)]
             obstacles += [Box((round(x0 + d / 2, 4), round((p + q) / 2, 4)), (round(d, 4), round(q - p, 4)))
                           for p, q in pieces]
