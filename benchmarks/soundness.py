@@ -173,7 +173,7 @@ def run_episode(job: dict) -> dict:
 
     kind, seed, sigma, pol = job["kind"], job["seed"], job["sigma"], job["policy"]
     world = generate_world(kind, seed, job["difficulty"])
-    env = gym.make("gpcbf_gym/RandomNav-v0", kind=kind, lidar_noise_std=sigma,
+    env = gym.make("gpcbf_gym/RandomNav-v0", kind=kind, lidar_noise_std=sigma, lidar_beams=job.get("beams", 360),
                    max_size=(world.bounds[2], world.bounds[3]))
     cfg = GPSDFConfig.paper(**job.get("gp", {}))
     if job.get("footprint") and not job["filtered"]:
@@ -194,7 +194,7 @@ def run_episode(job: dict) -> dict:
     if job["filtered"]:
         mapper = env.safety_filter.mapper
     else:
-        grid = Grid2D.from_bounds(world.bounds, 0.1)
+        grid = Grid2D.from_bounds(world.bounds, job.get("resolution", 0.1))
         mapper = _mapper(job.get("mapper", "gp"), grid, cfg)
     grid = mapper.grid
     nodes = grid.points()
@@ -445,6 +445,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--footprint", type=str, default=None,
                     help="also check ℓ(x, y, θ) of this footprint (e.g. jackal) against its exact clearance")
     ap.add_argument("--n-theta", type=int, default=24, help="heading nodes of --footprint's ℓ")
+    ap.add_argument("--beams", type=int, default=360, help="LiDAR beams per scan (training's preset: 90)")
+    ap.add_argument("--resolution", type=float, default=0.1, help="map grid spacing, m (training's preset: 0.2)")
     ap.add_argument("--from-records", type=str, default=None,
                     help="summarize a --records file instead of running (with --markdown / --plot)")
     a = ap.parse_args(argv)
@@ -461,7 +463,8 @@ def main(argv: list[str] | None = None) -> dict:
         combos = [(k, s, sg, p) for k in a.kinds for s in seeds for sg in a.sigmas for p in a.policies]
     jobs = [{"kind": k, "seed": s, "sigma": sg, "policy": p, "seconds": a.seconds, "period": a.period,
              "difficulty": a.difficulty, "map_hz": a.map_hz, "refine_hz": a.refine_hz, "gp": gp,
-             "filtered": a.filtered, "footprint": a.footprint, "n_theta": a.n_theta, "mapper": a.mapper}
+             "filtered": a.filtered, "footprint": a.footprint, "n_theta": a.n_theta, "mapper": a.mapper,
+             "beams": a.beams, "resolution": a.resolution}
             for k, s, sg, p in combos]
     t0 = time.perf_counter()
     if a.from_records:

@@ -96,7 +96,30 @@ def test_shadowed_matches_its_definition():
 def test_flat_occlusion_margin_misses_the_edge_on_shelf():
     """The warehouse case with a margin that does not grow with range (0.3 m flat): a shelf face
     seen edge-on from far certifies nodes beyond the true clearance."""
-    assert _worst_over(("warehouse", 0), GPSDFConfig.sound(occlusion_margin_per_m=0.0)) > 0.01
+    assert _worst_over(("warehouse", 0), GPSDFConfig.sound(occlusion_margin_per_m=0.0, occlusion_margin_beam_gaps=0.0)) > 0.01
+
+
+def test_the_occlusion_margin_grows_with_the_beam_gap():
+    """Three scans of 90 beams (4° apart) on a forest world at difficulty 0.8, recorded from a
+    random-policy episode (``benchmarks/soundness.py --beams 90 --resolution 0.2``): a margin that
+    grows 0.04 m per m, enough at 360 beams, certifies nodes up to 0.1 m beyond the exact
+    clearance; growing with 2.29 beam gaps per m (``sound()``) it certifies none beyond."""
+    from pathlib import Path
+
+    data = np.load(Path(__file__).parent / "data" / "forest_s3_d08_90_beams.npz")
+    world = generate_world("forest", 3, 0.8)
+    grid = Grid2D.from_bounds(world.bounds, 0.2)
+    true = world.clearance(grid.points())
+    worst = {}
+    for gaps in (0.0, GPSDFConfig.sound().occlusion_margin_beam_gaps):
+        mapper = GPSDFMapper(grid, GPSDFConfig.sound(occlusion_margin_beam_gaps=gaps))
+        for i in range(int(data["n"])):
+            scan = {k: data[f"{k}_{i}"] for k in ("origin", "angles", "ranges", "hit")}
+            mapper.update({**scan, "noise_std": float(data["noise"]), "range_max": 30.0}, data[f"state_{i}"])
+        cert = mapper.sdf >= 0
+        assert cert.sum() > 100
+        worst[gaps] = float(np.max(np.where(cert, mapper.sdf - true, -np.inf)))
+    assert worst[0.0] > 0.05 and worst[2.29] < 0.0, worst
 
 
 def test_near_hit_cap_keeps_the_map_below_every_hit():

@@ -95,7 +95,8 @@ def test_a_tiny_mix_run_trains_on_both_families_and_records_them(tmp_path):
     pytest.importorskip("stable_baselines3")
     from gpcbf_gym.training import train
 
-    cfg = TrainConfig(mix=MIX, task={"max_episode_s": 2.0}, n_envs=2, filtered=False, lidar_beams=16, total_timesteps=128,
+    cfg = TrainConfig(mix=MIX, task={"max_episode_s": 2.0, "guide": True, "progress": "path"}, n_envs=2, filtered=False,
+                      lidar_beams=16, total_timesteps=128,
                       checkpoint_freq=0, eval_episodes=0, tensorboard=False, out=str(tmp_path),
                       algo_kwargs={"n_steps": 64, "batch_size": 64, "n_epochs": 1})
     summary = train(cfg)
@@ -106,6 +107,18 @@ def test_a_tiny_mix_run_trains_on_both_families_and_records_them(tmp_path):
     assert summary["training"]["episodes"] >= 4
     monitors = sorted(p.name for p in (tmp_path / "monitor").glob("*.monitor.csv"))
     assert monitors == ["0.monitor.csv", "1.monitor.csv"]
+    # the policy observes a guide: it drives once it knows the env, and says so before
+    from gpcbf_gym.policies import load_policy
+
+    env = gym.make("gpcbf_gym/Nav-v0", world=_walled_world(), lidar_beams=40)
+    obs, info = env.reset(seed=0)
+    loose = load_policy(tmp_path / "model.zip")
+    with pytest.raises(ValueError, match="bind"):
+        loose(obs, info)
+    for controller in (loose.bind(env), load_policy(tmp_path / "model.zip", env=env)):
+        a = controller(obs, info)
+        assert a.shape == (2,) and np.all(np.abs(a) <= 1.0)
+    env.close()
 
 
 def test_policy_summary_counts_goals_collisions_and_per_thousand_rates():
@@ -129,3 +142,74 @@ def test_policy_summary_counts_goals_collisions_and_per_thousand_rates():
     table = policy_table_markdown(rows)
     assert "| barn | a | 2 | 50.0 % (1/2) | 1/2 | 1 | 0.5 (2) | 100.0 |" in table
     assert "| barn | b | 1 | 0.0 % (0/1) | 0/1 | 0 | – (0) | – |" in table
+
+
+# --- the path guide ------------------------------------------------------------------------------
+def _walled_world():
+    from gpcbf_gym.worlds import Box, World
+
+    # a wall across x = 3 from y = 0 to y = 4.5 in a 6 × 6 m room: the way to the goal is round its top end
+    return World(name="walled", bounds=(0.0, 0.0, 6.0, 6.0), start=(1.0, 1.5, 0.0), goals=((5.0, 1.5),),
+                 obstacles=(Box((3.0, 2.25), (0.2, 4.5)),))
+
+
+def test_the_guide_leads_round_a_wall_the_goal_bearing_points_into():
+    from gpcbf_gym.policies.nav_task import NavTask, NavTaskConfig
+
+    env = gym.make("gpcbf_gym/Nav-v0", world=_walled_world(), lidar_beams=90, lidar_noise_std=0.0)
+    task = NavTask(env, NavTaskConfig(guide=True, progress="path"))
+    task.reset(seed=0)
+    for _ in range(5):  # standing still: the planner's map takes a cell as occupied after a few scans
+        obs, *_ = task.step(np.array([-1.0, 0.0], np.float32))
+    (wx, wy), remaining = task._waypoint, task._remaining
+    # the goal is straight ahead (bearing 0, through the wall); the path crosses the wall's line
+    # only beyond its end, and is at least as long as the two legs round that end
+    assert obs[32 + 1] == pytest.approx(1.0, abs=1e-6)  # cos of the goal's bearing
+    path = np.asarray(task.guide.planner.path_xy)
+    crossing = path[np.abs(path[:, 0] - 3.0) < 0.2]
+    assert len(crossing) and crossing[:, 1].min() > 4.5, crossing
+    assert remaining >= 2 * np.hypot(2.0, 3.0) > 4.0 + 2.0
+    bearing = np.arctan2(wy - 1.5, wx - 1.0)
+    assert obs.shape == (41,) and obs[-3:] == pytest.approx(
+        [min(np.hypot(wx - 1.0, wy - 1.5), 8.0) / 8.0, np.cos(bearing), np.sin(bearing)], abs=1e-5)
+    env.close()
+
+
+def test_path_progress_rewards_the_way_round_where_the_straight_line_punishes_it():
+    from gpcbf_gym.policies.nav_task import PATH_PROGRESS_CAP_M, NavTask, NavTaskConfig
+
+    returns = {}
+    for progress in ("goal", "path"):
+        env = gym.make("gpcbf_gym/Nav-v0", world=_walled_world(), lidar_beams=90, lidar_noise_std=0.0)
+        task = NavTask(env, NavTaskConfig(guide=True, progress=progress, time_penalty=0.0))
+        _, info = task.reset(seed=0)
+        for _ in range(5):  # the planner's map takes the wall in
+            _, _, _, _, info = task.step(np.array([-1.0, 0.0], np.float32))
+        before, total = task._remaining, 0.0
+        # turn in place to face +y, then drive up along the wall toward its open end: away from the goal
+        for k in range(30):
+            err = np.pi / 2 - float(info["state"][2])
+            a = np.array([-1.0, np.sign(err)], np.float32) if abs(err) > 0.1 else np.array([0.5, 2.0 * err], np.float32)
+            _, r, term, trunc, info = task.step(a)
+            total += r
+            assert -PATH_PROGRESS_CAP_M - 1e-9 <= r <= PATH_PROGRESS_CAP_M + 1e-9
+        assert info["state"][1] > 1.8  # it went up
+        returns[progress] = (total, before, task._remaining)
+        env.close()
+    goal_total = returns["goal"][0]
+    path_total, before, after = returns["path"]
+    assert goal_total < 0.0 < path_total
+    # with no goal reached and no cap hit, the path rewards telescope to the remaining path's decrease
+    assert path_total == pytest.approx(before - after, abs=1e-6)
+
+
+def test_guide_settings_are_checked():
+    from gpcbf_gym.policies.nav_task import NavTaskConfig
+
+    assert NavTaskConfig(guide=True).obs_dim == NavTaskConfig().obs_dim + 3
+    with pytest.raises(ValueError, match="set guide=True"):
+        NavTaskConfig(progress="path")
+    with pytest.raises(ValueError, match="progress must be one of"):
+        NavTaskConfig(guide=True, progress="geodesic")
+    with pytest.raises(TypeError, match="guide must be a bool"):
+        NavTaskConfig(guide=1)

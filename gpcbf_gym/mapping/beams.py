@@ -66,10 +66,15 @@ def beam_samples(config: GPSDFConfig, scan: dict, state: np.ndarray | None, rng:
     t_near = free_end[:, None] - nd * rng.random((len(r), kn))
     t = np.concatenate([t_far, t_near], 1)
     free = o + t[..., None] * dirs[:, None, :]
-    if c.occlusion_margin > 0 or c.occlusion_margin_per_m > 0:
+    per_m = c.occlusion_margin_per_m
+    if c.occlusion_margin_beam_gaps > 0 and len(ang_all) > 1:
+        # the beams' fan-out: t·Δθ apart at range t, whatever the beam count
+        gaps = np.diff(np.sort(np.mod(ang_all, 2.0 * np.pi)))
+        per_m = max(per_m, c.occlusion_margin_beam_gaps * float(np.median(gaps)))
+    if c.occlusion_margin > 0 or per_m > 0:
         # a neighbour counts as an occluder only if it is shorter by more than the range noise
         # (3σ): a surface seen head-on, with noisy ranges, casts no shadow on its own free side
-        margin = c.occlusion_margin + c.occlusion_margin_per_m * t
+        margin = c.occlusion_margin + per_m * t
         free = free[~shadowed(world_ang, t, ang_all, r_all, margin, 3.0 * noise)]
     pts = np.concatenate([hits, free.reshape(-1, 2)])
     occ = np.zeros(len(pts), bool)

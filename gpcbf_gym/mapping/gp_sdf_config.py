@@ -19,10 +19,12 @@ __all__ = ["GPSDFConfig", "SOUND_OVERRIDES", "PAPER_BOUND"]
 #: The settings :meth:`GPSDFConfig.sound` changes from the paper's (docs/soundness.md): the near
 #: hit cap and occlusion-shadow trimming with a margin that grows with range. ``GPCBF(env)`` (joined
 #: with the free-space bound) and ``GPCBFSound(env)`` use them by default.
-SOUND_OVERRIDES: dict = {"hit_cap": "near", "occlusion_margin": 0.3, "occlusion_margin_per_m": 0.04}
+SOUND_OVERRIDES: dict = {"hit_cap": "near", "occlusion_margin": 0.3, "occlusion_margin_per_m": 0.04,
+                         "occlusion_margin_beam_gaps": 2.29}
 #: The paper's values of those settings: ``GPCBFSound(env, **PAPER_BOUND)``, the method ``gpcbf_paper``,
 #: is the paper's bound (eq. 15 as published), for its Tables I and II.
-PAPER_BOUND: dict = {"hit_cap": "far", "occlusion_margin": 0.0, "occlusion_margin_per_m": 0.0}
+PAPER_BOUND: dict = {"hit_cap": "far", "occlusion_margin": 0.0, "occlusion_margin_per_m": 0.0,
+                     "occlusion_margin_beam_gaps": 0.0}
 
 
 @dataclass(frozen=True)
@@ -76,6 +78,12 @@ class GPSDFConfig:
         surface seen edge-on from far is hit by few beams or none, and the free samples of the
         beams beside it lie within the RBFs' reach of it; the generated-world benchmark measured
         such surfaces certified from 6–7 m with a flat 0.3 m margin (docs/soundness.md).
+    :param occlusion_margin_beam_gaps: the margin's growth with range is at least this many of
+        the scan's beam gaps (its median angle between neighbouring beams, rad) per m (0, the
+        default; :meth:`sound`: 2.29, which is 0.04 m per m at 360 beams and 0.16 at 90): the
+        fan-out that ``occlusion_margin_per_m`` covers at 360 beams, for any beam count. At 90
+        beams a grazing surface 7 m off was certified 0.10 m beyond the truth without it
+        (``benchmarks/soundness.py --beams 90``).
     :param hit_cap: ``"near"`` (:meth:`sound`): a node enters the safe set only with ℓ(x) ≤
         |x − hit| − ``hit_cap_sigmas``·σ − snap − radius for every hit so far, the near end of
         the hit's noise interval, also where the BHM's RBFs smooth the q = τ contour back from a
@@ -116,6 +124,7 @@ class GPSDFConfig:
     max_range_used: float | None = 8.0
     occlusion_margin: float = 0.0
     occlusion_margin_per_m: float = 0.0
+    occlusion_margin_beam_gaps: float = 0.0
     hit_cap: str = "far"
     hit_cap_sigmas: float = 1.0
     monotone: bool = True
@@ -141,7 +150,7 @@ class GPSDFConfig:
         for name in positive:  # a NaN, zero or negative one made the bound unsound or divided by zero
             check_number(name, getattr(self, name), positive=True)
         for name in ("beta", "free_gap", "position_std_floor", "occlusion_margin", "occlusion_margin_per_m",
-                     "hit_cap_sigmas"):
+                     "occlusion_margin_beam_gaps", "hit_cap_sigmas"):
             check_number(name, getattr(self, name))
         floor = float(self.monotone_floor) if isinstance(self.monotone_floor, (int, float)) else math.nan
         if isinstance(self.monotone_floor, bool) or not (math.isfinite(floor) and floor <= 0.0):
