@@ -18,7 +18,7 @@ printed is one JSON object.
 
     python benchmarks/generalization.py --policies "PPO=runs/ppo/model.zip" planner \\
         [--held-out warehouse:10] [--barn test] [--envs SimpleNav SimpleNavHW Warehouse] \\
-        [--max-time-built-in 300] [--workers 2] [--out runs/generalization] [--resume]
+        [--max-time-built-in 300] [--max-time-held-out S] [--workers 2] [--out runs/generalization] [--resume]
 """
 from __future__ import annotations
 
@@ -69,6 +69,8 @@ def main() -> None:
     ap.add_argument("--barn", default="test", help="BARN indices (default: the held-out test set, every 6th)")
     ap.add_argument("--envs", nargs="*", default=["SimpleNav", "SimpleNavHW", "Warehouse"])
     ap.add_argument("--max-time-built-in", type=float, default=300.0, help="simulated s per built-in episode")
+    ap.add_argument("--max-time-held-out", type=float, default=None,
+                    help="simulated s per held-out generated episode (default: the bench's budget from the path length)")
     ap.add_argument("--suites", nargs="+", default=list(SUITES), choices=SUITES)
     ap.add_argument("--config", action="append", default=[], help="KEY=VALUE for the filter (bench --config)")
     ap.add_argument("--workers", type=int, default=2)
@@ -83,7 +85,8 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     policies = [_policy(p, out) for p in a.policies]
     label_of = {path: label for label, path in policies}
-    suite_args = {"held_out_kind": ["--generated", *a.held_out] if a.held_out else None,
+    budget = [] if a.max_time_held_out is None else ["--max-time", str(a.max_time_held_out)]
+    suite_args = {"held_out_kind": ["--generated", *a.held_out, *budget] if a.held_out else None,
                   "barn_test": ["--barn", a.barn] if a.barn else None,
                   "built_in": ["--envs", *a.envs, "--max-time", str(a.max_time_built_in)] if a.envs else None}
     walls, records = {}, []
