@@ -323,16 +323,17 @@ def _task_controller(model: Any, name: str, meta: dict, shape: tuple, path: Path
             sf = info.get("safety_filter")
             if task.filter_features and sf is None:
                 raise ValueError(f"policy {path} was trained with the filter's h as an observation: run it behind the GP-CBF filter")
-            waypoint = None
+            waypoint = planned = None
             if task.guide:
                 if guide["guide"] is None:
                     raise ValueError(f"policy {path} observes a planner's path on its own map of the scans: load it "
                                      "with load_policy(path, env=env), or call controller.bind(env), for the env it drives")
-                waypoint = guide["guide"](info)[0]  # it tells a new episode from info itself
-            o = observer(info, state["prev"], sf, waypoint)
+                waypoint, _, planned = guide["guide"](info)  # it tells a new episode from info itself
+            o = observer(info, state["prev"], sf, waypoint, planned)
             a, _ = model.predict(o, deterministic=deterministic)
-            state["a"] = np.clip(np.asarray(a, np.float32).reshape(2), -1.0, 1.0)
-            state["prev"] = state["a"]
+            state["prev"] = np.clip(np.asarray(a, np.float32).reshape(2), -1.0, 1.0)
+            # a residual policy corrects its planner's action
+            state["a"] = np.clip(state["prev"] + planned, -1.0, 1.0) if task.residual else state["prev"]
         state["count"] += 1
         return state["a"]
 

@@ -21,11 +21,14 @@ same function drives a policy on any world file, any beam count and the ROS 2 ba
 |                    | correction ‖a_nom − a_safe‖ / 2√2                                   |
 | 3 (``guide``)      | the path point a :class:`PathGuide` heads for: distance (over       |
 |                    | ``goal_clip``), cos and sin of its bearing                          |
+| 2 (``residual``)   | the guide's planner's own action (normalised)                       |
 
 With ``guide``, a :class:`PathGuide` (``PlannerPolicy``'s occupancy map of the scans and its D* Lite
 path to the goal, nothing of the true world) gives the point ``lookahead`` m on along its path, and
 with ``progress="path"`` the reward's progress is the decrease of that path's remaining length
 instead of the straight-line distance (a maze's goal behind a wall is reached by going away from it).
+With ``residual`` the policy's action is a correction: the nominal action is the guide's planner's
+action plus the policy's, clipped to [−1, 1]² (residual RL on a planner that already drives).
 
 Action repeat: each policy action is held for ``action_repeat`` env steps (40 Hz → 10 Hz at 4).
 Behind a filter every substep is still filtered; ``info["task"]["action_executed"]`` is the mean
@@ -67,9 +70,9 @@ class PathGuide:
     and D* Lite path to the current goal (its action is not used).
 
     ``guide(info)`` updates the map and the plan from an env ``info`` (the NavEnv / ROS 2
-    contract) and returns ``(point, remaining)``: the path point ``lookahead`` m on (the goal
-    while there is no path) and the remaining path length (inf: no path). A new episode or world
-    is told from ``info`` as the planner tells it.
+    contract) and returns ``(point, remaining, action)``: the path point ``lookahead`` m on (the
+    goal while there is no path), the remaining path length (inf: no path) and the planner's own
+    normalised action. A new episode or world is told from ``info`` as the planner tells it.
 
     :param env: the env (or a wrapper of it): its dynamics and world bounds size the planner.
     :param config: ``PlannerConfig`` keys.
@@ -84,9 +87,9 @@ class PathGuide:
         """Forget the map and the path."""
         self.planner.reset()
 
-    def __call__(self, info: dict) -> tuple[tuple[float, float], float]:
-        self.planner.control(info)
-        return self.planner.lookahead_xy, self.planner.remaining_path_m
+    def __call__(self, info: dict) -> tuple[tuple[float, float], float, np.ndarray]:
+        action = self.planner(None, info)
+        return self.planner.lookahead_xy, self.planner.remaining_path_m, action
 
 
 @dataclass(frozen=True)
@@ -107,6 +110,8 @@ class NavTaskConfig:
     :param guide: observe the :class:`PathGuide`'s path point (3 more entries).
     :param progress: ``"goal"`` (the straight-line distance) or ``"path"`` (the guide's remaining
         path; needs ``guide``) is what the progress reward measures.
+    :param residual: the policy's action is added to the guide's planner's action (needs
+        ``guide``; 2 more entries: that action).
     """
 
     sectors: int = 32
@@ -122,10 +127,14 @@ class NavTaskConfig:
     goal_timeout_s: float = 30.0
     guide: bool = False
     progress: str = "goal"
+    residual: bool = False
 
     def __post_init__(self) -> None:
-        if not isinstance(self.guide, (bool, np.bool_)):
-            raise TypeError(f"guide must be a bool, got {self.guide!r}")
+        for name in ("guide", "residual"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise TypeError(f"{name} must be a bool, got {getattr(self, name)!r}")
+        if self.residual and not self.guide:
+            raise ValueError("residual adds the policy's action to the guide's planner's: set guide=True")
         if self.progress not in PROGRESS_MEASURES:
             raise ValueError(f"progress must be one of {PROGRESS_MEASURES}, got {self.progress!r}")
         if self.progress == "path" and not self.guide:
@@ -146,7 +155,7 @@ class NavTaskConfig:
     @property
     def obs_dim(self) -> int:
         """Length of the task observation."""
-        return self.sectors + 6 + (2 if self.filter_features else 0) + (3 if self.guide else 0)
+        return self.sectors + 6 + (2 if self.filter_features else 0) + (3 if self.guide else 0) + (2 if self.residual else 0)
 
     def to_dict(self) -> dict[str, Any]:
         """The fields as a JSON-ready dict."""
@@ -188,13 +197,14 @@ class NavTaskObserver:
         return out / c.range_clip
 
     def __call__(self, info: dict, prev_action: np.ndarray, filter_info: Optional[dict] = None,
-                 waypoint: Optional[tuple[float, float]] = None) -> np.ndarray:
+                 waypoint: Optional[tuple[float, float]] = None, guide_action: Optional[np.ndarray] = None) -> np.ndarray:
         """The observation vector (float32, in [−1, 1]).
 
         :param info: an env info with ``state``, ``scan`` and ``goal``.
         :param prev_action: the previous policy action (zeros at reset).
         :param filter_info: ``info["safety_filter"]`` (needed with ``filter_features``).
         :param waypoint: the :class:`PathGuide`'s path point (needed with ``guide``).
+        :param guide_action: its planner's action (needed with ``residual``).
         """
         c = self.config
         px, py, th, v = np.asarray(info["state"], dtype=float)
@@ -218,6 +228,10 @@ class NavTaskObserver:
             w = np.asarray(waypoint, dtype=float) - (px, py)
             wb = math.atan2(w[1], w[0]) - th
             parts.append([min(float(np.hypot(*w)), c.goal_clip) / c.goal_clip, math.cos(wb), math.sin(wb)])
+        if c.residual:
+            if guide_action is None:
+                raise KeyError("residual needs the PathGuide's action")
+            parts.append(np.asarray(guide_action, dtype=float).reshape(2))
         return np.clip(np.concatenate([np.ravel(p) for p in parts]), -1.0, 1.0).astype(np.float32)
 
 
@@ -244,6 +258,7 @@ class NavTask(gym.Wrapper):
         self._prev = np.zeros(2, dtype=np.float32)
         self.guide = PathGuide(env) if config.guide else None
         self._waypoint: Optional[tuple[float, float]] = None
+        self._guide_action = np.zeros(2, dtype=np.float32)
         self._remaining = math.inf
 
     def set_difficulty(self, difficulty: float | tuple[float, float]) -> None:
@@ -259,14 +274,14 @@ class NavTask(gym.Wrapper):
         base.difficulty_range = (lo, hi)
 
     def _observe(self, info: dict) -> np.ndarray:
-        return self.observer(info, self._prev, info.get("safety_filter"), self._waypoint)
+        return self.observer(info, self._prev, info.get("safety_filter"), self._waypoint, self._guide_action)
 
     def _follow(self, info: dict) -> float:
         """Update the guide (when there is one); the change of its remaining path, m."""
         if self.guide is None:
             return 0.0
         before = self._remaining
-        self._waypoint, self._remaining = self.guide(info)
+        self._waypoint, self._remaining, self._guide_action = self.guide(info)
         if not (math.isfinite(before) and math.isfinite(self._remaining)):
             return 0.0
         return float(np.clip(before - self._remaining, -PATH_PROGRESS_CAP_M, PATH_PROGRESS_CAP_M))
@@ -291,6 +306,7 @@ class NavTask(gym.Wrapper):
     def step(self, action):
         c = self.config
         a = np.clip(np.asarray(action, dtype=np.float32).reshape(2), -1.0, 1.0)
+        nominal = np.clip(a + self._guide_action, -1.0, 1.0) if c.residual else a
         reward = -c.time_penalty
         env_reward = cost = 0.0
         collisions = interventions = substeps = 0
@@ -300,13 +316,13 @@ class NavTask(gym.Wrapper):
         by_path = c.progress == "path"
         info: dict = {}
         for _ in range(c.action_repeat):
-            _, r, terminated, truncated, info = self.env.step(a)
+            _, r, terminated, truncated, info = self.env.step(nominal)
             substeps += 1
             env_reward += float(r)
             cost += float(info.get("cost", 0.0))
             collisions += int(bool(info.get("collision", False)))
             sf = info.get("safety_filter")
-            executed += np.asarray(sf["action_safe"], float) if sf is not None and "action_safe" in sf else a
+            executed += np.asarray(sf["action_safe"], float) if sf is not None and "action_safe" in sf else nominal
             interventions += int(bool(sf.get("intervened", False))) if sf is not None else 0
             goals = int(info.get("goals_reached", 0))
             dist = self._goal_distance(info)
