@@ -95,7 +95,8 @@ def test_a_tiny_mix_run_trains_on_both_families_and_records_them(tmp_path):
     pytest.importorskip("stable_baselines3")
     from gpcbf_gym.training import train
 
-    cfg = TrainConfig(mix=MIX, task={"max_episode_s": 2.0, "guide": True, "progress": "path"}, n_envs=2, filtered=False,
+    cfg = TrainConfig(mix=MIX, task={"max_episode_s": 2.0, "guide": True, "progress": "path", "residual": True}, n_envs=2,
+                      filtered=False,
                       lidar_beams=16, total_timesteps=128,
                       checkpoint_freq=0, eval_episodes=0, tensorboard=False, out=str(tmp_path),
                       algo_kwargs={"n_steps": 64, "batch_size": 64, "n_epochs": 1})
@@ -115,9 +116,14 @@ def test_a_tiny_mix_run_trains_on_both_families_and_records_them(tmp_path):
     loose = load_policy(tmp_path / "model.zip")
     with pytest.raises(ValueError, match="bind"):
         loose(obs, info)
+    from gpcbf_gym.policies.nav_task import NavTaskConfig, NavTaskObserver, PathGuide
+
+    point, _, planned = PathGuide(env)(info)
+    task = NavTaskConfig.from_dict(meta["task"])
+    pred, _ = loose.model.predict(NavTaskObserver(task)(info, np.zeros(2), None, point, planned), deterministic=True)
+    want = np.clip(np.clip(pred, -1, 1) + planned, -1, 1)  # residual: the planner's action, corrected
     for controller in (loose.bind(env), load_policy(tmp_path / "model.zip", env=env)):
-        a = controller(obs, info)
-        assert a.shape == (2,) and np.all(np.abs(a) <= 1.0)
+        np.testing.assert_allclose(controller(obs, info), want, atol=1e-6)
     env.close()
 
 
@@ -213,3 +219,22 @@ def test_guide_settings_are_checked():
         NavTaskConfig(guide=True, progress="geodesic")
     with pytest.raises(TypeError, match="guide must be a bool"):
         NavTaskConfig(guide=1)
+
+
+def test_a_residual_policy_adds_its_action_to_the_planners():
+    from gpcbf_gym.policies.nav_task import NavTask, NavTaskConfig
+
+    env = gym.make("gpcbf_gym/Nav-v0", world=_walled_world(), lidar_beams=90, lidar_noise_std=0.0)
+    task = NavTask(env, NavTaskConfig(guide=True, progress="path", residual=True))
+    obs, _ = task.reset(seed=0)
+    assert obs.shape == (43,)
+    for correction in (np.zeros(2, np.float32), np.array([0.3, -2.0], np.float32)):
+        planned = task._guide_action.copy()
+        np.testing.assert_allclose(obs[-2:], planned, atol=1e-6)  # the observation carries the planner's action
+        obs, _, _, _, info = task.step(correction)
+        # no filter: what ran is the planner's action plus the correction, clipped
+        np.testing.assert_allclose(info["task"]["action_executed"], np.clip(planned + np.clip(correction, -1, 1), -1, 1),
+                                   atol=1e-6)
+    with pytest.raises(ValueError, match="set guide=True"):
+        NavTaskConfig(residual=True)
+    env.close()
