@@ -238,3 +238,16 @@ def test_a_residual_policy_adds_its_action_to_the_planners():
     with pytest.raises(ValueError, match="set guide=True"):
         NavTaskConfig(residual=True)
     env.close()
+
+
+def test_the_train_command_reads_a_mix_and_refuses_one_that_is_not_a_list(capsys):
+    from gpcbf_gym.cli.train import add_train_arguments, config_from_args
+    import argparse
+
+    parser = add_train_arguments(argparse.ArgumentParser())
+    args = parser.parse_args(["--mix", json.dumps(MIX), "--task", "{}", "--n-envs", "4"])
+    cfg = config_from_args(args)
+    assert cfg.mix == MIX and cfg.env_id(1) == "gpcbf_gym/BARN-v0" and cfg.max_episode_steps is None
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--mix", '{"env": "BARN"}'])
+    assert "expected a JSON list" in capsys.readouterr().err

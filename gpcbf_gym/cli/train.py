@@ -19,24 +19,22 @@ from ._common import CommandParser, HelpFormatter, run_command
 __all__ = ["add_train_arguments", "add_subcommands", "config_from_args", "main"]
 
 
-def _json_dict(text: str) -> dict[str, Any]:
+def _json_of(kind: type, text: str) -> Any:
     try:
         value = json.loads(text)
     except json.JSONDecodeError as e:
         raise argparse.ArgumentTypeError(f"not valid JSON: {e}") from e
-    if not isinstance(value, dict):
-        raise argparse.ArgumentTypeError(f"expected a JSON object, got {text!r}")
+    if not isinstance(value, kind):
+        raise argparse.ArgumentTypeError(f"expected a JSON {'object' if kind is dict else 'list'}, got {text!r}")
     return value
+
+
+def _json_dict(text: str) -> dict[str, Any]:
+    return _json_of(dict, text)
 
 
 def _json_list(text: str) -> list[Any]:
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise argparse.ArgumentTypeError(f"not valid JSON: {e}") from e
-    if not isinstance(value, list):
-        raise argparse.ArgumentTypeError(f"expected a JSON list, got {text!r}")
-    return value
+    return _json_of(list, text)
 
 
 def add_train_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
