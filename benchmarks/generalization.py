@@ -44,7 +44,7 @@ def _policy(item: str, out: Path) -> tuple[str, str]:
     src = Path(path)
     if not src.is_file():
         raise SystemExit(f"generalization.py: no policy file {src}")
-    slug = re.sub(r"[^A-Za-z0-9_.-]+", "_", label).strip("_") or src.stem
+    slug = _slug(label) or src.stem
     dst = out / "policies" / f"{slug}.zip"
     dst.parent.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(src, dst)
@@ -76,6 +76,8 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default="runs/generalization")
     ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--summarize", nargs="+", default=None, metavar="DIR",
+                    help="run nothing: tabulate the journals of these earlier --out directories (the policies by label)")
     a = ap.parse_args()
 
     from gpcbf_gym.bench.tables import policy_summary, policy_table_markdown
@@ -83,6 +85,9 @@ def main() -> None:
 
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
+    if a.summarize:
+        _summarize(a, out, policy_summary, policy_table_markdown)
+        return
     policies = [_policy(p, out) for p in a.policies]
     label_of = {path: label for label, path in policies}
     budget = [] if a.max_time_held_out is None else ["--max-time", str(a.max_time_held_out)]
@@ -116,6 +121,32 @@ def main() -> None:
                       "method": a.method, "policies": {label: path for label, path in policies},
                       "suites": {s: suite_args[s] for s in a.suites}, "wall_s": walls,
                       "rows": rows}, default=str))
+
+
+def _slug(label: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", label).strip("_")
+
+
+def _summarize(a: argparse.Namespace, out: Path, policy_summary, policy_table_markdown) -> None:
+    """The table of earlier runs: every record of ``a.summarize``'s journals whose policy is one
+    of ``a.policies`` (a model by its label's file name, a registered name as it is)."""
+    labels = [p.rpartition("=")[0] or p for p in a.policies]
+    by_name = {_slug(label) + ".zip": label for label in labels} | {label: label for label in labels}
+    records = []
+    for d in a.summarize:
+        for suite in SUITES:
+            for r in _records(Path(d) / suite / "journal.jsonl"):
+                label = by_name.get(Path(str(r.get("policy"))).name)
+                if r.get("method") == a.method and label is not None:
+                    records.append({**r, "suite": suite, "policy": label})
+    order = {label: k for k, label in enumerate(labels)}
+    records.sort(key=lambda r: (SUITES.index(r["suite"]), order[r["policy"]]))
+    rows = policy_summary(records, by=("suite", "policy"))
+    table = policy_table_markdown(rows)
+    (out / "generalization.md").write_text(table)
+    print(table)
+    print(json.dumps({"benchmark": "generalization", "machine": platform.processor() or platform.machine(),
+                      "method": a.method, "summarized": a.summarize, "rows": rows}, default=str))
 
 
 if __name__ == "__main__":
