@@ -365,7 +365,7 @@ class FilteredPolicy:
         from ..filters.compose import build_gpcbf_filter
         from ..filters.config import GPCBF_PARTS
 
-        self.policy = policy if isinstance(policy, PolicyController) else load_policy(policy, env=env)
+        self.policy = load_policy(policy, env=env)  # a controller is bound to this env
         self.base = check_robot_env(env.unwrapped, "FilteredPolicy")
         self.safety_filter = safety_filter if safety_filter is not None else build_gpcbf_filter(self.base, config, **GPCBF_PARTS)
         self.last_info: Optional[dict] = None
