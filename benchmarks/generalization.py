@@ -12,8 +12,8 @@ its default settings) through three suites, each one ``gpcbf-gym bench`` call wi
 
 Policies are ``LABEL=MODEL.zip`` (a saved policy with its ``.json`` sidecar, copied to
 ``OUT/policies/LABEL.zip`` so the records name it) or a registered name (``planner``). The table
-(``OUT/generalization.md``) gives per suite and policy the goals reached, episodes with every goal
-and with a collision, and the QP fallbacks and interventions per 1,000 filter steps; the last line
+(``OUT/generalization.md``) gives per suite and policy the goals reached, the successes (every goal,
+no collision), the episodes with a collision, and the QP fallbacks and interventions per 1,000 filter steps; the last line
 printed is one JSON object.
 
     python benchmarks/generalization.py --policies "PPO=runs/ppo/model.zip" planner \\
@@ -33,14 +33,19 @@ from pathlib import Path
 SUITES = ("held_out_kind", "barn_test", "built_in")
 
 
+def _label(item: str) -> tuple[str, str]:
+    """``LABEL=PATH`` → (label, path); ``PATH.zip`` → (its stem, path); a registered name → (name, "")."""
+    label, sep, path = item.rpartition("=")
+    if sep:
+        return label, path
+    return (Path(item).stem, item) if item.endswith(".zip") else (item, "")
+
+
 def _policy(item: str, out: Path) -> tuple[str, str]:
     """``LABEL=PATH`` → (label, the copy bench runs); a registered name → (name, name)."""
-    label, sep, path = item.rpartition("=")
-    if not sep:
-        if item.endswith(".zip"):
-            label, path = Path(item).stem, item
-        else:
-            return item, item
+    label, path = _label(item)
+    if not path:
+        return label, label
     src = Path(path)
     if not src.is_file():
         raise SystemExit(f"generalization.py: no policy file {src}")
@@ -80,13 +85,12 @@ def main() -> None:
                     help="run nothing: tabulate the journals of these earlier --out directories (the policies by label)")
     a = ap.parse_args()
 
-    from gpcbf_gym.bench.tables import policy_summary, policy_table_markdown
     from gpcbf_gym.cli import main as cli
 
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     if a.summarize:
-        _summarize(a, out, policy_summary, policy_table_markdown)
+        _summarize(a, out)
         return
     policies = [_policy(p, out) for p in a.policies]
     label_of = {path: label for label, path in policies}
@@ -113,24 +117,30 @@ def main() -> None:
         for r in _records(out / suite / "journal.jsonl"):
             if r.get("method") == a.method and r.get("policy") in wanted:
                 records.append({**r, "suite": suite, "policy": label_of[r["policy"]]})
+    _report(out, records, {"method": a.method, "policies": {label: path for label, path in policies},
+                           "suites": {s: suite_args[s] for s in a.suites}, "wall_s": walls})
+
+
+def _report(out: Path, records: list[dict], fields: dict) -> None:
+    """Write ``OUT/generalization.md``, print it and the JSON line."""
+    from gpcbf_gym.bench.tables import policy_summary, policy_table_markdown
+
     rows = policy_summary(records, by=("suite", "policy"))
     table = policy_table_markdown(rows)
     (out / "generalization.md").write_text(table)
     print(table)
     print(json.dumps({"benchmark": "generalization", "machine": platform.processor() or platform.machine(),
-                      "method": a.method, "policies": {label: path for label, path in policies},
-                      "suites": {s: suite_args[s] for s in a.suites}, "wall_s": walls,
-                      "rows": rows}, default=str))
+                      **fields, "rows": rows}, default=str))
 
 
 def _slug(label: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", label).strip("_")
 
 
-def _summarize(a: argparse.Namespace, out: Path, policy_summary, policy_table_markdown) -> None:
+def _summarize(a: argparse.Namespace, out: Path) -> None:
     """The table of earlier runs: every record of ``a.summarize``'s journals whose policy is one
     of ``a.policies`` (a model by its label's file name, a registered name as it is)."""
-    labels = [p.rpartition("=")[0] or p for p in a.policies]
+    labels = [_label(p)[0] for p in a.policies]
     by_name = {_slug(label) + ".zip": label for label in labels} | {label: label for label in labels}
     records = []
     for d in a.summarize:
@@ -141,12 +151,7 @@ def _summarize(a: argparse.Namespace, out: Path, policy_summary, policy_table_ma
                     records.append({**r, "suite": suite, "policy": label})
     order = {label: k for k, label in enumerate(labels)}
     records.sort(key=lambda r: (SUITES.index(r["suite"]), order[r["policy"]]))
-    rows = policy_summary(records, by=("suite", "policy"))
-    table = policy_table_markdown(rows)
-    (out / "generalization.md").write_text(table)
-    print(table)
-    print(json.dumps({"benchmark": "generalization", "machine": platform.processor() or platform.machine(),
-                      "method": a.method, "summarized": a.summarize, "rows": rows}, default=str))
+    _report(out, records, {"method": a.method, "summarized": a.summarize})
 
 
 if __name__ == "__main__":

@@ -183,12 +183,13 @@ def run_episode(job: dict) -> dict:
         from gpcbf_gym.footprint import Footprint, map_floor
         from gpcbf_gym.worlds.world import JACKAL_RADIUS
 
-        floor = map_floor(Footprint.parse(job["footprint"]), (0.1, 0.1), job["n_theta"], JACKAL_RADIUS)
+        res = job.get("resolution", 0.1)
+        floor = map_floor(Footprint.parse(job["footprint"]), (res, res), job["n_theta"], JACKAL_RADIUS)
         cfg = replace(cfg, monotone_floor=min(cfg.monotone_floor, floor))
     if job["filtered"]:
         from gpcbf_gym.wrappers import GPCBF
 
-        env = GPCBF(env, **job.get("gp", {}))
+        env = GPCBF(env, **{"map_resolution": job.get("resolution", 0.1), **job.get("gp", {})})
     obs, info = env.reset(seed=seed, options={"world": world})
     base = env.unwrapped
     if job["filtered"]:

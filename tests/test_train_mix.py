@@ -34,7 +34,7 @@ def test_mix_entries_map_onto_sub_envs_round_robin_with_merged_kwargs_and_filter
     # a world entry runs Nav-v0 on that world
     w = TrainConfig(mix=[{"world": "simplenav"}], task={}, n_envs=1).family(0)
     assert w["env"] == "gpcbf_gym/Nav-v0" and w["kwargs"]["world"] == "simplenav"
-    # without a mix every sub-env is the run's env, as before
+    # without a mix every sub-env is the run's env
     plain = TrainConfig(env="SimpleNav", world=None)
     assert plain.family(5)["env"] == "gpcbf_gym/SimpleNav-v0" and plain.max_episode_steps is None
 
@@ -48,6 +48,7 @@ def test_mix_entries_map_onto_sub_envs_round_robin_with_merged_kwargs_and_filter
     ({"mix": [{"env": "BARN", "env_kwargs": [1]}], "task": {}}, TypeError, "env_kwargs"),
     ({"mix": ["BARN"], "task": {}}, TypeError, "must be a dict"),
     ({"max_episode_steps": 0}, ValueError, "max_episode_steps"),
+    ({"task": {"guide": True, "residual": True}, "buffer_action": "executed"}, ValueError, "only the correction"),
 ])
 def test_bad_mixes_and_caps_are_one_line_errors(kwargs, error, match):
     with pytest.raises(error, match=match):

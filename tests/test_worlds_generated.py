@@ -263,7 +263,6 @@ def test_fixed_world_env_keeps_its_world():
 
 
 def test_a_door_as_wide_as_its_wall_allows_draws_a_world():
-    # rooms' door span was hi − lo − 0.6 − width = −1e-16 by rounding here, and uniform(a, b < a) raised;
-    # a RandomNav training run drew this world
+    # here the door's centre range hi − lo − 0.6 − width rounds to −1e-16: the draw must not raise
     w = generate_world("rooms", seed=1892592741, difficulty=0.5107065055436453)
     assert w.obstacles and w.name == "rooms-s1892592741-d0.51"

@@ -12,9 +12,10 @@ What a record holds (paper section V, Table I and Figs. 2–3):
   ``termination`` (``all_goals`` | ``collision`` | ``time_budget`` | ``stalled`` | ``truncated``);
 - ``cost``, ``cost_rate``, ``certified_unsafe_steps``, ``stalls`` (:class:`GoalRecorder`) and,
   on a generated world, ``world_kind``, ``world_seed``, ``difficulty``, ``shortest_path_m``;
+- ``filter_steps`` (:class:`BarnRecorder`, on every env): the steps a safety filter ran;
 - on ``gpcbf_gym/BARN-v0`` (:class:`BarnRecorder`): ``barn_index``, ``barn_success``,
   ``barn_outcome`` (``success`` | ``collision`` | ``timeout``), ``barn_time_s``, ``barn_score``
-  (k = 2), ``barn_score_k4``, ``path_length_m``, ``barn_widest_radius_m`` and ``filter_steps``;
+  (k = 2), ``barn_score_k4``, ``path_length_m`` and ``barn_widest_radius_m``;
 - ``series``: every ``sample_dt`` of sim time the pose and speed, and the minimum over the
   interval of the method's own safety value h (``None`` for methods without a barrier), the
   ground-truth safety value h*(x) (the Oracle's converged CBVF, eq. (18) on the exact SDF) and the

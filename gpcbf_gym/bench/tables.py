@@ -491,7 +491,8 @@ def barn_table_markdown(records: Sequence[dict[str, Any]]) -> str:
 
 def policy_summary(records: Sequence[dict[str, Any]], by: Sequence[str] = ("suite", "policy")) -> list[dict[str, Any]]:
     """One row per ``by`` group (in first-seen order) of what the episodes' nominal policy did:
-    goals reached of the goals there were, episodes with every goal, episodes with a collision,
+    goals reached of the goals there were, successes (every goal and no collision, :func:`success`),
+    episodes with a collision,
     and the filter's QP fallbacks and interventions per 1,000 steps it ran (None without a filter).
 
     :param records: episode records (``goals_reached``, ``goals_total``, ``collisions``,
@@ -521,7 +522,8 @@ def policy_table_markdown(rows: Sequence[dict[str, Any]], label: str = "suite") 
     def per_k(v: Optional[float]) -> str:
         return "–" if v is None else f"{v:.1f}"
 
-    lines = [f"| {label.replace('_', ' ').capitalize()} | Policy | Episodes | Goals reached | Every goal | Episodes with a collision "
+    lines = [f"| {label.replace('_', ' ').capitalize()} | Policy | Episodes | Goals reached | Success (every goal, no collision) "
+             "| Episodes with a collision "
              "| Fallbacks / 1,000 filter steps | Interventions / 1,000 filter steps |",
              "|---|---|---|---|---|---|---|---|"]
     for r in rows:

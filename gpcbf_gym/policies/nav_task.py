@@ -67,7 +67,7 @@ PATH_PROGRESS_CAP_M: float = 0.5
 
 class PathGuide:
     """The path a planner would follow, from the scans alone: ``PlannerPolicy``'s occupancy map
-    and D* Lite path to the current goal (its action is not used).
+    and D* Lite path to the current goal, and the action its tracker would take.
 
     ``guide(info)`` updates the map and the plan from an env ``info`` (the NavEnv / ROS 2
     contract) and returns ``(point, remaining, action)``: the path point ``lookahead`` m on (the
@@ -79,16 +79,19 @@ class PathGuide:
     """
 
     def __init__(self, env: gym.Env, **config: Any) -> None:
+        from ..envs.base import check_robot_env
         from .planner import PlannerPolicy
 
         self.planner = PlannerPolicy(env, **config)
+        self._to_action = check_robot_env(env.unwrapped, "PathGuide").control_to_action
 
     def reset(self) -> None:
         """Forget the map and the path."""
         self.planner.reset()
 
     def __call__(self, info: dict) -> tuple[tuple[float, float], float, np.ndarray]:
-        action = self.planner(None, info)
+        # control(), not __call__: the guide keeps no per-call timings over a training run
+        action = np.asarray(self._to_action(self.planner.control(info)), dtype=np.float32)
         return self.planner.lookahead_xy, self.planner.remaining_path_m, action
 
 

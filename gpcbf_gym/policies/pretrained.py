@@ -2,9 +2,11 @@
 
 ``pretrained/<name>.zip`` is a stable-baselines3 model and ``pretrained/<name>.json`` its
 ``model.json`` (algorithm, the :class:`~gpcbf_gym.policies.nav_task.NavTask` observation it was
-trained on, the training command and its measured evaluation). The task observation is built
-from the env's ``info`` only, so the policy drives any world, any LiDAR beam count and the ROS 2
-backend; ``gpcbf-gym run --policy pretrained`` runs it behind the filter.
+trained on, the training command, its training totals and the evaluation the run made, if any:
+docs/results.md holds the measured one). The task observation is built from the env's ``info``
+(and the planner of its path point, built for the env the controller is bound to), so the policy
+drives any world, any LiDAR beam count and the ROS 2 backend; ``gpcbf-gym run --policy
+pretrained`` runs it behind the filter.
 """
 from __future__ import annotations
 
@@ -52,8 +54,9 @@ def load_pretrained(name: str = PRETRAINED_POLICIES[0], deterministic: bool = Tr
 
     :param name: a name in :data:`PRETRAINED_POLICIES`.
     :param deterministic: the policy's mean action.
-    :param env: the env it will drive (a policy that follows a planner's path needs it; see
-        :func:`~gpcbf_gym.policies.load_policy`).
+    :param env: the env it will drive. The shipped policies follow a planner's path point, so a
+        controller loaded without one must be given it with ``controller.bind(env)`` before its
+        first call (:func:`~gpcbf_gym.policies.load_policy`).
     """
     return load_policy(pretrained_path(name), deterministic=deterministic, env=env)
 

@@ -19,10 +19,11 @@ Adding a policy is one call::
     from gpcbf_gym.policies import register_policy
     register_policy("mine", lambda env, **cfg: MyPolicy(env, **cfg), label="Mine")
 
-A factory is called as ``factory(env, **config)`` with the wrapped env (``needs_env=True``), or
-as ``factory(None, **config)`` before any env exists (``needs_env=False``, e.g. a loaded model,
-whose observation fixes the env's LiDAR beam count: the command line reads the returned
-object's ``lidar_beams`` and ``metadata`` where it has them).
+A factory is called as ``factory(env, **config)`` with the wrapped env. One registered with
+``needs_env=False`` also works as ``factory(None, **config)`` before any env exists (e.g. a
+loaded model, whose observation fixes the env's LiDAR beam count: the command line reads the
+returned object's ``lidar_beams`` and ``metadata`` where it has them, and then calls its
+``bind(env)``, where it has one, once the env is made).
 """
 from __future__ import annotations
 
@@ -55,8 +56,8 @@ class NominalPolicy:
     :param name: its name on the command line and in records.
     :param factory: ``factory(env, **config)`` returns the controller ``action = c(obs, info)``.
     :param label: its name in tables (appended to the method's label, except for the default).
-    :param needs_env: the factory needs the env; False: it is called with ``env=None`` (before
-        the env is made) and must not read it.
+    :param needs_env: the factory needs the env; False: it also takes ``env=None`` (before the
+        env is made), and uses the env only when it gets one.
     :param description: one line for ``--help``.
     :param reads_filter: the factory takes ``safety_filter=``, a function returning the method's
         :class:`~gpcbf_gym.filters.SafetyFilter` (None: no filter), and plans on it;

@@ -52,7 +52,8 @@ class TrainConfig:
         each step's reward; 0 disables it.
     :param max_episode_steps: truncate training episodes after this many env steps (40 per s);
         None: the horizon the task defines (the task's ``max_episode_s`` and ``goal_timeout_s``,
-        within the env's own registered limit).
+        within the env's own registered limit), and without a task the env's registered limit
+        (SimpleNav 600 s, 24,000 steps).
     :param lidar_beams: LiDAR beams (the observation is 7 + beams long); 90 (4° apart) for
         speed: the filter's mapping cost grows with the beams.
     :param env_kwargs: further ``gym.make`` kwargs.
@@ -143,7 +144,10 @@ class TrainConfig:
         if self.buffer_action == "executed" and self.algo not in ("ppo", "sac"):
             raise ValueError(f"buffer_action='executed' is implemented for ppo and sac, not {self.algo!r}")
         if self.task is not None:
-            NavTaskConfig.from_dict(dict(self.task))  # a bad key or value fails here, not in a sub-env
+            task = NavTaskConfig.from_dict(dict(self.task))  # a bad key or value fails here, not in a sub-env
+            if task.residual and self.buffer_action == "executed":
+                raise ValueError("buffer_action='executed' stores the executed action, but a residual policy outputs "
+                                 "only the correction to its planner's: use buffer_action='policy'")
         if self.lagrangian is not None:
             from .safe_rl import LagrangeMultiplier  # torch: only a Lagrangian run needs it
 

@@ -29,11 +29,12 @@ def evaluate_policy_episodes(
     from ..episode import run_episode
     from ..policies.learned import load_policy
 
+    controller = load_policy(policy)
     records = []
     for k in range(episodes):
         fam = config.family(0)
         env = make_env(fam["env"], fam["world"], **{k2: v for k2, v in fam["kwargs"].items() if k2 != "world"})
-        controller = load_policy(policy, env=env)
+        controller.bind(env)  # a guided policy's planner follows this env
         rec, _ = run_episode(
             env, method=config.filter_method if filtered else "none", seed=seed + k, max_time=max_time or config.eval_max_time,
             progress=False, method_kwargs=dict(fam["filter_config"]) if filtered else {}, controller=controller,
