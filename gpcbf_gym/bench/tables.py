@@ -385,6 +385,11 @@ def _barn_cells(rs: Sequence[dict]) -> dict[str, Any]:
             "score_k4_mean": float(np.mean([float(r["barn_score_k4"]) for r in rs]))}
 
 
+def _per_1000(count: int, steps: int) -> Optional[float]:
+    """``count`` per 1,000 filter ``steps`` (None without a filter step)."""
+    return 1000.0 * count / steps if steps else None
+
+
 def barn_summary(records: Sequence[dict[str, Any]], edges: Sequence[float] = BARN_SPARE_BINS) -> list[dict[str, Any]]:
     """Per (method, policy, footprint) over its BARN episodes (records with ``barn_index``; failed
     runs left out): ``footprint`` (the record's footprint name, ``""`` for the disk), ``worlds``, ``episodes``, the counts and shares (%) of ``success`` / ``collision`` /
@@ -413,7 +418,7 @@ def barn_summary(records: Sequence[dict[str, Any]], edges: Sequence[float] = BAR
             for r in rs:
                 by_bin[barn_spare_bin(_spare(r), edges)].append(r)
             out.append({"method": method, "policy": policy, "footprint": footprint, **_barn_cells(rs), "fallbacks": fallbacks,
-                        "filter_steps": steps, "fallbacks_per_1000": 1000.0 * fallbacks / steps if steps else None,
+                        "filter_steps": steps, "fallbacks_per_1000": _per_1000(fallbacks, steps),
                         "min_clearance_m": float(min(float(r["min_clearance_m"]) for r in rs)),
                         "bins": [{"spare": label, **_barn_cells(by_bin[label])} for label in labels if by_bin.get(label)]})
     return out
@@ -505,15 +510,14 @@ def policy_summary(records: Sequence[dict[str, Any]], by: Sequence[str] = ("suit
     rows = []
     for key, rs in groups.items():
         steps = sum(int(r.get("filter_steps") or 0) for r in rs)
-        per_k = (lambda n: 1000.0 * n / steps) if steps else (lambda n: None)
         reached, total = sum(int(r["goals_reached"]) for r in rs), sum(int(r["goals_total"]) for r in rs)
         fallbacks = sum(int(r.get("fallbacks") or 0) for r in rs)
         interventions = sum(int(r.get("interventions") or 0) for r in rs)
         rows.append({**dict(zip(by, key)), "episodes": len(rs), "goals_reached": reached, "goals_total": total,
                      "goal_share": reached / total if total else None, "all_goals": sum(success(r) for r in rs),
                      "collision_episodes": sum(int(r.get("collisions", 0)) > 0 for r in rs),
-                     "filter_steps": steps, "fallbacks": fallbacks, "fallbacks_per_1000": per_k(fallbacks),
-                     "interventions": interventions, "interventions_per_1000": per_k(interventions)})
+                     "filter_steps": steps, "fallbacks": fallbacks, "fallbacks_per_1000": _per_1000(fallbacks, steps),
+                     "interventions": interventions, "interventions_per_1000": _per_1000(interventions, steps)})
     return rows
 
 
