@@ -252,3 +252,52 @@ def test_the_train_command_reads_a_mix_and_refuses_one_that_is_not_a_list(capsys
     with pytest.raises(SystemExit):
         parser.parse_args(["--mix", '{"env": "BARN"}'])
     assert "expected a JSON list" in capsys.readouterr().err
+
+
+def test_the_residual_penalty_costs_the_square_of_the_correction():
+    from gpcbf_gym.policies.nav_task import NavTask, NavTaskConfig
+
+    correction = np.array([0.3, -2.0], np.float32)  # clipped to (0.3, -1): ‖a‖² = 1.09
+    rewards = []
+    for w in (0.0, 0.25):
+        env = gym.make("gpcbf_gym/Nav-v0", world=_walled_world(), lidar_beams=90, lidar_noise_std=0.0)
+        task = NavTask(env, NavTaskConfig(guide=True, progress="path", residual=True, residual_penalty=w))
+        task.reset(seed=0)
+        rewards.append([task.step(correction)[1], task.step(np.zeros(2, np.float32))[1]])
+        env.close()
+    (r0, z0), (r1, z1) = rewards
+    assert r0 - r1 == pytest.approx(0.25 * (0.3 ** 2 + 1.0), abs=1e-6)  # the same episode, less the penalty
+    assert z0 == pytest.approx(z1, abs=1e-9)  # no correction, no cost
+    with pytest.raises(ValueError, match="set residual=True"):
+        NavTaskConfig(guide=True, residual_penalty=0.1)
+    with pytest.raises(ValueError, match="residual_penalty must be finite"):
+        NavTaskConfig(guide=True, residual=True, residual_penalty=-1.0)
+
+
+@pytest.mark.parametrize("kwargs, error, match", [
+    ({"policy_kwargs": {"net_arch": [8]}}, ValueError, "may not set"),
+    ({"policy_kwargs": {"log_std_init": float("nan")}}, ValueError, "finite number"),
+    ({"policy_kwargs": {"log_std_init": -1.0}, "init_model": "m.zip"}, ValueError, "give one of them"),
+    ({"policy_kwargs": [("log_std_init", -1.0)]}, TypeError, "must be a dict"),
+])
+def test_bad_policy_kwargs_are_one_line_errors(kwargs, error, match):
+    with pytest.raises(error, match=match):
+        TrainConfig(**kwargs)
+
+
+def test_policy_kwargs_set_the_initial_action_std_of_the_trained_network(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    from gpcbf_gym.cli.train import add_train_arguments, config_from_args
+    from gpcbf_gym.training import train
+    import argparse
+
+    args = add_train_arguments(argparse.ArgumentParser()).parse_args(
+        ["--policy-kwargs", '{"log_std_init": -1.6}', "--no-filter", "--total-timesteps", "64", "--n-envs", "1",
+         "--max-episode-steps", "32", "--lidar-beams", "8", "--checkpoint-freq", "0", "--eval-episodes", "0",
+         "--no-tensorboard", "--out", str(tmp_path), "--algo-kwargs", '{"n_steps": 64, "batch_size": 32, "learning_rate": 0.0}'])
+    train(config_from_args(args))
+    from stable_baselines3 import PPO
+
+    model = PPO.load(tmp_path / "model.zip", device="cpu")
+    np.testing.assert_allclose(model.policy.log_std.detach().numpy(), [-1.6, -1.6], atol=1e-6)  # learning rate 0: as built
+    assert json.loads((tmp_path / "model.json").read_text())["policy_kwargs"] == {"log_std_init": -1.6}

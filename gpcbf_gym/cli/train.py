@@ -69,6 +69,8 @@ def add_train_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--eval-max-time", type=float, default=d.eval_max_time, help="evaluation horizon, simulated s")
     p.add_argument("--algo-kwargs", type=_json_dict, default={}, help='SB3 algorithm kwargs as JSON, e.g. \'{"n_steps": 512}\'')
     p.add_argument("--net-arch", type=int, nargs="+", default=list(d.net_arch), help="hidden layer widths of the policy and value networks")
+    p.add_argument("--policy-kwargs", type=_json_dict, default={},
+                   help='further SB3 policy_kwargs of a fresh network as JSON, e.g. \'{"log_std_init": -1.6}\'')
     p.add_argument("--torch-threads", type=int, default=d.torch_threads, help="torch CPU threads")
     p.add_argument("--no-tensorboard", action="store_true", help="do not write TensorBoard events")
     p.add_argument("--verbose", type=int, default=d.verbose, help="SB3 verbosity (0, 1 or 2)")
@@ -98,7 +100,8 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         intervention_penalty=args.intervention_penalty, max_episode_steps=args.max_episode_steps,
         lidar_beams=args.lidar_beams, env_kwargs=args.env_kwargs, mix=args.mix, seed=args.seed, out=args.out,
         checkpoint_freq=args.checkpoint_freq, eval_episodes=args.eval_episodes, eval_max_time=args.eval_max_time,
-        algo_kwargs=args.algo_kwargs, net_arch=tuple(args.net_arch), torch_threads=args.torch_threads,
+        algo_kwargs=args.algo_kwargs, net_arch=tuple(args.net_arch), policy_kwargs=args.policy_kwargs,
+        torch_threads=args.torch_threads,
         tensorboard=not args.no_tensorboard, verbose=args.verbose, task=args.task, buffer_action=args.buffer_action,
         lagrangian=args.lagrangian, curriculum=args.curriculum, eval_conditions=tuple(args.eval_conditions),
         eval_seed=args.eval_seed, init_model=args.init_model,

@@ -38,7 +38,7 @@ Reward per policy step (summed over its substeps): ``progress_weight`` × decrea
 to the current goal (m; with ``progress="path"`` the guide's remaining path, once per policy step,
 at most ``PATH_PROGRESS_CAP_M`` either way, so a replan's jump is not a reward) + ``goal_bonus`` per goal reached − ``collision_penalty`` per substep in
 collision − ``time_penalty`` (− an ``InterventionPenalty`` wrapper's ``info["intervention_penalty"]``
-per substep, when one sits under the task). Costs: ``info["cost"]`` becomes the substeps' summed cost and
+per substep, when one sits under the task) − ``residual_penalty`` × ‖a‖² (a residual policy's correction). Costs: ``info["cost"]`` becomes the substeps' summed cost and
 ``info["task"]["collisions"]`` the number of substeps in collision, so per-step collision counts
 and the Lagrangian see every colliding env step.
 
@@ -115,6 +115,8 @@ class NavTaskConfig:
         path; needs ``guide``) is what the progress reward measures.
     :param residual: the policy's action is added to the guide's planner's action (needs
         ``guide``; 2 more entries: that action).
+    :param residual_penalty: with ``residual``, the reward per policy step loses this × ‖a‖², a
+        the policy's correction, so a correction is kept only where it earns more than it costs.
     """
 
     sectors: int = 32
@@ -131,6 +133,7 @@ class NavTaskConfig:
     guide: bool = False
     progress: str = "goal"
     residual: bool = False
+    residual_penalty: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("guide", "residual"):
@@ -138,6 +141,8 @@ class NavTaskConfig:
                 raise TypeError(f"{name} must be a bool, got {getattr(self, name)!r}")
         if self.residual and not self.guide:
             raise ValueError("residual adds the policy's action to the guide's planner's: set guide=True")
+        if self.residual_penalty and not self.residual:
+            raise ValueError("residual_penalty penalises a residual policy's correction: set residual=True")
         if self.progress not in PROGRESS_MEASURES:
             raise ValueError(f"progress must be one of {PROGRESS_MEASURES}, got {self.progress!r}")
         if self.progress == "path" and not self.guide:
@@ -150,7 +155,8 @@ class NavTaskConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be finite and > 0, got {v!r}")
-        for name in ("progress_weight", "goal_bonus", "collision_penalty", "time_penalty", "goal_timeout_s"):
+        for name in ("progress_weight", "goal_bonus", "collision_penalty", "time_penalty", "goal_timeout_s",
+                     "residual_penalty"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be finite and >= 0, got {v!r}")
@@ -310,7 +316,7 @@ class NavTask(gym.Wrapper):
         c = self.config
         a = np.clip(np.asarray(action, dtype=np.float32).reshape(2), -1.0, 1.0)
         nominal = np.clip(a + self._guide_action, -1.0, 1.0) if c.residual else a
-        reward = -c.time_penalty
+        reward = -c.time_penalty - c.residual_penalty * float(a @ a)
         env_reward = cost = 0.0
         collisions = interventions = substeps = 0
         executed = np.zeros(2)

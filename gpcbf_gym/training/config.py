@@ -69,6 +69,9 @@ class TrainConfig:
     :param eval_max_time: evaluation horizon, simulated s.
     :param algo_kwargs: extra keyword arguments for the SB3 algorithm.
     :param net_arch: hidden layer sizes of the policy and value networks.
+    :param policy_kwargs: further SB3 ``policy_kwargs`` of a fresh network (e.g. ``{"log_std_init":
+        -1.6}``: PPO's initial action std e^−1.6 ≈ 0.2 instead of 1, so a residual policy starts
+        near its planner); the features extractor and ``net_arch`` are set by the fields above.
     :param torch_threads: torch intra-op threads (1 leaves the other core to the filter's JAX).
     :param tensorboard: also write TensorBoard event files.
     :param verbose: SB3 verbosity (0 silent, 1 prints the logger table).
@@ -110,6 +113,7 @@ class TrainConfig:
     eval_max_time: float = 120.0
     algo_kwargs: dict = field(default_factory=dict)
     net_arch: tuple[int, ...] = (64, 64)
+    policy_kwargs: dict = field(default_factory=dict)
     torch_threads: int = 1
     tensorboard: bool = True
     verbose: int = 0
@@ -137,6 +141,7 @@ class TrainConfig:
         if self.checkpoint_freq < 0 or self.eval_episodes < 0 or self.eval_max_time <= 0:
             raise ValueError("checkpoint_freq and eval_episodes must be >= 0, eval_max_time > 0")
         self.net_arch = tuple(int(n) for n in self.net_arch)
+        self._check_policy_kwargs()
         from ..policies.nav_task import NavTaskConfig
 
         if self.buffer_action not in BUFFER_ACTIONS:
@@ -165,6 +170,19 @@ class TrainConfig:
         bad = set(self.eval_conditions) - {"filtered", "unfiltered"}
         if bad:
             raise ValueError(f"eval_conditions must be 'filtered' and/or 'unfiltered', got {sorted(bad)}")
+
+    def _check_policy_kwargs(self) -> None:
+        if not isinstance(self.policy_kwargs, dict):
+            raise TypeError(f"policy_kwargs must be a dict, got {self.policy_kwargs!r}")
+        fixed = {"features_extractor_class", "features_extractor_kwargs", "net_arch"} & set(self.policy_kwargs)
+        if fixed:
+            raise ValueError(f"policy_kwargs may not set {sorted(fixed)}: the task's features extractor is fixed "
+                             "and net_arch is its own field")
+        if self.policy_kwargs and self.init_model is not None:
+            raise ValueError("policy_kwargs shape a fresh network; init_model brings its own: give one of them")
+        v = self.policy_kwargs.get("log_std_init", 0.0)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ValueError(f"policy_kwargs['log_std_init'] must be a finite number, got {v!r}")
 
     def _check_mix(self) -> None:
         if self.mix is None:

@@ -77,7 +77,7 @@ def train(config: TrainConfig) -> dict[str, Any]:
         venv = LagrangianReward(venv, LagrangeMultiplier(**config.lagrangian))
         lagrange_cb = LagrangeUpdateCallback(venv)
     algo_kwargs = {**_default_algo_kwargs(config), **config.algo_kwargs}
-    policy_kwargs = {"features_extractor_class": BoxScaledExtractor, "net_arch": list(config.net_arch)}
+    policy_kwargs = {**config.policy_kwargs, "features_extractor_class": BoxScaledExtractor, "net_arch": list(config.net_arch)}
     cls = training_algorithm_class(config)
     if config.init_model is not None:
         model = load_model(cls, config.init_model, env=venv, device="cpu", seed=config.seed, verbose=config.verbose, **algo_kwargs)
@@ -124,6 +124,7 @@ def train(config: TrainConfig) -> dict[str, Any]:
         "lagrangian": config.lagrangian,
         "curriculum_final_difficulty": None if curriculum is None else curriculum.difficulty,
         "total_timesteps": config.total_timesteps,
+        "policy_kwargs": config.policy_kwargs,
         "init_model": config.init_model,
         "seed": config.seed,
     }
