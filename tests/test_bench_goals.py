@@ -276,3 +276,34 @@ def test_bench_and_ablation_specs_carry_the_policy_per_method():
     for bad in (["--methods", "gpcbf@"], ["--methods", "gpcbf@nope"], ["--policy", "nope"], ["--start-jitter", "-1"]):
         with pytest.raises(SystemExit):
             cli_bench.bench_specs(cli.build_parser().parse_args(["bench", "--envs", "SimpleNav", *bad]))
+
+
+def test_run_puts_a_policy_behind_its_training_settings_only_when_it_observes_the_filter(tmp_path, monkeypatch):
+    import shutil
+
+    import gpcbf_gym.episode
+    from gpcbf_gym.policies.pretrained import pretrained_metadata, pretrained_path
+
+    seen = []
+
+    def stop(env, **kw):
+        seen.append(kw["method_kwargs"])
+        raise KeyboardInterrupt  # the settings are what this test reads; no episode runs
+
+    monkeypatch.setattr(gpcbf_gym.episode, "run_episode", stop)  # run imports it when it runs
+    argv = ["run", "--max-time", "1", "--out", str(tmp_path), "--no-progress", "--policy"]
+    # the shipped policy observes no filter quantity: behind the default filter's own settings
+    with pytest.raises(KeyboardInterrupt):
+        cli.main(argv + ["pretrained"])
+    assert seen[-1] == {}
+    # the same network read as one that observes h (filter_features in place of the residual's 2 entries)
+    meta = pretrained_metadata()
+    meta["task"] = {**meta["task"], "filter_features": True, "residual": False}
+    shutil.copyfile(pretrained_path(), tmp_path / "h.zip")
+    (tmp_path / "h.json").write_text(json.dumps(meta))
+    with pytest.raises(KeyboardInterrupt):
+        cli.main(argv + [str(tmp_path / "h.zip")])
+    assert seen[-1] == meta["filter_config"] and seen[-1]["map_resolution"] == 0.2
+    with pytest.raises(KeyboardInterrupt):  # --map-resolution still wins
+        cli.main(argv + [str(tmp_path / "h.zip"), "--map-resolution", "0.1"])
+    assert seen[-1]["map_resolution"] == 0.1

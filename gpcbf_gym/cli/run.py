@@ -79,9 +79,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
         video = VideoRecorder(Path(args.video), every=args.video_every)  # fails fast on .mp4 without ffmpeg
     kwargs: dict[str, Any] = {}
     metadata = getattr(controller, "metadata", None) or {}
-    if metadata.get("filtered") and args.method in {"gpcbf", "gpcbf_sound", metadata.get("filter_method")}:
-        # a learned policy runs behind the map and grid settings it was trained behind: the keys of
-        # its filter method, which every GP-CBF takes (a file that names none trained behind GP-CBF)
+    observes_filter = bool((metadata.get("task") or {}).get("filter_features"))
+    if observes_filter and metadata.get("filtered") and args.method in {"gpcbf", "gpcbf_sound", metadata.get("filter_method")}:
+        # a policy that observes the filter's h runs behind the map and grid settings it was trained
+        # behind, whose h it learned to read; any other runs behind the method's own settings (the
+        # training preset is a coarser grid for speed, not part of what the policy sees)
         kwargs.update(metadata.get("filter_config") or {})
     if args.method != "none" and args.map_resolution:
         kwargs["map_resolution"] = args.map_resolution
