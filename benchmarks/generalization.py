@@ -139,15 +139,19 @@ def _slug(label: str) -> str:
 
 def _summarize(a: argparse.Namespace, out: Path) -> None:
     """The table of earlier runs: every record of ``a.summarize``'s journals whose policy is one
-    of ``a.policies`` (a model by its label's file name, a registered name as it is)."""
+    of ``a.policies`` (a model by its label's file name, a registered name as it is). An episode
+    in several journals (the same suite, policy, world and seed: records are deterministic) counts
+    once, so runs that overlap, such as 3 and 10 worlds of one kind, combine."""
     labels = [_label(p)[0] for p in a.policies]
     by_name = {_slug(label) + ".zip": label for label in labels} | {label: label for label in labels}
-    records = []
+    records, seen = [], set()
     for d in a.summarize:
         for suite in SUITES:
             for r in _records(Path(d) / suite / "journal.jsonl"):
                 label = by_name.get(Path(str(r.get("policy"))).name)
-                if r.get("method") == a.method and label is not None:
+                key = (suite, label, r.get("world"), r.get("seed"))
+                if r.get("method") == a.method and label is not None and key not in seen:
+                    seen.add(key)
                     records.append({**r, "suite": suite, "policy": label})
     order = {label: k for k, label in enumerate(labels)}
     records.sort(key=lambda r: (SUITES.index(r["suite"]), order[r["policy"]]))

@@ -301,3 +301,28 @@ def test_policy_kwargs_set_the_initial_action_std_of_the_trained_network(tmp_pat
     model = PPO.load(tmp_path / "model.zip", device="cpu")
     np.testing.assert_allclose(model.policy.log_std.detach().numpy(), [-1.6, -1.6], atol=1e-6)  # learning rate 0: as built
     assert json.loads((tmp_path / "model.json").read_text())["policy_kwargs"] == {"log_std_init": -1.6}
+
+
+def test_the_generalization_summary_counts_an_episode_in_two_journals_once(tmp_path, capsys, monkeypatch):
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "benchmarks" / "generalization.py"
+    spec = importlib.util.spec_from_file_location("gpcbf_generalization", path)
+    gen = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gen)
+
+    def rec(world, goals):
+        return {"record": {"method": "gpcbf", "policy": "planner", "world": world, "seed": 0, "goals_reached": goals,
+                           "goals_total": 4, "collisions": 0, "filter_steps": 1000, "fallbacks": 0, "interventions": 10}}
+
+    for d, worlds in (("three", ["w0", "w1", "w2"]), ("ten", [f"w{k}" for k in range(10)])):
+        (tmp_path / d / "held_out_kind").mkdir(parents=True)
+        (tmp_path / d / "held_out_kind" / "journal.jsonl").write_text(
+            "".join(json.dumps(rec(w, 4 if w != "w9" else 1)) + "\n" for w in worlds))
+    monkeypatch.setattr(sys, "argv", ["generalization.py", "--policies", "planner", "--summarize", str(tmp_path / "three"),
+                                      str(tmp_path / "ten"), "--out", str(tmp_path / "sum")])
+    gen.main()
+    row = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["rows"][0]
+    assert (row["episodes"], row["goals_reached"], row["goals_total"]) == (10, 37, 40)  # not 13 episodes
