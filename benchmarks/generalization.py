@@ -140,8 +140,9 @@ def _slug(label: str) -> str:
 def _summarize(a: argparse.Namespace, out: Path) -> None:
     """The table of earlier runs: every record of ``a.summarize``'s journals whose policy is one
     of ``a.policies`` (a model by its label's file name, a registered name as it is). An episode
-    in several journals (the same suite, policy, world and seed: records are deterministic) counts
-    once, so runs that overlap, such as 3 and 10 worlds of one kind, combine."""
+    in several journals (the same suite, policy, world, seed and budget: records are deterministic)
+    counts once, so runs that overlap, such as 3 and 10 worlds of one kind, combine. A model is
+    told by its copy's path, so two models under one label are never merged."""
     labels = [_label(p)[0] for p in a.policies]
     by_name = {_slug(label) + ".zip": label for label in labels} | {label: label for label in labels}
     records, seen = [], set()
@@ -149,7 +150,8 @@ def _summarize(a: argparse.Namespace, out: Path) -> None:
         for suite in SUITES:
             for r in _records(Path(d) / suite / "journal.jsonl"):
                 label = by_name.get(Path(str(r.get("policy"))).name)
-                key = (suite, label, r.get("world"), r.get("seed"))
+                spec = r.get("spec") or {}
+                key = (suite, str(r.get("policy")), r.get("world"), r.get("seed"), spec.get("max_time"), r.get("goals_total"))
                 if r.get("method") == a.method and label is not None and key not in seen:
                     seen.add(key)
                     records.append({**r, "suite": suite, "policy": label})

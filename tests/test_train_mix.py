@@ -270,8 +270,10 @@ def test_the_residual_penalty_costs_the_square_of_the_correction():
     assert z0 == pytest.approx(z1, abs=1e-9)  # no correction, no cost
     with pytest.raises(ValueError, match="set residual=True"):
         NavTaskConfig(guide=True, residual_penalty=0.1)
-    with pytest.raises(ValueError, match="residual_penalty must be finite"):
-        NavTaskConfig(guide=True, residual=True, residual_penalty=-1.0)
+    for bad in (-1.0, float("nan")):
+        for residual in (True, False):
+            with pytest.raises(ValueError, match="residual_penalty must be finite"):
+                NavTaskConfig(guide=True, residual=residual, residual_penalty=bad)
 
 
 @pytest.mark.parametrize("kwargs, error, match", [
@@ -279,6 +281,9 @@ def test_the_residual_penalty_costs_the_square_of_the_correction():
     ({"policy_kwargs": {"log_std_init": float("nan")}}, ValueError, "finite number"),
     ({"policy_kwargs": {"log_std_init": -1.0}, "init_model": "m.zip"}, ValueError, "give one of them"),
     ({"policy_kwargs": [("log_std_init", -1.0)]}, TypeError, "must be a dict"),
+    ({"algo": "td3", "policy_kwargs": {"log_std_init": -1.0}}, ValueError, "td3 has none to set"),
+    ({"algo": "sac", "policy_kwargs": {"log_std_init": -1.0}}, ValueError, "sac with use_sde"),
+    ({"algo_kwargs": {"policy_kwargs": {"log_std_init": -1.0}}}, ValueError, "not in algo_kwargs"),
 ])
 def test_bad_policy_kwargs_are_one_line_errors(kwargs, error, match):
     with pytest.raises(error, match=match):

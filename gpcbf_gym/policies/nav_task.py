@@ -115,8 +115,9 @@ class NavTaskConfig:
         path; needs ``guide``) is what the progress reward measures.
     :param residual: the policy's action is added to the guide's planner's action (needs
         ``guide``; 2 more entries: that action).
-    :param residual_penalty: with ``residual``, the reward per policy step loses this × ‖a‖², a
-        the policy's correction, so a correction is kept only where it earns more than it costs.
+    :param residual_penalty: with ``residual``, the reward per policy step loses this × ‖a‖², where
+        a is the policy's correction clipped to [−1, 1]², so a correction is kept only where it earns
+        more than it costs.
     """
 
     sectors: int = 32
@@ -141,8 +142,6 @@ class NavTaskConfig:
                 raise TypeError(f"{name} must be a bool, got {getattr(self, name)!r}")
         if self.residual and not self.guide:
             raise ValueError("residual adds the policy's action to the guide's planner's: set guide=True")
-        if self.residual_penalty and not self.residual:
-            raise ValueError("residual_penalty penalises a residual policy's correction: set residual=True")
         if self.progress not in PROGRESS_MEASURES:
             raise ValueError(f"progress must be one of {PROGRESS_MEASURES}, got {self.progress!r}")
         if self.progress == "path" and not self.guide:
@@ -160,6 +159,8 @@ class NavTaskConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be finite and >= 0, got {v!r}")
+        if self.residual_penalty and not self.residual:
+            raise ValueError("residual_penalty penalises a residual policy's correction: set residual=True")
 
     @property
     def obs_dim(self) -> int:

@@ -25,8 +25,9 @@ __all__ = ["PRETRAINED_DIR", "PRETRAINED_POLICIES", "pretrained_path", "pretrain
 #: Where the shipped models live (package data).
 PRETRAINED_DIR: Path = Path(__file__).with_name("pretrained")
 
-#: The shipped policies; the first is the default. ``nav_ppo_gpcbf`` is PPO trained behind
-#: GP-CBF; ``nav_ppo`` the same task trained without a filter.
+#: The shipped policies; the first is the default. ``nav_ppo_gpcbf`` is residual PPO trained behind
+#: GP-CBF (its action corrects the action of a planner on the robot's own map); ``nav_ppo`` the same
+#: task trained without a filter.
 PRETRAINED_POLICIES: tuple[str, ...] = ("nav_ppo_gpcbf", "nav_ppo")
 
 

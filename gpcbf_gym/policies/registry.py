@@ -9,7 +9,8 @@ this registry; each entry is one :func:`register_policy` call:
 - ``rollout``: the same with its local planner (``local_planner=True``): unicycle rollouts along the
   path, checked on the scans and, behind a filter, on the filter's own h;
 - ``random``, ``adversarial``: stress policies for safety claims (``gpcbf_gym.policies.stress``);
-- ``pretrained``: PPO trained behind GP-CBF, shipped with the package (``nav_ppo_gpcbf``; ``name=nav_ppo``:
+- ``pretrained``: residual PPO trained behind GP-CBF to correct a planner's action, shipped with the
+  package (``nav_ppo_gpcbf``; ``name=nav_ppo``:
   the one trained without a filter; ``gpcbf_gym.policies.load_pretrained``);
 - a model file path (``--policy runs/train/model.zip``): a saved SB3 policy
   (``gpcbf_gym.policies.load_policy``), the ``model`` entry.
@@ -201,7 +202,8 @@ register_policy("planner", _planner, label="planner",
 register_policy("model", _model, label="model", needs_env=False,
                 description="a saved SB3 policy; given as --policy PATH.zip")
 register_policy("pretrained", _pretrained, label="pretrained", needs_env=False,
-                description="the PPO policy shipped with the package, trained behind GP-CBF on generated worlds"
+                description="the residual PPO policy shipped with the package: corrections to a planner's action, "
+                            "trained behind GP-CBF on generated and BARN training worlds"
                             " (--policy-config name=nav_ppo: the one trained without a filter)")
 register_policy("rollout", _rollout, label="rollout planner", reads_filter=True,
                 description="PlannerPolicy with its local planner: rollouts along the D* Lite path, checked on the"

@@ -180,9 +180,16 @@ class TrainConfig:
                              "and net_arch is its own field")
         if self.policy_kwargs and self.init_model is not None:
             raise ValueError("policy_kwargs shape a fresh network; init_model brings its own: give one of them")
-        v = self.policy_kwargs.get("log_std_init", 0.0)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise ValueError(f"policy_kwargs['log_std_init'] must be a finite number, got {v!r}")
+        if "policy_kwargs" in self.algo_kwargs:
+            raise ValueError("give the network's policy_kwargs as policy_kwargs (--policy-kwargs), not in algo_kwargs")
+        if "log_std_init" in self.policy_kwargs:
+            v = self.policy_kwargs["log_std_init"]
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"policy_kwargs['log_std_init'] must be a finite number, got {v!r}")
+            # SAC reads it only with gSDE; TD3 and DDPG have deterministic actors
+            if not (self.algo in ("ppo", "a2c") or (self.algo == "sac" and self.algo_kwargs.get("use_sde"))):
+                raise ValueError(f"log_std_init sets the action std of ppo and a2c (sac with use_sde); {self.algo} "
+                                 "has none to set")
 
     def _check_mix(self) -> None:
         if self.mix is None:
