@@ -286,14 +286,17 @@ def test_run_puts_a_policy_behind_its_training_settings_only_when_it_observes_th
 
     seen = []
 
+    class Stop(BaseException):  # past run_command's handlers: the settings are what this test reads
+        pass
+
     def stop(env, **kw):
         seen.append(kw["method_kwargs"])
-        raise KeyboardInterrupt  # the settings are what this test reads; no episode runs
+        raise Stop  # no episode runs
 
     monkeypatch.setattr(gpcbf_gym.episode, "run_episode", stop)  # run imports it when it runs
     argv = ["run", "--max-time", "1", "--out", str(tmp_path), "--no-progress", "--policy"]
     # the shipped policy observes no filter quantity: behind the default filter's own settings
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(Stop):
         cli.main(argv + ["pretrained"])
     assert seen[-1] == {}
     # the same network read as one that observes h (filter_features in place of the residual's 2 entries)
@@ -301,9 +304,9 @@ def test_run_puts_a_policy_behind_its_training_settings_only_when_it_observes_th
     meta["task"] = {**meta["task"], "filter_features": True, "residual": False}
     shutil.copyfile(pretrained_path(), tmp_path / "h.zip")
     (tmp_path / "h.json").write_text(json.dumps(meta))
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(Stop):
         cli.main(argv + [str(tmp_path / "h.zip")])
     assert seen[-1] == meta["filter_config"] and seen[-1]["map_resolution"] == 0.2
-    with pytest.raises(KeyboardInterrupt):  # --map-resolution still wins
+    with pytest.raises(Stop):  # --map-resolution still wins
         cli.main(argv + [str(tmp_path / "h.zip"), "--map-resolution", "0.1"])
     assert seen[-1]["map_resolution"] == 0.1

@@ -36,11 +36,12 @@ executed action over the substeps (what ``--buffer-action executed`` stores).
 
 Reward per policy step (summed over its substeps): ``progress_weight`` × decrease of the distance
 to the current goal (m; with ``progress="path"`` the guide's remaining path, once per policy step,
-at most ``PATH_PROGRESS_CAP_M`` either way, so a replan's jump is not a reward) + ``goal_bonus`` per goal reached − ``collision_penalty`` per substep in
-collision − ``time_penalty`` (− an ``InterventionPenalty`` wrapper's ``info["intervention_penalty"]``
-per substep, when one sits under the task) − ``residual_penalty`` × ‖a‖² (a residual policy's correction). Costs: ``info["cost"]`` becomes the substeps' summed cost and
-``info["task"]["collisions"]`` the number of substeps in collision, so per-step collision counts
-and the Lagrangian see every colliding env step.
+at most ``PATH_PROGRESS_CAP_M`` either way, so a replan's jump is not a reward) + ``goal_bonus``
+per goal reached − ``collision_penalty`` per substep in collision − ``time_penalty`` (− an
+``InterventionPenalty`` wrapper's ``info["intervention_penalty"]`` per substep, when one sits under
+the task) − ``residual_penalty`` × ‖a‖² (a residual policy's correction). Costs: ``info["cost"]``
+becomes the substeps' summed cost and ``info["task"]["collisions"]`` the number of substeps in
+collision, so per-step collision counts and the Lagrangian see every colliding env step.
 
 Episode end: the env's termination (all goals, or a collision when the env terminates on it), or
 truncation after ``max_episode_s`` simulated seconds, or after ``goal_timeout_s`` without reaching
